@@ -1,0 +1,4 @@
+"""The PettingZoo multi-agent driving environment (DESIGN.md sections 3-6)."""
+from coin_sumo.env.env import OBS_DIM, OUTCOMES, STATE_DIM, ActionError, CoinDrivingEnv, EnvConfig
+
+__all__ = ["CoinDrivingEnv", "EnvConfig", "ActionError", "OBS_DIM", "STATE_DIM", "OUTCOMES"]

@@ -1,0 +1,490 @@
+"""The multi-agent driving environment: a PettingZoo ParallelEnv over SUMO.
+
+Every vehicle is an agent. The env integrates the vehicle model itself (numpy, all agents at once),
+pushes every pose into SUMO each step, and computes outcomes, observations and rewards from the
+network geometry with compiled kernels (DESIGN.md sections 2-6).
+
+Agents appear and leave: a vehicle that ends (success, collision, off-road, timeout) ends its agent
+on that step; a crashed or off-road vehicle stays as a static wreck for 25 steps; new agents respawn
+with fresh, never-reused ids while live + wrecked vehicles < num_agents and the env step < horizon.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from coin_sumo.env import kernels
+from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
+from coin_sumo.scenarios import get_scenario
+from coin_sumo.sim.geometry import load_geometry
+from coin_sumo.sim.sumo import SumoSimulation
+
+OBS_DIM = 91
+STATE_DIM = 10
+N_BEAMS = 72
+LIDAR_RANGE = 40.0
+NAVI_DIST = 50.0
+EDGE_NORM = 18.0  # (3 + 1) lanes x 4.5 m, MetaDrive's normaliser for road-edge distances
+BEND_NORM = 60.0 + 2 * 3.5
+RESPAWN_BOX = (8.0, 3.0)  # m, the free box needed at a respawn place
+OUTCOMES = ("success", "collision", "off_road", "timeout")
+
+FREE, AGENT, WRECK = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Overridable settings of an episode (pass as keyword overrides to make_env)."""
+
+    #: env step after which no agent respawns (MetaDrive's horizon)
+    horizon: int = 1000
+    #: steps after which an agent is truncated
+    max_agent_steps: int = 1000
+    #: steps a crashed or off-road vehicle stays as an obstacle
+    wreck_steps: int = 25
+    #: reward per metre advanced along the route
+    driving_reward: float = 1.0
+    #: reward for speed, times speed / 80 km/h
+    speed_reward: float = 0.1
+    #: terminal reward on success (replaces the dense reward)
+    success_reward: float = 10.0
+    #: terminal reward on going off-road
+    off_road_penalty: float = -5.0
+    #: terminal reward on a collision
+    collision_penalty: float = -5.0
+    #: distance from the route's end counted as arrival (m)
+    success_distance: float = 5.0
+    #: whether agents respawn
+    allow_respawn: bool = True
+    #: initial jitter along / across the lane (m)
+    jitter_long: float = 1.0
+    jitter_lat: float = 0.25
+
+
+class ActionError(ValueError):
+    """An action dict that does not match the agents alive, or holds bad values."""
+
+
+class CoinDrivingEnv(ParallelEnv):
+    """PettingZoo ParallelEnv of one scenario (intersection, roundabout, bottleneck, straight).
+
+    Actions are Box(-1, 1, (2,)) per agent: steering (x 40 deg) and throttle (>= 0) / brake (< 0).
+    Finite out-of-range values are clipped; NaN or infinite values, wrong shapes, and actions for
+    agents that are not alive (or missing actions for alive ones) raise ActionError.
+    """
+
+    metadata = {"name": "coin_sumo_v0", "render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scenario: str, num_agents: int | None = None, seed: int | None = None,
+                 render_mode: str | None = None, net_file: str | None = None, **overrides: Any):
+        self.spec_ = get_scenario(scenario)
+        self.scenario = scenario
+        valid = {f.name for f in fields(EnvConfig)}
+        unknown = set(overrides) - valid
+        if unknown:
+            raise TypeError(f"unknown env overrides {sorted(unknown)}; valid: {sorted(valid)}")
+        self.config = replace(EnvConfig(), **overrides)
+        self.geo = load_geometry(self.spec_, net_file)
+        n_slots = sum(len(sl.slot_xy) for sl in self.geo.spawn_lanes)
+        self.n_init = self.spec_.default_agents if num_agents is None else int(num_agents)
+        if not 1 <= self.n_init <= n_slots:
+            raise ValueError(f"num_agents must be in 1..{n_slots} for {scenario}, got {num_agents}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._seed = seed
+        n_places = len(self.geo.spawn_lanes)
+        self.possible_agents = [f"agent_{i}" for i in range(self.n_init + n_places * self.config.horizon)]
+        self.agents: list[str] = []
+        self._obs_space = gymnasium.spaces.Box(0.0, 1.0, (OBS_DIM,), np.float32)
+        self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
+        self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH)
+        self._alloc()
+
+    # -- spaces --------------------------------------------------------------------------------
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._act_space
+
+    # -- storage -------------------------------------------------------------------------------
+    def _alloc(self) -> None:
+        c = self.n_init
+        self.kind = np.zeros(c, np.int8)
+        self.name: list[str | None] = [None] * c
+        self.x = np.zeros(c)
+        self.y = np.zeros(c)
+        self.h = np.zeros(c)
+        self.v = np.zeros(c)
+        self.prev_h = np.zeros(c)
+        self.steer = np.zeros(c)
+        self.last_action = np.zeros((c, 2))
+        self.route = np.zeros(c, np.int64)
+        self.hint = np.zeros(c, np.int64)
+        self.s = np.zeros(c)
+        self.steps = np.zeros(c, np.int64)
+        self.wreck_timer = np.zeros(c, np.int64)
+        self.wreck_outcome: list[str | None] = [None] * c
+        self.hl = np.full(c, LENGTH / 2)
+        self.hw = np.full(c, WIDTH / 2)
+        self.slot_of: dict[str, int] = {}
+
+    # -- episode -------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is None:
+            seed = self._seed if self._seed is not None else int(np.random.SeedSequence().entropy % (2**31))
+            self._seed = None if self._seed is None else self._seed + 1
+        self.rng = np.random.default_rng(seed)
+        self.sim.reset(seed)
+        self._alloc()
+        self.agents = []
+        self.env_step = 0
+        self.next_id = 0
+        self.finished: dict[str, tuple[str, int]] = {}  # agent -> (outcome, steps)
+        self.spawn_log: list[tuple[int, str, int, float, float, float]] = []
+
+        n_per_lane = [len(sl.slot_xy) for sl in self.geo.spawn_lanes]
+        all_slots = [(li, k) for li, n in enumerate(n_per_lane) for k in range(n)]
+        chosen = self.rng.choice(len(all_slots), size=self.n_init, replace=False)
+        for c in chosen:
+            li, k = all_slots[int(c)]
+            self._spawn(li, k, jitter=True)
+        obs = self._observe(np.array([self.slot_of[a] for a in self.agents], np.int64))
+        infos = {a: {"state": st, "spawned": True} for a, st in zip(self.agents, obs[1])}
+        return dict(zip(self.agents, obs[0])), infos
+
+    def _spawn(self, lane_idx: int, slot: int, jitter: bool) -> str:
+        sl = self.geo.spawn_lanes[lane_idx]
+        free = np.flatnonzero(self.kind == FREE)
+        i = int(free[0])
+        name = f"agent_{self.next_id}"
+        self.next_id += 1
+        route = int(sl.routes[int(self.rng.integers(len(sl.routes)))])
+        along = self.rng.uniform(-self.config.jitter_long, self.config.jitter_long) if jitter else 0.0
+        across = self.rng.uniform(-self.config.jitter_lat, self.config.jitter_lat) if jitter else 0.0
+        hd = sl.slot_heading[slot]
+        px = sl.slot_xy[slot, 0] + along * math.cos(hd) + across * sl.slot_normal[slot, 0]
+        py = sl.slot_xy[slot, 1] + along * math.sin(hd) + across * sl.slot_normal[slot, 1]
+        self.kind[i] = AGENT
+        self.name[i] = name
+        self.x[i], self.y[i], self.h[i], self.prev_h[i] = px, py, hd, hd
+        self.v[i] = 0.0
+        self.steer[i] = 0.0
+        self.last_action[i] = 0.0
+        self.route[i] = route
+        self.hint[i] = self.geo.route_start[route]
+        self.steps[i] = 0
+        s, _, vidx, _, _ = kernels.project_on_routes(
+            np.array([px]), np.array([py]), np.array([route]), np.array([self.hint[i]]), self.geo.pts, self.geo.cum,
+            self.geo.route_start, self.geo.route_end, 0, 400)
+        self.s[i] = s[0]
+        self.hint[i] = vidx[0]
+        self.slot_of[name] = i
+        self.agents.append(name)
+        self.sim.add(name, f"r{route}")
+        self.spawn_log.append((self.env_step, name, route, px, py, hd))
+        return name
+
+    # -- step ----------------------------------------------------------------------------------
+    def _parse_actions(self, actions: dict) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ActionError(f"actions must be a dict agent -> array of shape (2,), got {type(actions).__name__}")
+        alive = set(self.agents)
+        extra = [a for a in actions if a not in alive]
+        if extra:
+            raise ActionError(f"actions given for agents that are not alive: {sorted(map(str, extra))[:5]}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ActionError(f"no action given for alive agents: {missing[:5]}")
+        out = np.empty((len(self.agents), 2))
+        for row, a in enumerate(self.agents):
+            act = np.asarray(actions[a], dtype=np.float64)
+            if act.shape != (2,):
+                raise ActionError(f"action for {a} must have shape (2,), got {act.shape}")
+            if not np.all(np.isfinite(act)):
+                raise ActionError(f"action for {a} is not finite: {act.tolist()}")
+            out[row] = act
+        return np.clip(out, -1.0, 1.0)
+
+    def step(self, actions: dict):
+        acts = self._parse_actions(actions)
+        cfg = self.config
+        geo = self.geo
+        acting = list(self.agents)
+        idx = np.array([self.slot_of[a] for a in acting], np.int64)
+
+        # vehicle model
+        self.prev_h[idx] = self.h[idx]
+        nx, ny, nh, nv, steer = step_vehicles(self.x[idx], self.y[idx], self.h[idx], self.v[idx], acts)
+        self.x[idx], self.y[idx], self.h[idx], self.v[idx], self.steer[idx] = nx, ny, nh, nv, steer
+        self.last_action[idx] = acts
+
+        # SUMO: every present vehicle (agents and wrecks) is commanded every step
+        present_idx = np.flatnonzero(self.kind != FREE)
+        self.sim.move([self.name[i] for i in present_idx], self.x[present_idx], self.y[present_idx],
+                      self.h[present_idx], self.v[present_idx])
+
+        # progress, collisions, off-road, success
+        s, lat, vidx, tx, ty = kernels.project_on_routes(
+            self.x[idx], self.y[idx], self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start,
+            geo.route_end, 3, 30)
+        progress = s - self.s[idx]
+        self.s[idx] = s
+        self.hint[idx] = vidx
+        present = self.kind != FREE
+        hit = kernels.box_collisions(self.x, self.y, self.h, self.hl, self.hw, present)[idx]
+        off = self._off_road(idx, vidx)
+        succ = (s >= geo.route_length[self.route[idx]] - cfg.success_distance) & ~off
+        self.steps[idx] += 1
+
+        rewards = cfg.driving_reward * progress + cfg.speed_reward * self.v[idx] / MAX_SPEED
+        outcome: list[str | None] = [None] * len(acting)
+        for row in range(len(acting)):
+            if succ[row]:
+                outcome[row], rewards[row] = "success", cfg.success_reward
+            elif hit[row]:
+                outcome[row], rewards[row] = "collision", cfg.collision_penalty
+            elif off[row]:
+                outcome[row], rewards[row] = "off_road", cfg.off_road_penalty
+            elif self.steps[idx[row]] >= cfg.max_agent_steps:
+                outcome[row] = "timeout"
+        global_reward = float(rewards.mean()) if len(acting) else 0.0
+
+        # wrecks age; ended agents leave (successes and timeouts at once, others as wrecks)
+        for i in np.flatnonzero(self.kind == WRECK):
+            self.wreck_timer[i] -= 1
+            if self.wreck_timer[i] <= 0:
+                self._free(i)
+        leaving = []
+        for row, a in enumerate(acting):
+            if outcome[row] is None:
+                continue
+            i = idx[row]
+            self.finished[a] = (outcome[row], int(self.steps[i]))
+            if outcome[row] in ("collision", "off_road"):
+                self.kind[i] = WRECK
+                self.wreck_timer[i] = cfg.wreck_steps
+                self.wreck_outcome[i] = outcome[row]
+                self.v[i] = 0.0
+            else:
+                leaving.append(i)
+        for i in leaving:
+            self.kind[i] = FREE  # removed from the obstacle set now, from SUMO after observing
+        self.agents = [a for a, o in zip(acting, outcome) if o is None]
+
+        self.env_step += 1
+        new_agents = self._respawn() if cfg.allow_respawn and self.env_step < cfg.horizon else []
+
+        obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)])
+        obs_arr, state_arr = self._observe(obs_idx)
+        for i in leaving:
+            self.kind[i] = AGENT  # so _free removes it from SUMO
+            self._free(i)
+        for row, a in enumerate(acting):
+            if outcome[row] is not None:
+                del self.slot_of[a]
+
+        names = acting + new_agents
+        obs = dict(zip(names, obs_arr))
+        rew = {a: float(r) for a, r in zip(acting, rewards)}
+        term = {a: o in ("success", "collision", "off_road") for a, o in zip(acting, outcome)}
+        trunc = {a: o == "timeout" for a, o in zip(acting, outcome)}
+        infos: dict[str, dict] = {}
+        for row, a in enumerate(acting):
+            info = {"state": state_arr[row], "global_reward": global_reward}
+            if outcome[row] is not None:
+                info["outcome"] = outcome[row]
+            infos[a] = info
+        for k, a in enumerate(new_agents):
+            rew[a] = 0.0
+            term[a] = False
+            trunc[a] = False
+            infos[a] = {"state": state_arr[len(acting) + k], "spawned": True}
+        return obs, rew, term, trunc, infos
+
+    def _free(self, i: int) -> None:
+        self.sim.remove(self.name[i])
+        self.kind[i] = FREE
+        self.name[i] = None
+        self.wreck_outcome[i] = None
+
+    def _respawn(self) -> list[str]:
+        new = []
+        box_hl, box_hw = RESPAWN_BOX[0] / 2, RESPAWN_BOX[1] / 2
+        for li, sl in enumerate(self.geo.spawn_lanes):
+            if np.count_nonzero(self.kind != FREE) >= self.n_init:
+                break
+            present = self.kind != FREE
+            if kernels.box_free(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0], box_hl, box_hw,
+                                self.x, self.y, self.h, self.hl, self.hw, present):
+                new.append(self._spawn(li, 0, jitter=False))
+        return new
+
+    def _allowed_bits(self, idx: np.ndarray, vidx: np.ndarray) -> np.ndarray:
+        geo = self.geo
+        r = self.route[idx]
+        seg = geo.seg_of_vertex[vidx].astype(np.int64)
+        last = geo.nseg[r] - 1
+        bits = geo.seg_bits[r, seg]
+        bits = bits | geo.seg_bits[r, np.maximum(seg - 1, 0)] | geo.seg_bits[r, np.minimum(seg + 1, last)]
+        return bits
+
+    def _corners(self, idx: np.ndarray) -> np.ndarray:
+        c, s = np.cos(self.h[idx]), np.sin(self.h[idx])
+        hl, hw = self.hl[idx], self.hw[idx]
+        out = np.empty((len(idx), 4, 2))
+        for k, (a, b) in enumerate(((1, 1), (1, -1), (-1, -1), (-1, 1))):
+            out[:, k, 0] = self.x[idx] + a * hl * c - b * hw * s
+            out[:, k, 1] = self.y[idx] + a * hl * s + b * hw * c
+        return out
+
+    def _off_road(self, idx: np.ndarray, vidx: np.ndarray) -> np.ndarray:
+        """Any footprint corner outside the drivable area of the agent's direction of travel."""
+        geo = self.geo
+        corners = self._corners(idx)
+        cell = np.floor((corners - geo.origin) / geo.cell).astype(np.int64)
+        h, w = geo.raster.shape
+        inside = (cell[..., 0] >= 0) & (cell[..., 0] < w) & (cell[..., 1] >= 0) & (cell[..., 1] < h)
+        cx = np.clip(cell[..., 0], 0, w - 1)
+        cy = np.clip(cell[..., 1], 0, h - 1)
+        bits = np.where(inside, geo.raster[cy, cx], 0)
+        allowed = self._allowed_bits(idx, vidx)[:, None]
+        return np.any((bits & allowed) == 0, axis=1)
+
+    # -- observation ---------------------------------------------------------------------------
+    def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[n, 91] observations and [n, 10] world-frame states of the vehicles in slots idx."""
+        geo = self.geo
+        n = len(idx)
+        obs = np.zeros((n, OBS_DIM), np.float32)
+        state = np.zeros((n, STATE_DIM), np.float32)
+        if n == 0:
+            return obs, state
+        x, y, h, v = self.x[idx], self.y[idx], self.h[idx], self.v[idx]
+        s, lat, vidx, tx, ty = kernels.project_on_routes(
+            x, y, self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start, geo.route_end, 3, 30)
+        nxt = np.minimum(vidx + 1, len(geo.cum) - 1)
+        seglen = np.maximum(geo.cum[nxt] - geo.cum[vidx], 1e-9)
+        f = np.clip((s - geo.cum[vidx]) / seglen, 0.0, 1.0)
+        d_left = geo.d_left[vidx] * (1 - f) + geo.d_left[nxt] * f
+        d_right = geo.d_right[vidx] * (1 - f) + geo.d_right[nxt] * f
+        ch, sh = np.cos(h), np.sin(h)
+        obs[:, 0] = np.clip((d_left - lat) / EDGE_NORM, 0, 1)
+        obs[:, 1] = np.clip((d_right + lat) / EDGE_NORM, 0, 1)
+        obs[:, 2] = np.clip((ch * -ty + sh * tx) / 2 + 0.5, 0, 1)  # cos(heading, lane's lateral direction)
+        obs[:, 3] = np.clip((v * 3.6 + 1) / (MAX_SPEED * 3.6 + 1), 0, 1)
+        obs[:, 4] = np.clip((self.steer[idx] + 1) / 2, 0, 1)
+        obs[:, 5:7] = (self.last_action[idx] + 1) / 2
+        dh = np.abs((h - self.prev_h[idx] + np.pi) % (2 * np.pi) - np.pi)
+        obs[:, 7] = np.clip(dh / DT / 10.0, 0, 1)  # MetaDrive: |d heading| per step / 0.1
+        obs[:, 8] = np.clip((lat * 2 / 4.5 + 1) / 2, 0, 1)
+
+        r = self.route[idx]
+        seg = geo.seg_of_vertex[vidx].astype(np.int64)
+        seg2 = np.minimum(seg + 1, geo.nseg[r] - 1)
+        for col, sg in ((9, seg), (14, seg2)):
+            vec = geo.seg_end_xy[r, sg] - np.stack([x, y], axis=1)
+            state[:, 6 + (col - 9) // 5 * 2: 8 + (col - 9) // 5 * 2] = vec
+            norm = np.linalg.norm(vec, axis=1, keepdims=True)
+            vec = vec * np.minimum(1.0, NAVI_DIST / np.maximum(norm, 1e-9))
+            fwd = vec[:, 0] * ch + vec[:, 1] * sh
+            side = -vec[:, 0] * sh + vec[:, 1] * ch
+            bend = geo.seg_bend[r, sg]
+            obs[:, col] = (fwd / NAVI_DIST + 1) / 2
+            obs[:, col + 1] = (side / NAVI_DIST + 1) / 2
+            obs[:, col + 2] = np.clip(bend[:, 0] / BEND_NORM, 0, 1)
+            obs[:, col + 3] = (bend[:, 1] + 1) / 2
+            obs[:, col + 4] = np.clip((bend[:, 2] / 135 + 1) / 2, 0, 1)
+        present = self.kind != FREE
+        obs[:, 19:] = kernels.lidar(idx, self.x, self.y, self.h, self.hl, self.hw, present, N_BEAMS, LIDAR_RANGE)
+
+        state[:, 0], state[:, 1] = x, y
+        state[:, 2], state[:, 3] = ch, sh
+        state[:, 4], state[:, 5] = v * ch, v * sh
+        return obs, state
+
+    # -- queries -------------------------------------------------------------------------------
+    def route_points_ahead(self, agents: list[str], distances: np.ndarray) -> np.ndarray:
+        """[n, k, 2] points of each agent's route at the given distances ahead of its projection, in
+        the agent's frame (x forward, y left). The navigation preview a rule-based driver uses."""
+        geo = self.geo
+        idx = np.array([self.slot_of[a] for a in agents], np.int64)
+        s, lat, vidx, tx, ty = kernels.project_on_routes(
+            self.x[idx], self.y[idx], self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start,
+            geo.route_end, 3, 30)
+        out = np.empty((len(idx), len(distances), 2))
+        for row, i in enumerate(idx):
+            r = self.route[i]
+            a, b = geo.route_start[r], geo.route_end[r] + 1
+            target = np.minimum(s[row] + np.asarray(distances), geo.route_length[r] + 20.0)
+            cum = geo.cum[a:b]
+            px = np.interp(target, cum, geo.pts[a:b, 0])
+            py = np.interp(target, cum, geo.pts[a:b, 1])
+            beyond = target > cum[-1]
+            if np.any(beyond):  # extend past the route's end along its last direction
+                d = geo.pts[b - 1] - geo.pts[b - 2]
+                d = d / np.linalg.norm(d)
+                px = np.where(beyond, geo.pts[b - 1, 0] + (target - cum[-1]) * d[0], px)
+                py = np.where(beyond, geo.pts[b - 1, 1] + (target - cum[-1]) * d[1], py)
+            dx, dy = px - self.x[i], py - self.y[i]
+            c, sn = math.cos(self.h[i]), math.sin(self.h[i])
+            out[row, :, 0] = dx * c + dy * sn
+            out[row, :, 1] = -dx * sn + dy * c
+        return out
+
+    def vehicle_table(self) -> dict[str, np.ndarray]:
+        """Poses of all vehicles now in the scene (agents and wrecks), for rendering and tests."""
+        p = np.flatnonzero(self.kind != FREE)
+        return {"x": self.x[p].copy(), "y": self.y[p].copy(), "heading": self.h[p].copy(),
+                "speed": self.v[p].copy(), "kind": self.kind[p].copy(),
+                "name": np.array([self.name[i] for i in p], dtype=object),
+                "wreck_outcome": np.array([self.wreck_outcome[i] for i in p], dtype=object)}
+
+    def place_agent(self, agent: str, x: float, y: float, heading: float, speed: float = 0.0) -> None:
+        """Put an alive agent at a pose (constructed test situations, scripted starts)."""
+        i = self.slot_of[agent]
+        self.x[i], self.y[i], self.h[i], self.prev_h[i], self.v[i] = x, y, heading, heading, speed
+        s, _, vidx, _, _ = kernels.project_on_routes(
+            np.array([x]), np.array([y]), np.array([self.route[i]]), np.array([self.geo.route_start[self.route[i]]]),
+            self.geo.pts, self.geo.cum, self.geo.route_start, self.geo.route_end, 0, 100000)
+        self.s[i], self.hint[i] = s[0], vidx[0]
+
+    def route_of(self, agent: str) -> tuple[str, ...]:
+        return self.geo.route_edges[self.route[self.slot_of[agent]]]
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The six metrics of DESIGN.md section 6 over the agents that finished so far."""
+        outcomes = [o for o, _ in self.finished.values()]
+        n = len(outcomes)
+        succ = outcomes.count("success")
+        coll = outcomes.count("collision")
+        off = outcomes.count("off_road")
+        steps = [st for o, st in self.finished.values() if o == "success"]
+        pct = (lambda k: 100.0 * k / n) if n else (lambda k: 0.0)
+        return {
+            "success_rate": pct(succ), "collision_rate": pct(coll), "off_road_rate": pct(off),
+            "safety": float(-(coll + off)), "efficiency": (succ - coll - off) / 1000.0,
+            "avg_travel_steps": float(np.mean(steps)) if steps else float("nan"),
+            "num_agents": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
+            "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,
+        }
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from coin_sumo.env.render import render_frame
+
+        return render_frame(self)
+
+    def close(self) -> None:
+        self.sim.close()

@@ -1,0 +1,212 @@
+"""Compiled per-step kernels: route projection, lidar, and oriented-box collisions.
+
+These are the env's hot spots (DESIGN.md section 10: the lidar alone costs 1-3 ms per 40-agent step
+in plain numpy). Each kernel loops over agents inside numba, so the Python side calls each once a
+step with flat arrays. Beams are culled to the angular span of each nearby box before the exact
+ray-vs-box (slab) test, so a pair costs a handful of beams rather than 72.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def project_on_routes(px, py, route, hint, pts, cum, route_start, route_end, back, fwd):
+    """Project points on their routes' polylines, searching near the previous vertex `hint`.
+
+    Returns arc length s, signed lateral offset (left positive), the vertex index of the piece and
+    the piece's unit tangent. The windowed search keeps U-turns and full circles from jumping to a
+    far part of the route that passes nearby.
+    """
+    n = px.shape[0]
+    s = np.empty(n)
+    lat = np.empty(n)
+    vidx = np.empty(n, np.int64)
+    tx = np.empty(n)
+    ty = np.empty(n)
+    for i in range(n):
+        r = route[i]
+        a = max(route_start[r], hint[i] - back)
+        b = min(route_end[r] - 1, hint[i] + fwd)
+        best = 1e300
+        bk = a
+        bt = 0.0
+        for k in range(a, b + 1):
+            x0 = pts[k, 0]
+            y0 = pts[k, 1]
+            dx = pts[k + 1, 0] - x0
+            dy = pts[k + 1, 1] - y0
+            l2 = dx * dx + dy * dy
+            t = 0.0
+            if l2 > 1e-12:
+                t = ((px[i] - x0) * dx + (py[i] - y0) * dy) / l2
+                t = min(max(t, 0.0), 1.0)
+            qx = x0 + t * dx - px[i]
+            qy = y0 + t * dy - py[i]
+            d2 = qx * qx + qy * qy
+            if d2 < best - 1e-12:
+                best = d2
+                bk = k
+                bt = t
+        dx = pts[bk + 1, 0] - pts[bk, 0]
+        dy = pts[bk + 1, 1] - pts[bk, 1]
+        ln = math.sqrt(dx * dx + dy * dy)
+        if ln < 1e-9:
+            ln = 1e-9
+        ux = dx / ln
+        uy = dy / ln
+        s[i] = cum[bk] + bt * (cum[bk + 1] - cum[bk])
+        qx = pts[bk, 0] + bt * dx
+        qy = pts[bk, 1] + bt * dy
+        lat[i] = ux * (py[i] - qy) - uy * (px[i] - qx)
+        vidx[i] = bk
+        tx[i] = ux
+        ty[i] = uy
+    return s, lat, vidx, tx, ty
+
+
+@njit(cache=True)
+def _ray_box(ox, oy, dx, dy, hl, hw):
+    """Entry distance of a ray (in the box frame, unit direction) into the box, or -1 if it misses."""
+    tmin = -1e300
+    tmax = 1e300
+    if abs(dx) < 1e-12:
+        if ox < -hl or ox > hl:
+            return -1.0
+    else:
+        t1 = (-hl - ox) / dx
+        t2 = (hl - ox) / dx
+        if t1 > t2:
+            t1, t2 = t2, t1
+        tmin = max(tmin, t1)
+        tmax = min(tmax, t2)
+    if abs(dy) < 1e-12:
+        if oy < -hw or oy > hw:
+            return -1.0
+    else:
+        t1 = (-hw - oy) / dy
+        t2 = (hw - oy) / dy
+        if t1 > t2:
+            t1, t2 = t2, t1
+        tmin = max(tmin, t1)
+        tmax = min(tmax, t2)
+    if tmax < max(tmin, 0.0):
+        return -1.0
+    return max(tmin, 0.0)
+
+
+@njit(cache=True)
+def lidar(egos, x, y, h, hl, hw, present, n_beams, max_range):
+    """[len(egos), n_beams] hit distance / max_range (1 = nothing hit); beams clockwise from heading.
+
+    Hits other vehicles only (present agents and wrecks), as MetaDrive's MARL lidar.
+    """
+    out = np.ones((egos.shape[0], n_beams))
+    dth = TWO_PI / n_beams
+    n = x.shape[0]
+    for row in range(egos.shape[0]):
+        e = egos[row]
+        ex = x[e]
+        ey = y[e]
+        eh = h[e]
+        for j in range(n):
+            if j == e or not present[j]:
+                continue
+            dx = x[j] - ex
+            dy = y[j] - ey
+            diag = math.sqrt(hl[j] * hl[j] + hw[j] * hw[j])
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist - diag > max_range:
+                continue
+            cj = math.cos(h[j])
+            sj = math.sin(h[j])
+            # ego position and the beam directions in box j's frame
+            ox = -(dx * cj + dy * sj)
+            oy = -(-dx * sj + dy * cj)
+            phi_c = math.atan2(dy, dx)
+            if dist <= diag:
+                lo = -math.pi
+                hi = math.pi
+            else:
+                lo = 1e9
+                hi = -1e9
+                for cx_s in (-1.0, 1.0):
+                    for cy_s in (-1.0, 1.0):
+                        wx = x[j] + cx_s * hl[j] * cj - cy_s * hw[j] * sj - ex
+                        wy = y[j] + cx_s * hl[j] * sj + cy_s * hw[j] * cj - ey
+                        rel = math.atan2(wy, wx) - phi_c
+                        rel = (rel + math.pi) % TWO_PI - math.pi
+                        lo = min(lo, rel)
+                        hi = max(hi, rel)
+            # beam k points at eh - k*dth; it lies in [phi_c + lo, phi_c + hi]
+            m0 = math.ceil((eh - phi_c - hi) / dth)
+            m1 = math.floor((eh - phi_c - lo) / dth)
+            if m1 - m0 >= n_beams:
+                m1 = m0 + n_beams - 1
+            for m in range(m0, m1 + 1):
+                k = ((m % n_beams) + n_beams) % n_beams
+                ang = eh - k * dth
+                wdx = math.cos(ang)
+                wdy = math.sin(ang)
+                bdx = wdx * cj + wdy * sj
+                bdy = -wdx * sj + wdy * cj
+                t = _ray_box(ox, oy, bdx, bdy, hl[j], hw[j])
+                if t >= 0.0:
+                    v = t / max_range
+                    if v < out[row, k]:
+                        out[row, k] = v
+    return out
+
+
+@njit(cache=True)
+def _sat_overlap(xi, yi, hi_, hli, hwi, xj, yj, hj, hlj, hwj):
+    ci = math.cos(hi_)
+    si = math.sin(hi_)
+    cj = math.cos(hj)
+    sj = math.sin(hj)
+    dx = xj - xi
+    dy = yj - yi
+    axes = ((ci, si), (-si, ci), (cj, sj), (-sj, cj))
+    for ax, ay in axes:
+        ri = hli * abs(ci * ax + si * ay) + hwi * abs(-si * ax + ci * ay)
+        rj = hlj * abs(cj * ax + sj * ay) + hwj * abs(-sj * ax + cj * ay)
+        if abs(dx * ax + dy * ay) > ri + rj:
+            return False
+    return True
+
+
+@njit(cache=True)
+def box_collisions(x, y, h, hl, hw, present):
+    """Per vehicle: does its oriented box overlap any other present vehicle's (separating axes)?"""
+    n = x.shape[0]
+    hit = np.zeros(n, np.bool_)
+    for i in range(n):
+        if not present[i]:
+            continue
+        di = hl[i] * hl[i] + hw[i] * hw[i]
+        for j in range(i + 1, n):
+            if not present[j]:
+                continue
+            dx = x[j] - x[i]
+            dy = y[j] - y[i]
+            r = math.sqrt(di) + math.sqrt(hl[j] * hl[j] + hw[j] * hw[j])
+            if dx * dx + dy * dy > r * r:
+                continue
+            if _sat_overlap(x[i], y[i], h[i], hl[i], hw[i], x[j], y[j], h[j], hl[j], hw[j]):
+                hit[i] = True
+                hit[j] = True
+    return hit
+
+
+@njit(cache=True)
+def box_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
+    """Is the box (centre, heading, half sizes) clear of every present vehicle?"""
+    for j in range(x.shape[0]):
+        if present[j] and _sat_overlap(bx, by, bh, bhl, bhw, x[j], y[j], h[j], hl[j], hw[j]):
+            return False
+    return True

@@ -1,0 +1,45 @@
+"""Top-down RGB frames of an episode: lanes from the network, vehicles coloured by state."""
+from __future__ import annotations
+
+import numpy as np
+
+COLOURS = {
+    "road": (200, 200, 200),
+    "ground": (245, 245, 240),
+    "agent": (40, 90, 200),
+    "collision": (200, 30, 30),
+    "off_road": (240, 150, 20),
+}
+MAX_PIXELS = 640
+
+
+def render_frame(env) -> np.ndarray:
+    """[H, W, 3] uint8 image of the scene now; the drivable area comes from the network raster."""
+    geo = env.geo
+    stride = max(1, int(np.ceil(max(geo.raster.shape) / MAX_PIXELS)))
+    road = geo.raster[::stride, ::stride] != 0
+    img = np.empty(road.shape + (3,), np.uint8)
+    img[:] = COLOURS["ground"]
+    img[road] = COLOURS["road"]
+    px = geo.cell * stride
+    table = env.vehicle_table()
+    for k in range(len(table["x"])):
+        colour = COLOURS["agent"] if table["kind"][k] == 1 else COLOURS[table["wreck_outcome"][k] or "collision"]
+        _fill_box(img, table["x"][k], table["y"][k], table["heading"][k], env.hl[0], env.hw[0], geo.origin, px, colour)
+    return img[::-1].copy()  # north up
+
+
+def _fill_box(img, x, y, h, hl, hw, origin, px, colour) -> None:
+    r = np.hypot(hl, hw)
+    lo = np.floor((np.array([x - r, y - r]) - origin) / px).astype(int)
+    hi = np.ceil((np.array([x + r, y + r]) - origin) / px).astype(int)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, (img.shape[1], img.shape[0]))
+    if np.any(hi <= lo):
+        return
+    xs = origin[0] + (np.arange(lo[0], hi[0]) + 0.5) * px
+    ys = origin[1] + (np.arange(lo[1], hi[1]) + 0.5) * px
+    gx, gy = np.meshgrid(xs - x, ys - y)
+    c, s = np.cos(h), np.sin(h)
+    inside = (np.abs(gx * c + gy * s) <= hl) & (np.abs(-gx * s + gy * c) <= hw)
+    img[lo[1]:hi[1], lo[0]:hi[0]][inside] = colour

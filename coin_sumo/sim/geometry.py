@@ -1,0 +1,380 @@
+"""Scenario geometry read once from the `.net.xml` with sumolib.
+
+Two things come out of it, both as flat numpy arrays so the env's kernels can use them without
+Python loops:
+- route polylines: the centre line of each route's reference lanes, internal (junction) lanes
+  included, with cumulative arc length, the distance to the left and right road edge at each vertex,
+  and the route's segments (one per normal edge and one per junction passage);
+- the drivable area: a raster whose cells hold a bitmask of the regions (normal edges, junctions)
+  that cover them. An agent's footprint corner is on the road when the cell's bits intersect the
+  bits of the route segments around the agent, so the opposite carriageway (the centre line) and
+  anything outside the road edge are off-road (DESIGN.md section 4).
+"""
+from __future__ import annotations
+
+import functools
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coin_sumo.scenarios import ScenarioSpec
+
+RASTER_CELL = 0.1  # m
+SLOT_OFFSETS = (4.0, 12.0, 20.0, 28.0, 36.0, 44.0)  # m from the spawn lane's start (MetaDrive)
+
+
+class NetworkFileError(RuntimeError):
+    """The network file is missing, unreadable, or lacks what the scenario needs."""
+
+
+@dataclass
+class SpawnLane:
+    edge: str
+    lane: int
+    #: slot centre positions [6, 2] and headings [6] (radians, math convention)
+    slot_xy: np.ndarray
+    slot_heading: np.ndarray
+    #: lateral unit normal (to the left) at each slot [6, 2]
+    slot_normal: np.ndarray
+    #: indices of the routes an agent spawned here may take
+    routes: list[int]
+
+
+@dataclass
+class Geometry:
+    scenario: str
+    lane_width: float
+    # packed route polylines
+    pts: np.ndarray  # [P, 2] float64
+    cum: np.ndarray  # [P] arc length from the route start
+    d_left: np.ndarray  # [P] distance from the reference line to the left road edge
+    d_right: np.ndarray  # [P]
+    seg_of_vertex: np.ndarray  # [P] int32 segment index (within its route) of the piece starting here
+    route_start: np.ndarray  # [R] int64 first vertex
+    route_end: np.ndarray  # [R] int64 last vertex (inclusive)
+    route_length: np.ndarray  # [R]
+    route_edges: list[tuple[str, ...]]
+    route_lanes: list[list[str]]  # lane ids (normal and internal) of the reference path
+    # segments per route, padded to S
+    nseg: np.ndarray  # [R]
+    seg_bits: np.ndarray  # [R, S] uint32 region bits
+    seg_end_s: np.ndarray  # [R, S]
+    seg_end_xy: np.ndarray  # [R, S, 2]
+    seg_bend: np.ndarray  # [R, S, 3] radius, direction (+1 left / -1 right / 0), angle (deg)
+    # drivable raster
+    raster: np.ndarray  # [H, W] uint32 region bits
+    origin: np.ndarray  # [2] world xy of cell (0, 0)'s lower-left corner
+    cell: float
+    region_names: list[str]
+    spawn_lanes: list[SpawnLane]
+    # drawing
+    lane_polygons: list[np.ndarray]
+    junction_polygons: list[np.ndarray]
+    bounds: tuple[float, float, float, float]
+
+
+def _offset_polygon(shape: list[tuple[float, float]], width: float) -> np.ndarray:
+    """Polygon of a lane: its centre polyline offset by +-width/2 along the vertex normals."""
+    p = np.asarray(shape, dtype=np.float64)
+    if len(p) < 2:
+        raise NetworkFileError("a lane shape has fewer than 2 points")
+    seg = np.diff(p, axis=0)
+    seg /= np.maximum(np.linalg.norm(seg, axis=1, keepdims=True), 1e-9)
+    tang = np.empty_like(p)
+    tang[0], tang[-1] = seg[0], seg[-1]
+    if len(p) > 2:
+        mid = seg[:-1] + seg[1:]
+        tang[1:-1] = mid / np.maximum(np.linalg.norm(mid, axis=1, keepdims=True), 1e-9)
+    normal = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
+    # miter length so the offset edges stay parallel to the segments at bends
+    if len(p) > 2:
+        cosang = np.clip(np.einsum("ij,ij->i", seg[:-1], tang[1:-1]), 0.3, 1.0)
+        scale = np.ones(len(p))
+        scale[1:-1] = 1.0 / cosang
+    else:
+        scale = np.ones(len(p))
+    off = normal * (width / 2 * scale)[:, None]
+    return np.concatenate([p + off, (p - off)[::-1]], axis=0)
+
+
+def _rasterize(polys: list[tuple[np.ndarray, int]], bounds, cell: float):
+    from matplotlib.path import Path as MplPath
+
+    x0, y0, x1, y1 = bounds
+    w = int(math.ceil((x1 - x0) / cell))
+    h = int(math.ceil((y1 - y0) / cell))
+    raster = np.zeros((h, w), dtype=np.uint32)
+    for poly, bit in polys:
+        lo = np.floor((poly.min(axis=0) - (x0, y0)) / cell).astype(int) - 1
+        hi = np.ceil((poly.max(axis=0) - (x0, y0)) / cell).astype(int) + 1
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, (w, h))
+        xs = x0 + (np.arange(lo[0], hi[0]) + 0.5) * cell
+        ys = y0 + (np.arange(lo[1], hi[1]) + 0.5) * cell
+        gx, gy = np.meshgrid(xs, ys)
+        inside = MplPath(poly).contains_points(np.stack([gx.ravel(), gy.ravel()], axis=1))
+        inside = inside.reshape(gx.shape)
+        raster[lo[1]:hi[1], lo[0]:hi[0]][inside] |= np.uint32(1 << bit)
+    return raster
+
+
+def _bend(points: np.ndarray) -> tuple[float, float, float]:
+    """Bend radius, direction and angle (deg) of a polyline piece; zeros when it is straight."""
+    if len(points) < 3:
+        return 0.0, 0.0, 0.0
+    d = np.diff(points, axis=0)
+    keep = np.linalg.norm(d, axis=1) > 1e-6
+    d = d[keep]
+    if len(d) < 2:
+        return 0.0, 0.0, 0.0
+    ang = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    turn = ang[-1] - ang[0]
+    if abs(turn) < math.radians(5):
+        return 0.0, 0.0, 0.0
+    length = float(np.linalg.norm(d, axis=1).sum())
+    return length / abs(turn), float(np.sign(turn)), math.degrees(abs(turn))
+
+
+def _check_file(net_file: Path) -> None:
+    if not net_file.exists():
+        raise NetworkFileError(f"network file not found: {net_file} (run `coin-bench networks build`)")
+    try:
+        root = ET.parse(net_file).getroot()
+    except ET.ParseError as exc:
+        raise NetworkFileError(f"network file {net_file} is not valid XML: {exc}") from None
+    if root.tag != "net":
+        raise NetworkFileError(f"network file {net_file} is not a SUMO network (root <{root.tag}>)")
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(scenario: str, net_file: str, mtime: float) -> Geometry:
+    from coin_sumo.scenarios import get_scenario
+
+    return _build(get_scenario(scenario), Path(net_file))
+
+
+def load_geometry(spec: ScenarioSpec, net_file: Path | None = None) -> Geometry:
+    """Geometry of `spec`'s network (cached per process; rebuilt when the file changes)."""
+    net_file = Path(net_file or spec.net_file)
+    _check_file(net_file)
+    return _load_cached(spec.name, str(net_file), net_file.stat().st_mtime)
+
+
+def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
+    import sumolib
+
+    try:
+        net = sumolib.net.readNet(str(net_file), withInternal=True)
+    except Exception as exc:  # sumolib raises assorted errors on corrupted files
+        raise NetworkFileError(f"could not read network {net_file}: {exc}") from None
+
+    def edge(eid: str):
+        if not net.hasEdge(eid):
+            raise NetworkFileError(f"network {net_file} lacks edge {eid!r} needed by scenario {spec.name}")
+        return net.getEdge(eid)
+
+    # regions: every normal edge and every junction with internal lanes
+    region_names: list[str] = []
+    region_of: dict[str, int] = {}
+    for e in net.getEdges(withInternal=False):
+        region_of[e.getID()] = len(region_names)
+        region_names.append(e.getID())
+    for n in net.getNodes():
+        if n.getType() not in ("dead_end",):
+            region_of[":" + n.getID()] = len(region_names)
+            region_names.append(":" + n.getID())
+    if len(region_names) > 32:
+        raise NetworkFileError(f"network {net_file} has {len(region_names)} regions; at most 32 are supported")
+
+    lane_width = edge(spec.spawn_edges[0]).getLane(0).getWidth()
+
+    pts_all, cum_all, dl_all, dr_all, seg_all = [], [], [], [], []
+    route_start, route_end, route_len, route_edges_l, route_lanes_l = [], [], [], [], []
+    seg_bits_l, seg_end_s_l, seg_end_xy_l, seg_bend_l = [], [], [], []
+    spawn_lanes: list[SpawnLane] = []
+    offset = 0
+
+    for spawn_edge in spec.spawn_edges:
+        e0 = edge(spawn_edge)
+        for lane_idx in range(e0.getLaneNumber()):
+            lane_routes = []
+            for route in spec.routes[spawn_edge]:
+                lanes, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
+                # build polyline with per-vertex data
+                pts: list[tuple[float, float]] = []
+                dl: list[float] = []
+                dr: list[float] = []
+                seg: list[int] = []
+                seg_bits, seg_pts_idx = [], []
+                for kind, region, lane_objs in pieces:
+                    seg_id = len(seg_bits)
+                    seg_bits.append(1 << region_of[region])
+                    start_idx = max(len(pts) - 1, 0)
+                    if kind == "edge":
+                        ln = lane_objs[0]
+                        n_l = ln.getEdge().getLaneNumber()
+                        k = ln.getIndex()
+                        w = ln.getWidth()
+                        for p in ln.getShape():
+                            if pts and math.dist(p, pts[-1]) < 1e-6:
+                                seg[-1] = seg_id  # the junction's last vertex starts this edge's first piece
+                                continue
+                            pts.append(p)
+                            dl.append((n_l - k - 0.5) * w)
+                            dr.append((k + 0.5) * w)
+                            seg.append(seg_id)
+                    else:  # junction: internal lanes, edge distances interpolated along the passage
+                        shape: list[tuple[float, float]] = []
+                        for ln in lane_objs:
+                            for p in ln.getShape():
+                                if (shape and math.dist(p, shape[-1]) < 1e-6) or (not shape and pts and math.dist(p, pts[-1]) < 1e-6):
+                                    continue
+                                shape.append(p)
+                        nxt = pieces[len(seg_bits)][2][0]  # the normal lane after the junction
+                        n_n, k_n, w_n = nxt.getEdge().getLaneNumber(), nxt.getIndex(), nxt.getWidth()
+                        dl_end, dr_end = (n_n - k_n - 0.5) * w_n, (k_n + 0.5) * w_n
+                        dl0, dr0 = dl[-1], dr[-1]
+                        if seg:
+                            seg[-1] = seg_id  # the piece from the edge's last vertex lies in the junction
+                        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.asarray([pts[-1], *shape]), axis=0), axis=1))])
+                        total = max(arc[-1], 1e-9)
+                        for p, a in zip(shape, arc[1:]):
+                            f = a / total
+                            pts.append(p)
+                            dl.append(dl0 + f * (dl_end - dl0))
+                            dr.append(dr0 + f * (dr_end - dr0))
+                            seg.append(seg_id)
+                    seg_pts_idx.append((start_idx, len(pts) - 1))
+                p_arr = np.asarray(pts, dtype=np.float64)
+                c_arr = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_arr, axis=0), axis=1))])
+                seg_end_s = [c_arr[b] for _, b in seg_pts_idx]
+                seg_end_xy = [p_arr[b] for _, b in seg_pts_idx]
+                seg_bend = [_bend(p_arr[a:b + 1]) for a, b in seg_pts_idx]
+                route_id = len(route_start)
+                lane_routes.append(route_id)
+                route_start.append(offset)
+                route_end.append(offset + len(p_arr) - 1)
+                route_len.append(c_arr[-1])
+                route_edges_l.append(tuple(route))
+                route_lanes_l.append([ln.getID() for _, _, lns in pieces for ln in lns])
+                offset += len(p_arr)
+                pts_all.append(p_arr)
+                cum_all.append(c_arr)
+                dl_all.append(np.asarray(dl))
+                dr_all.append(np.asarray(dr))
+                seg_all.append(np.asarray(seg, dtype=np.int32))
+                seg_bits_l.append(seg_bits)
+                seg_end_s_l.append(seg_end_s)
+                seg_end_xy_l.append(seg_end_xy)
+                seg_bend_l.append(seg_bend)
+            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
+
+    n_routes = len(route_start)
+    s_max = max(len(b) for b in seg_bits_l)
+    nseg = np.array([len(b) for b in seg_bits_l], dtype=np.int64)
+    seg_bits = np.zeros((n_routes, s_max), dtype=np.uint32)
+    seg_end_s = np.zeros((n_routes, s_max))
+    seg_end_xy = np.zeros((n_routes, s_max, 2))
+    seg_bend = np.zeros((n_routes, s_max, 3))
+    for r in range(n_routes):
+        k = nseg[r]
+        seg_bits[r, :k] = seg_bits_l[r]
+        seg_end_s[r, :k] = seg_end_s_l[r]
+        seg_end_xy[r, :k] = seg_end_xy_l[r]
+        seg_bend[r, :k] = seg_bend_l[r]
+
+    # drivable area
+    polys: list[tuple[np.ndarray, int]] = []
+    lane_polygons, junction_polygons = [], []
+    for e in net.getEdges(withInternal=True):
+        if e.getFunction() == "internal":
+            region = ":" + e.getID()[1:].rsplit("_", 1)[0]  # ":C_12" -> junction "C"
+        else:
+            region = e.getID()
+        if region not in region_of:
+            continue
+        for ln in e.getLanes():
+            poly = _offset_polygon(ln.getShape(), ln.getWidth())
+            polys.append((poly, region_of[region]))
+            if e.getFunction() != "internal":
+                lane_polygons.append(poly)
+    for n in net.getNodes():
+        key = ":" + n.getID()
+        shape = n.getShape()
+        if key in region_of and shape and len(shape) >= 3:
+            poly = np.asarray(shape, dtype=np.float64)
+            polys.append((poly, region_of[key]))
+            junction_polygons.append(poly)
+    all_pts = np.concatenate([p for p, _ in polys])
+    margin = 5.0
+    bounds = (float(all_pts[:, 0].min() - margin), float(all_pts[:, 1].min() - margin),
+              float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
+    raster = _rasterize(polys, bounds, RASTER_CELL)
+
+    return Geometry(
+        scenario=spec.name, lane_width=lane_width,
+        pts=np.concatenate(pts_all), cum=np.concatenate(cum_all), d_left=np.concatenate(dl_all),
+        d_right=np.concatenate(dr_all), seg_of_vertex=np.concatenate(seg_all),
+        route_start=np.asarray(route_start, dtype=np.int64), route_end=np.asarray(route_end, dtype=np.int64),
+        route_length=np.asarray(route_len), route_edges=route_edges_l, route_lanes=route_lanes_l,
+        nseg=nseg, seg_bits=seg_bits, seg_end_s=seg_end_s, seg_end_xy=seg_end_xy, seg_bend=seg_bend,
+        raster=raster, origin=np.asarray(bounds[:2]), cell=RASTER_CELL, region_names=region_names,
+        spawn_lanes=spawn_lanes, lane_polygons=lane_polygons, junction_polygons=junction_polygons, bounds=bounds,
+    )
+
+
+def _lane_path(net, edges, lane_idx: int, net_file: Path):
+    """Reference lanes of a route: [(kind, region, [lanes])] alternating edges and junction passages.
+
+    On the first edge the lane nearest to `lane_idx` that connects onward is used (the intersection's
+    U-turn leaves from the outer lane only); later lanes follow the connections, preferring the
+    connection whose target lane index is nearest to `lane_idx`.
+    """
+    pieces = []
+    first = edges[0]
+    if len(edges) == 1:
+        cur = first.getLane(min(lane_idx, first.getLaneNumber() - 1))
+        return [cur], [("edge", first.getID(), [cur])]
+    candidates = [ln for ln in first.getLanes() if any(c.getTo() == edges[1] for c in ln.getOutgoing())]
+    if not candidates:
+        raise NetworkFileError(f"network {net_file}: no connection from {first.getID()} to {edges[1].getID()}")
+    cur = min(candidates, key=lambda ln: (abs(ln.getIndex() - lane_idx), ln.getIndex()))
+    lanes = [cur]
+    for nxt_edge in edges[1:]:
+        pieces.append(("edge", cur.getEdge().getID(), [cur]))
+        conns = [c for c in cur.getOutgoing() if c.getTo() == nxt_edge]
+        if not conns:
+            raise NetworkFileError(f"network {net_file}: lane {cur.getID()} has no connection to {nxt_edge.getID()}")
+        conn = min(conns, key=lambda c: (abs(c.getToLane().getIndex() - lane_idx), c.getToLane().getIndex()))
+        internal = []
+        via = conn.getViaLaneID()
+        while via:
+            vl = net.getLane(via)
+            internal.append(vl)
+            out = vl.getOutgoing()
+            via = out[0].getViaLaneID() if out and out[0].getViaLaneID() else ""
+        node = cur.getEdge().getToNode().getID()
+        pieces.append(("junction", ":" + node, internal))
+        lanes += internal
+        cur = conn.getToLane()
+        lanes.append(cur)
+    pieces.append(("edge", cur.getEdge().getID(), [cur]))
+    return lanes, pieces
+
+
+def _spawn_lane(lane, routes: list[int]) -> SpawnLane:
+    from sumolib import geomhelper
+
+    shape = lane.getShape()
+    xy, hd, nm = [], [], []
+    for s in SLOT_OFFSETS:
+        x, y = geomhelper.positionAtShapeOffset(shape, s)
+        x2, y2 = geomhelper.positionAtShapeOffset(shape, s + 0.5)
+        h = math.atan2(y2 - y, x2 - x)
+        xy.append((x, y))
+        hd.append(h)
+        nm.append((-math.sin(h), math.cos(h)))
+    return SpawnLane(lane.getEdge().getID(), lane.getIndex(), np.asarray(xy), np.asarray(hd), np.asarray(nm), routes)
