@@ -46,6 +46,7 @@ class ReplayBatch:
     others_next_states: torch.Tensor | None = None  #: [B, M, state_dim]
     others_next_obs: torch.Tensor | None = None  #: [B, M, obs_dim] (only if requested)
     others_terminated: torch.Tensor | None = None  #: [B, M] float 0/1
+    others_rewards: torch.Tensor | None = None  #: [B, M] individual rewards of the others
     others_mask: torch.Tensor | None = None  #: [B, M] bool, True = a real other agent
     rows: np.ndarray | None = None  #: [B] buffer rows of the egos (numpy, for bookkeeping)
     others_rows: np.ndarray | None = None  #: [B, M] buffer rows of the others, -1 = padding
@@ -210,6 +211,7 @@ class JointReplay:
             batch.others_actions = t(np.where(mf, self.actions[safe], 0.0).astype(np.float32))
             batch.others_next_states = t(np.where(mf, self.next_states[safe], 0.0).astype(np.float32))
             batch.others_terminated = t(self.terminated[safe] & mask)
+            batch.others_rewards = t(np.where(mask, self.rewards[safe], 0.0).astype(np.float32))
             if others_next_obs:
                 batch.others_next_obs = t(np.where(mf, self.next_obs[safe], 0).astype(np.float32))
             batch.others_mask = torch.from_numpy(mask).to(dev)

@@ -1,0 +1,191 @@
+"""Shared TD3 core for the TD3 family (ITD3, TraCo, and COIN if it wants it).
+
+TD3 (Fujimoto et al. 2018, "Addressing Function Approximation Error in Actor-Critic Methods"):
+twin critics with clipped double-Q targets, target policy smoothing (clipped Gaussian noise on the
+target action), delayed actor updates and Polyak-averaged targets. Here with parameter sharing: one
+actor for all agents, each agent transition of the joint-frame replay is one sample.
+
+A subclass sets ``Config`` (a subclass of :class:`TD3Config`), builds its networks in ``build()``
+(``self.actor`` and ``self.critic``; targets and optimisers are made here), and implements
+``critic_loss(batch)`` and ``actor_loss(batch)``. Everything else (acting with exploration,
+warm-up, replay, the update schedule, persistence, seeding) lives here once.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
+from coin_sumo.methods.nets import freeze, soft_update
+from coin_sumo.methods.replay import JointReplay, ReplayBatch
+
+
+@dataclass
+class TD3Config:
+    """TD3-family hyperparameters; defaults are the COIN paper's (DESIGN section 7) unless noted."""
+
+    hidden: int = 256  #: hidden units of every MLP layer (paper: 256)
+    actor_lr: float = 2e-4  #: actor Adam learning rate (paper: 2e-4)
+    critic_lr: float = 3e-4  #: critic Adam learning rate (paper: 3e-4)
+    gamma: float = 0.99  #: discount factor (paper: 0.99)
+    tau: float = 0.005  #: Polyak rate of the target networks (paper: 0.005)
+    batch_size: int = 256  #: agent transitions per gradient step (paper: 256)
+    exploration_noise: float = 0.05  #: std of the Gaussian exploration noise on actions (paper: 0.05)
+    target_noise: float = 0.1  #: std of the target policy smoothing noise (paper: 0.1)
+    target_noise_clip: float = 0.5  #: the smoothing noise is clipped to +-this (paper: 0.5)
+    policy_delay: int = 5  #: one actor + target update every this many critic updates (paper: 5)
+    buffer_size: int = 1_000_000  #: replay capacity in agent transitions
+    warmup_transitions: int = 5_000  #: act uniformly at random for the first this many agent transitions
+    learning_starts: int = 5_000  #: agent transitions in replay before the first update
+    update_every: int = 1  #: env steps between two update calls
+    gradient_steps: int = 1  #: gradient steps per update call (updates per env step = this / update_every)
+    obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
+    checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
+
+
+def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
+              gamma: float) -> torch.Tensor:
+    """Clipped double-Q target y = r + gamma (1 - d) min(Q1', Q2'); d = terminated only (truncation bootstraps)."""
+    return reward + gamma * (1.0 - terminated) * torch.minimum(next_q1, next_q2)
+
+
+class TD3Core(Method):
+    """Base class of the TD3 family: see the module docstring for what a subclass provides."""
+
+    Config: ClassVar[type] = TD3Config
+    on_policy: ClassVar[bool] = False
+    #: whether update batches carry the frame's other agents (states, actions, next states)
+    sample_others: ClassVar[bool] = False
+    #: whether update batches also carry the others' next observations (for their target actions)
+    sample_others_next_obs: ClassVar[bool] = False
+
+    actor: nn.Module
+    critic: nn.Module
+
+    def __init__(self, obs_dim: int = OBS_DIM, state_dim: int = STATE_DIM, act_dim: int = ACT_DIM,
+                 config: Any = None, device: str | torch.device = "auto", seed: int = 0) -> None:
+        super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
+        cfg = self.config
+        with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
+            torch.manual_seed(self.seed)
+            self.build()
+        self.actor.to(self.device)
+        self.critic.to(self.device)
+        self.actor_target = freeze(copy.deepcopy(self.actor))
+        self.critic_target = freeze(copy.deepcopy(self.critic))
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
+                                  np.float16 if cfg.obs_float16 else np.float32, seed=self.seed)
+        self.np_rng = np.random.default_rng(self.seed + 1)  # exploration / warm-up actions
+        self.gen = torch.Generator(device=self.device)  # target policy smoothing noise
+        self.gen.manual_seed(self.seed + 2)
+        self.n_updates = 0  # critic gradient steps so far
+        self.transitions_seen = 0  # agent transitions observed so far
+
+    # ---- to implement ----------------------------------------------------------------------
+    def build(self) -> None:
+        """Create ``self.actor`` and ``self.critic`` (called under the method's seed)."""
+        raise NotImplementedError
+
+    def critic_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        raise NotImplementedError
+
+    def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        raise NotImplementedError
+
+    # ---- shared TD3 pieces -----------------------------------------------------------------
+    @torch.no_grad()
+    def smoothed_target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """a' = clip(mu_targ(o') + clip(eps, -c, c), -1, 1), eps ~ N(0, target_noise) (paper Eq. 8)."""
+        a = self.actor_target(next_obs)
+        eps = torch.randn(a.shape, generator=self.gen, device=a.device, dtype=a.dtype) * self.config.target_noise
+        eps = eps.clamp(-self.config.target_noise_clip, self.config.target_noise_clip)
+        return (a + eps).clamp(-1.0, 1.0)
+
+    # ---- Method contract -------------------------------------------------------------------
+    def act(self, obs: np.ndarray, agent_ids: list[str], states: np.ndarray | None = None,
+            deterministic: bool = False) -> np.ndarray:
+        n = len(obs)
+        if n == 0:
+            return np.zeros((0, self.act_dim), np.float32)
+        if not deterministic and self.transitions_seen < self.config.warmup_transitions:
+            return self.np_rng.uniform(-1.0, 1.0, (n, self.act_dim)).astype(np.float32)
+        with torch.no_grad():
+            a = self.actor(torch.as_tensor(np.asarray(obs, np.float32), device=self.device)).cpu().numpy()
+        if not deterministic and self.config.exploration_noise > 0:
+            a = a + self.np_rng.normal(0.0, self.config.exploration_noise, a.shape)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def observe(self, frame: JointFrame) -> None:
+        self.replay.add(frame)
+        self.transitions_seen += len(frame)
+
+    def update_due(self, env_steps: int) -> bool:
+        cfg = self.config
+        return len(self.replay) >= max(cfg.learning_starts, cfg.batch_size, 1) and env_steps % cfg.update_every == 0
+
+    def update(self) -> dict[str, float]:
+        cfg = self.config
+        stats: dict[str, float] = {}
+        for _ in range(cfg.gradient_steps):
+            batch = self.replay.sample(cfg.batch_size, self.device, others=self.sample_others,
+                                       others_next_obs=self.sample_others_next_obs)
+            self.n_updates += 1
+            loss, cst = self.critic_loss(batch)
+            self.critic_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.critic_opt.step()
+            stats.update(cst)
+            if self.n_updates % cfg.policy_delay == 0:
+                aloss, ast = self.actor_loss(batch)
+                self.actor_opt.zero_grad(set_to_none=True)
+                aloss.backward()
+                self.actor_opt.step()
+                self.critic_opt.zero_grad(set_to_none=True)  # drop the actor loss's critic grads
+                soft_update(self.critic_target, self.critic, cfg.tau)
+                soft_update(self.actor_target, self.actor, cfg.tau)
+                stats.update(ast)
+        stats["n_updates"] = float(self.n_updates)
+        return stats
+
+    def state_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(), "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": self.n_updates, "transitions_seen": self.transitions_seen,
+            "np_rng": self.np_rng.bit_generator.state, "torch_gen": self.gen.get_state(),
+            "config": dataclasses.asdict(self.config),
+        }
+        if self.config.checkpoint_replay:
+            out["replay"] = self.replay.state_dict()
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.n_updates = int(state["n_updates"])
+        self.transitions_seen = int(state["transitions_seen"])
+        self.np_rng.bit_generator.state = state["np_rng"]
+        self.gen.set_state(state["torch_gen"])
+        if "replay" in state:
+            self.replay.load_state_dict(state["replay"])
+
+
+def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return F.mse_loss(x, y)
+
+
+__all__ = ["TD3Config", "TD3Core", "mse", "td_target"]
