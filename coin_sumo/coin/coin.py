@@ -1,0 +1,202 @@
+"""COIN: CIG-TD3 with the dual-level interaction-aware centralised critic (paper section 4, Algorithm 1).
+
+Per sampled ego transition (o_i, s_i, s_-i, a_i, a_-i, r^I_i, r^G_i, d_i, o'_i, s'_i, s'_-i, o'_-i):
+
+- twin local critics Q^I_k(o_i, a_i), Eq. 7, target Eq. 8:
+  y^I = r^I + gamma (1 - d) min_k Q^I_k,targ(o', a'), a' = clip(mu_targ(o') + clip(eps, -c, c), -1, 1);
+- one centralised network producing Q^G_1, Q^G_2 and V^b (Algorithm 1): a CVAE local-interaction
+  module gives z_ij for every (ego, agent) pair, twin GAT heads read x_j = [s_j, a_j, z_ij] over all
+  present agents, the baseline V^b's GAT reads [s_j, a_j] with the ego's action zeroed and no latents;
+  Eqs. 9-11: y^G = r^G + gamma (1 - d) min_k Q^G_k,targ(o', a', s', s'_-i, a'_-i), where the others' a'_-i
+  are the target policy's smoothed actions on o'_-i (Eq. 11's text); V^b regresses on y^G too (Eq. 10);
+  the CVAE's negative ELBO (Eq. 3) is added to the same loss (trained jointly);
+- delayed actor (policy delay 5), Eq. 12: L = -(Q^I_1(o, mu(o)) + Q^G_1(o, mu(o), s, s_-i, a_-i) - V^b(o, s, s_-i, a_-i));
+- Polyak-averaged targets for the actor, the local critics and the centralised network.
+
+Choices the paper leaves open (documented in the config): widths of the CVAE and the node MLP's hidden
+layer, latents = posterior means (no sampling) in targets and in the actor loss, the decoder run on
+``vae_pairs`` sampled pairs per ego (its KL term over all pairs), others that terminated at this step
+dropped from the next-step graph. The node input is x_j = [s_j, a_j, z_ij]: read literally, the
+paper's "x_j = [s_i, a_i, z_ij]" would give V^b (which drops a_i and z_ij) identical nodes, blind to
+s_-i and a_-i, contradicting Eq. 10's V^b(o_i, s_i, s_-i, a_-i).
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from coin_sumo.coin.networks import CentralCritic, radius_adjacency
+from coin_sumo.methods.base import JointFrame
+from coin_sumo.methods.nets import Actor, TwinQ, normalise_state
+from coin_sumo.methods.replay import ReplayBatch
+from coin_sumo.methods.td3 import TD3Config, TD3Core, mse, td_target
+
+
+@dataclass
+class COINConfig(TD3Config):
+    """COIN hyperparameters: the TD3-family paper defaults plus the centralised critic's structure."""
+
+    local: str = "cvae"  #: pairwise module: "cvae" (paper), "attn" (attention fusion), "none" (no latents)
+    graph: str = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
+    graph_radius: float = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
+    latent_dim: int = 20  #: size of z_ij (paper: 20)
+    local_hidden: int = 64  #: hidden width of the CVAE encoder/decoder (not given in the paper)
+    gat_dim: int = 128  #: node feature width of the GAT (paper: MLP to 128)
+    gat_mlp_hidden: int = 64  #: hidden width of the 2-layer node MLP (not given in the paper)
+    vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
+    kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
+    vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
+
+
+def coin_actor_loss(q_i1: torch.Tensor, q_g1: torch.Tensor, v_b: torch.Tensor) -> torch.Tensor:
+    """Eq. 12: -(Q^I_1 + Q^G_1 - V^b), averaged over the batch."""
+    return -(q_i1 + q_g1 - v_b).mean()
+
+
+class COINCritic(nn.Module):
+    """Everything the critic optimiser trains: the twin local critics and the centralised network."""
+
+    def __init__(self, obs_dim: int, state_dim: int, act_dim: int, cfg: COINConfig) -> None:
+        super().__init__()
+        self.local_q = TwinQ(obs_dim, act_dim, cfg.hidden)
+        self.central = CentralCritic(obs_dim, state_dim, act_dim, local=cfg.local, graph=cfg.graph,
+                                     latent_dim=cfg.latent_dim, local_hidden=cfg.local_hidden,
+                                     feat_dim=cfg.gat_dim, mlp_hidden=cfg.gat_mlp_hidden, obs_hidden=cfg.hidden)
+
+
+@contextmanager
+def frozen(module: nn.Module):
+    """Build a graph without gradients for ``module``'s parameters (the actor step needs d/d(action) only)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    for p in module.parameters():
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, f in zip(module.parameters(), flags, strict=True):
+            p.requires_grad_(f)
+
+
+class COIN(TD3Core):
+    """CIG-TD3 (COIN). Variants are the same class with other ``Config`` defaults (see variants.py)."""
+
+    name: ClassVar[str] = "coin"
+    summary: ClassVar[str] = "CIG-TD3: local twin critics + CVAE/GAT centralised critic with counterfactual baseline"
+    Config: ClassVar[type] = COINConfig
+    needs_state: ClassVar[bool] = True
+    needs_neighbours: ClassVar[bool] = True
+    sample_others: ClassVar[bool] = True
+    sample_others_next_obs: ClassVar[bool] = True  # o'_-i, for the others' target actions a'_-i (Eq. 11)
+
+    def __init__(self, obs_dim: int = 91, state_dim: int = 10, act_dim: int = 2, config: Any = None,
+                 device: str | torch.device = "auto", seed: int = 0) -> None:
+        super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
+
+    def build(self) -> None:
+        self.actor = Actor(self.obs_dim, self.act_dim, self.config.hidden)
+        self.critic = COINCritic(self.obs_dim, self.state_dim, self.act_dim, self.config)
+
+    # ---- batch -> graph inputs ---------------------------------------------------------------
+    def graph_inputs(self, obs: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
+                     o_states: torch.Tensor, o_actions: torch.Tensor, o_mask: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Nodes = [ego, others]; states normalised; the ``graph_radius`` adjacency from raw positions."""
+        node_raw = torch.cat([states[:, None], o_states], dim=1)
+        node_s = normalise_state(node_raw)
+        node_a = torch.cat([actions[:, None], o_actions], dim=1)
+        mask = torch.cat([torch.ones_like(o_mask[:, :1]), o_mask], dim=1)
+        adj = radius_adjacency(node_raw[..., :2], mask, self.config.graph_radius) if self.config.graph_radius > 0 else None
+        return node_s, node_a, mask, adj
+
+    def _others_next_actions(self, batch: ReplayBatch) -> torch.Tensor:
+        """a'_-i: the target policy's smoothed actions on the others' next observations (present ones only)."""
+        out = torch.zeros_like(batch.others_actions)
+        m = batch.others_mask
+        out[m] = self.smoothed_target_action(batch.others_next_obs[m])
+        return out
+
+    # ---- losses ---------------------------------------------------------------------------
+    def targets(self, batch: ReplayBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(y^I, y^G) of Eqs. 8 and 11, from the target networks (no gradients)."""
+        cfg = self.config
+        with torch.no_grad():
+            a2 = self.smoothed_target_action(batch.next_obs)
+            q1n, q2n = self.critic_target.local_q(batch.next_obs, a2)
+            y_i = td_target(batch.rewards, batch.terminated, q1n, q2n, cfg.gamma)
+            next_mask = batch.others_mask & (batch.others_terminated < 0.5)  # ended agents leave the graph
+            node_s, node_a, mask, adj = self.graph_inputs(batch.next_obs, batch.next_states, a2,
+                                                          batch.others_next_states, self._others_next_actions(batch),
+                                                          next_mask)
+            qg = self.critic_target.central(batch.next_obs, node_s, node_a, mask, adj, sample=False, want="q")["q"]
+            y_g = td_target(batch.global_rewards, batch.terminated, qg[0], qg[1], cfg.gamma)
+        return y_i, y_g
+
+    def critic_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        cfg = self.config
+        y_i, y_g = self.targets(batch)
+        q1, q2 = self.critic.local_q(batch.obs, batch.actions)
+        loss_i = mse(q1, y_i) + mse(q2, y_i)
+        node_s, node_a, mask, adj = self.graph_inputs(batch.obs, batch.states, batch.actions, batch.others_states,
+                                                      batch.others_actions, batch.others_mask)
+        central = self.critic.central
+        out = central(batch.obs, node_s, node_a, mask, adj, sample=True, want="qv", generator=self.gen)
+        qg = out["q"]
+        loss_g = mse(qg[0], y_g) + mse(qg[1], y_g)
+        loss_v = mse(out["v"], y_g)
+        loss = loss_i + loss_g + loss_v
+        stats = {"critic_loss_local": float(loss_i.detach()), "critic_loss_global": float(loss_g.detach()),
+                 "baseline_loss": float(loss_v.detach()), "q_local": float(q1.detach().mean()),
+                 "q_global": float(qg[0].detach().mean()), "v_baseline": float(out["v"].detach().mean())}
+        if cfg.local == "cvae":
+            y_vae = torch.cat([batch.next_obs, normalise_state(batch.next_states), batch.rewards[:, None]], dim=-1)
+            pairs = torch.multinomial(mask.float(), cfg.vae_pairs, replacement=True, generator=self.gen)
+            elbo = central.cvae.loss(out["ego"], out["node"], mask, out["mu"], out["logvar"], out["z"], y_vae, pairs,
+                                     cfg.kl_weight)
+            loss = loss + cfg.vae_weight * elbo["loss"]
+            stats.update(vae_recon=float(elbo["recon"].detach()), vae_kl=float(elbo["kl"].detach()))
+        return loss, stats
+
+    def actor_terms(self, batch: ReplayBatch) -> dict[str, torch.Tensor]:
+        """Q^I_1(o, mu(o)), Q^G_1(o, mu(o), s, s_-i, a_-i) (gradients to the actor only) and V^b (no gradient)."""
+        a = self.actor(batch.obs)
+        node_s, node_a, mask, adj = self.graph_inputs(batch.obs, batch.states, a, batch.others_states,
+                                                      batch.others_actions, batch.others_mask)
+        with frozen(self.critic):
+            q_i1 = self.critic.local_q.q1_only(batch.obs, a)
+            q_g1 = self.critic.central(batch.obs, node_s, node_a, mask, adj, sample=False, want="q",
+                                       q_heads=(0,))["q"][0]
+        with torch.no_grad():
+            v_b = self.critic.central(batch.obs, node_s, node_a.detach(), mask, adj, want="v")["v"]
+        return {"q_i1": q_i1, "q_g1": q_g1, "v_b": v_b}
+
+    def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        t = self.actor_terms(batch)
+        loss = coin_actor_loss(t["q_i1"], t["q_g1"], t["v_b"])
+        return loss, {"actor_loss": float(loss.detach()), "advantage_global": float((t["q_g1"] - t["v_b"]).detach().mean())}
+
+    # ---- analysis -------------------------------------------------------------------------
+    @torch.no_grad()
+    def latents(self, frame: JointFrame) -> dict[str, np.ndarray] | None:
+        """Posterior means z_ij for every ordered pair of the frame's agents: ``z`` [N, N, latent] (row i = ego)."""
+        if self.config.local == "none" or len(frame) == 0:
+            return None
+        n = len(frame)
+        dev = self.device
+        obs = torch.as_tensor(frame.obs, device=dev)
+        st = torch.as_tensor(frame.states, device=dev)
+        ac = torch.as_tensor(frame.actions, device=dev)
+        # ego i's nodes: itself first, then every agent in frame order (so j = k - 1 for k >= 1)
+        o_states = st[None].expand(n, n, -1)
+        o_actions = ac[None].expand(n, n, -1)
+        o_mask = torch.ones(n, n, dtype=torch.bool, device=dev)
+        node_s, node_a, mask, _ = self.graph_inputs(obs, st, ac, o_states, o_actions, o_mask)
+        lat = self.critic.central.latents(obs, node_s, node_a, mask, sample=False)
+        return {"z": lat["z"][:, 1:].cpu().numpy(), "ids": np.asarray(frame.ids)}
+
+
+__all__ = ["COIN", "COINConfig", "COINCritic", "coin_actor_loss", "frozen"]

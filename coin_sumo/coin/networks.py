@@ -1,0 +1,324 @@
+"""COIN's networks: the local interaction module (CVAE, or attention for a variant), the graph
+modules (dense GAT / GCN / GraphSAGE / mean pooling) and the dual-level centralised critic that
+produces Q^G_1, Q^G_2 and the counterfactual baseline V^b in one network (paper Algorithm 1).
+
+Conventions (all dense, padded, masked):
+
+- B = batch of ego transitions, n = nodes per ego = the ego (always node 0) + the other agents of
+  its frame, padded to the batch's largest frame; ``mask`` [B, n] is True for real agents.
+- Every node feature depends on the ego (z_ij is the pair (ego i, agent j)'s latent), so the graph
+  work is B x n wide. Why it is fast enough (DESIGN section 10):
+  * linear layers without a nonlinearity between them are fused: the node MLP's second layer and the
+    GAT weight W are applied as the one matrix W @ W2, and neighbourhood aggregation is done on the
+    narrow MLP hidden (64) before that fused matrix (sum_j alpha_ij W W2 u_j = W W2 sum_j alpha_ij u_j);
+  * attention scores use the additive form a_src . Wh_i + a_dst . Wh_j (two [B, n] vectors; the
+    [B, n, n, 2H] concatenation is never built);
+  * the second graph layer is only evaluated for the ego's row (the critic reads h^(2)_i only);
+  * the twin heads Q^G_1, Q^G_2 run as one batched ("parallel") network with a leading head dim;
+  * ego-only terms of first layers are computed once per ego, not once per pair.
+- Padding never changes a result: padded nodes are zeroed, get attention exactly 0 (exp(-inf)) and
+  are excluded from every mean and every loss.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
+LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
+
+
+# ---------------------------------------------------------------------------------------------
+# building blocks
+# ---------------------------------------------------------------------------------------------
+def masked_softmax(scores: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """Softmax over the last dim where ``allowed``; disallowed entries get exactly 0."""
+    return torch.softmax(scores.masked_fill(~allowed, float("-inf")), dim=-1)
+
+
+def gaussian_kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """Closed-form KL( N(mu, exp(logvar)) || N(0, I) ), summed over the last dim."""
+    return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)
+
+
+def radius_adjacency(pos: torch.Tensor, mask: torch.Tensor, radius: float) -> torch.Tensor:
+    """[B, n, n] bool: j and k both present and within ``radius`` metres (positions in metres)."""
+    d2 = (pos[:, :, None, :] - pos[:, None, :, :]).pow(2).sum(-1)
+    return (d2 <= radius * radius) & mask[:, :, None] & mask[:, None, :]
+
+
+# ---------------------------------------------------------------------------------------------
+# local interaction modules: per-pair latents z_ij
+# ---------------------------------------------------------------------------------------------
+class LocalCVAE(nn.Module):
+    """Paper Eqs. 1-3: encoder q(z_ij | o_i, s_i, s_j, a_i, a_j), decoder p(y | z_ij, o_i, s_i, s_j, a_i, a_j),
+    y = [o_i', s_i', r_i]. The first layer of each is split into an ego part (once per ego) and a
+    pair part (once per pair); that is exactly one Linear on the concatenation."""
+
+    def __init__(self, obs_dim: int, state_dim: int, act_dim: int, latent_dim: int = 20, hidden: int = 64) -> None:
+        super().__init__()
+        self.ego_dim = obs_dim + state_dim + act_dim
+        self.node_dim = state_dim + act_dim
+        self.y_dim = obs_dim + state_dim + 1
+        self.latent_dim = latent_dim
+        self.enc_ego = nn.Linear(self.ego_dim, hidden)
+        self.enc_node = nn.Linear(self.node_dim, hidden, bias=False)
+        self.enc_mid = nn.Linear(hidden, hidden)
+        self.enc_out = nn.Linear(hidden, 2 * latent_dim)
+        self.dec_ego = nn.Linear(self.ego_dim, hidden)
+        self.dec_node = nn.Linear(self.node_dim + latent_dim, hidden, bias=False)
+        self.dec_mid = nn.Linear(hidden, hidden)
+        self.dec_out = nn.Linear(hidden, self.y_dim)
+
+    def encode(self, ego: torch.Tensor, node: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """ego [B, ego_dim] = [o_i, s_i, a_i]; node [B, n, node_dim] = [s_j, a_j] -> mu, logvar [B, n, latent]."""
+        h = F.relu(self.enc_ego(ego)[:, None, :] + self.enc_node(node))
+        h = F.relu(self.enc_mid(h))
+        mu, logvar = self.enc_out(h).chunk(2, dim=-1)
+        return mu, logvar.clamp(-10.0, 4.0)
+
+    def decode(self, ego: torch.Tensor, node: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """ego [B, ego_dim]; node [B, m, node_dim]; z [B, m, latent] -> y_hat [B, m, y_dim]."""
+        h = F.relu(self.dec_ego(ego)[:, None, :] + self.dec_node(torch.cat([node, z], dim=-1)))
+        return self.dec_out(F.relu(self.dec_mid(h)))
+
+    def loss(self, ego: torch.Tensor, node: torch.Tensor, mask: torch.Tensor, mu: torch.Tensor,
+             logvar: torch.Tensor, z: torch.Tensor, y: torch.Tensor, pairs: torch.Tensor | None,
+             kl_weight: float = 1.0) -> dict[str, torch.Tensor]:
+        """Negative ELBO (Eq. 3) with a unit-variance Gaussian likelihood:
+        recon = 0.5 ||y - y_hat||^2 over the decoded pairs (mean), KL = closed form (mean over all
+        present pairs), loss = recon + kl_weight * KL. ``pairs`` [B, m] indexes the pairs to decode
+        (None = all n, then padded pairs are excluded from the mean)."""
+        if pairs is None:
+            node_sel, z_sel, w = node, z, mask.float()
+        else:
+            idx = pairs[..., None]
+            node_sel = node.gather(1, idx.expand(-1, -1, node.shape[-1]))
+            z_sel = z.gather(1, idx.expand(-1, -1, z.shape[-1]))
+            w = mask.gather(1, pairs).float()
+        y_hat = self.decode(ego, node_sel, z_sel)
+        sq = 0.5 * (y_hat - y[:, None, :]).pow(2).sum(-1)
+        recon = (sq * w).sum() / w.sum().clamp_min(1.0)
+        maskf = mask.float()
+        kl = (gaussian_kl(mu, logvar) * maskf).sum() / maskf.sum().clamp_min(1.0)
+        return {"loss": recon + kl_weight * kl, "recon": recon, "kl": kl}
+
+
+class LocalAttention(nn.Module):
+    """Variant ``coin-attn-local``: attention-based pairwise fusion instead of the CVAE.
+
+    z_ij = alpha_ij * v_j with alpha_ij = softmax_j(q_i . k_j / sqrt(d)) over present agents, query
+    from the ego [o_i, s_i, a_i], key/value from [s_j, a_j]; trained end to end by the critic loss
+    (no ELBO). Same 20-d latent size as the CVAE so the graph module is unchanged."""
+
+    def __init__(self, obs_dim: int, state_dim: int, act_dim: int, latent_dim: int = 20, hidden: int = 64) -> None:
+        super().__init__()
+        self.ego_dim = obs_dim + state_dim + act_dim
+        self.node_dim = state_dim + act_dim
+        self.latent_dim = latent_dim
+        self.query = nn.Sequential(nn.Linear(self.ego_dim, hidden), nn.ReLU(), nn.Linear(hidden, latent_dim))
+        self.key_value = nn.Sequential(nn.Linear(self.node_dim, hidden), nn.ReLU(), nn.Linear(hidden, 2 * latent_dim))
+
+    def forward(self, ego: torch.Tensor, node: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> z [B, n, latent], alpha [B, n]."""
+        q = self.query(ego)
+        k, v = self.key_value(node).chunk(2, dim=-1)
+        scores = (k @ q[:, :, None]).squeeze(-1) / math.sqrt(self.latent_dim)
+        alpha = masked_softmax(scores, mask)
+        return alpha[..., None] * v, alpha
+
+
+# ---------------------------------------------------------------------------------------------
+# graph heads: x_j -> node MLP -> 2 graph layers -> ego readout, + MLP(o_i) -> value
+# ---------------------------------------------------------------------------------------------
+class GraphHead(nn.Module):
+    """One value head over node inputs x_j (Q^G_k, or V^b).
+
+    h^(0)_j = W2 LeakyReLU(W1 x_j) (2-layer MLP to ``feat_dim``=128); two graph layers (GAT:
+    e_ij = LeakyReLU(a_src.Wh_i + a_dst.Wh_j), alpha_ij = softmax_j e_ij, h'_i = ReLU(sum_j alpha_ij Wh_j));
+    the ego's h^(2)_i is concatenated with a 2-layer MLP of o_i and a linear head gives the value.
+    ``graph`` = "gcn" (symmetric-normalised adjacency with self loops), "sage" (W_self h_i + W_nei
+    mean of the neighbours) or "mean" (no graph: masked mean of h^(0)) swap the graph layers.
+    """
+
+    def __init__(self, node_dim: int, obs_dim: int, graph: str = "gat", feat_dim: int = 128,
+                 mlp_hidden: int = 64, obs_hidden: int = 256, negative_slope: float = 0.2) -> None:
+        super().__init__()
+        if graph not in GRAPHS:
+            raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
+        self.graph, self.slope = graph, negative_slope
+        self.w1 = nn.Linear(node_dim, mlp_hidden)
+        self.w2 = nn.Linear(mlp_hidden, feat_dim)
+        if graph in ("gat", "gcn"):
+            self.g1 = nn.Linear(feat_dim, feat_dim, bias=False)  # layer-1 W
+            self.g2 = nn.Linear(feat_dim, feat_dim, bias=False)  # layer-2 W
+        if graph == "gat":
+            b = 1.0 / math.sqrt(feat_dim)
+            self.att1 = nn.Parameter(torch.empty(feat_dim, 2).uniform_(-b, b))  # columns a_src, a_dst (layer 1)
+            self.att2 = nn.Parameter(torch.empty(feat_dim, 2).uniform_(-b, b))  # layer 2
+        if graph == "sage":
+            self.s1_self = nn.Linear(feat_dim, feat_dim)
+            self.s1_nei = nn.Linear(feat_dim, feat_dim, bias=False)
+            self.s2_self = nn.Linear(feat_dim, feat_dim)
+            self.s2_nei = nn.Linear(feat_dim, feat_dim, bias=False)
+        self.obs_mlp = nn.Sequential(nn.Linear(obs_dim, obs_hidden), nn.ReLU(), nn.Linear(obs_hidden, obs_hidden),
+                                     nn.ReLU())
+        self.out = nn.Linear(feat_dim + obs_hidden, 1)
+
+    def node_hidden(self, x: torch.Tensor) -> torch.Tensor:
+        """u_j = LeakyReLU(W1 x_j): [P, node_dim] -> [P, mlp_hidden] (the MLP's hidden layer)."""
+        return F.leaky_relu(self.w1(x), self.slope)
+
+    def forward(self, obs: torch.Tensor, u: torch.Tensor, mask: torch.Tensor, allowed: torch.Tensor,
+                return_attention: bool = False):
+        """obs [B, obs_dim]; u [B, n, mlp_hidden] node hidden (padded rows zero); mask [B, n];
+        allowed [B, n, n] edges (self loops included, padded rows only to themselves).
+        -> value [B] (and (layer-1 weights [B, n, n] or None, ego-row weights [B, n]) if asked)."""
+        b, n, hm = u.shape
+        u2 = u.reshape(b * n, hm)
+        allowed_ego = allowed[:, 0, :]
+        if self.graph in ("gat", "gcn"):
+            wf = self.g1.weight @ self.w2.weight  # [F, Hm]: h^(0) = W2 u + b2 and W h^(0) fused
+            bf = self.g1.weight @ self.w2.bias  # [F]
+        if self.graph == "gat":
+            # scores a.(Wf u + bf) without building Wh: two [B, n] vectors, additive form
+            s = (u2 @ (wf.t() @ self.att1) + bf @ self.att1).reshape(b, n, 2)
+            e = F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], self.slope)  # [B, n(i), n(j)]
+            alpha1 = masked_softmax(e, allowed)
+            agg = torch.bmm(alpha1, u).reshape(b * n, hm)  # aggregate the narrow hidden, then transform
+            h1 = torch.addmm(bf, agg, wf.t()).relu_()  # [P, F]
+            c2 = self.g2.weight.t() @ self.att2  # [F, 2]
+            t = (h1 @ c2).reshape(b, n, 2)
+            e2 = F.leaky_relu(t[:, 0:1, 0] + t[:, :, 1], self.slope)  # ego row only: [B, n]
+            alpha2 = masked_softmax(e2, allowed_ego)
+            agg2 = torch.bmm(alpha2[:, None, :], h1.reshape(b, n, -1)).squeeze(1)  # [B, F]
+            h2 = F.relu(self.g2(agg2))
+            att = (alpha1, alpha2)
+        elif self.graph == "gcn":
+            a = allowed.float()
+            deg = a.sum(-1)  # includes the self loop
+            norm = a * torch.rsqrt(deg[:, :, None] * deg[:, None, :])  # D^-1/2 A D^-1/2
+            agg = torch.bmm(norm, u).reshape(b * n, hm)
+            rowsum = norm.sum(-1).reshape(b * n, 1)  # the bias is scaled by the row sums of A_hat
+            h1 = torch.relu(agg @ wf.t() + rowsum * bf)
+            agg2 = torch.bmm(norm[:, 0:1, :], h1.reshape(b, n, -1)).squeeze(1)
+            h2 = F.relu(self.g2(agg2))
+            att = (norm, norm[:, 0, :])
+        elif self.graph == "sage":
+            h0 = self.w2(u2)
+            nei = allowed & ~torch.eye(n, dtype=torch.bool, device=u.device)  # neighbours exclude self
+            mean_op = nei.float() / nei.sum(-1, keepdim=True).clamp_min(1).float()  # no neighbours -> 0
+            m1 = torch.bmm(mean_op, h0.reshape(b, n, -1)).reshape(b * n, -1)
+            h1 = F.relu(self.s1_self(h0) + self.s1_nei(m1)).reshape(b, n, -1)
+            m2 = torch.bmm(mean_op[:, 0:1, :], h1).squeeze(1)
+            h2 = F.relu(self.s2_self(h1[:, 0]) + self.s2_nei(m2))
+            att = (mean_op, mean_op[:, 0, :])
+        else:  # "mean": no graph, masked mean of h^(0) = W2 mean(u) + b2 over present agents
+            w = mask.float() / mask.float().sum(-1, keepdim=True)  # [B, n]
+            h2 = self.w2(torch.bmm(w[:, None, :], u).squeeze(1))
+            att = (None, w)
+        v = self.out(torch.cat([h2, self.obs_mlp(obs)], dim=-1)).squeeze(-1)
+        return (v, att) if return_attention else v
+
+
+class GraphHeads(nn.Module):
+    """K independent :class:`GraphHead` s over the same node inputs (K=2: Q^G_1, Q^G_2; K=1: V^b)."""
+
+    def __init__(self, k: int, node_dim: int, obs_dim: int, **kw) -> None:
+        super().__init__()
+        self.heads = nn.ModuleList(GraphHead(node_dim, obs_dim, **kw) for _ in range(k))
+
+    def forward(self, obs: torch.Tensor, x: torch.Tensor, mask: torch.Tensor, adj: torch.Tensor | None = None,
+                heads: tuple[int, ...] | None = None, return_attention: bool = False):
+        """obs [B, obs_dim]; x [B, n, node_dim] (node 0 = ego); mask [B, n]; adj [B, n, n] bool or None
+        (None = fully connected over present agents). -> values [K, B] (and per-head attention)."""
+        b, n, d = x.shape
+        idx = range(len(self.heads)) if heads is None else heads
+        hs = [self.heads[i] for i in idx]
+        x2 = (x * mask[..., None]).reshape(b * n, d)  # padded nodes are exactly zero
+        # padded rows of u are finite (LeakyReLU(b1)) and every use of them is weighted exactly 0
+        us = [h.node_hidden(x2) for h in hs]
+        allowed = mask[:, None, :] if adj is None else (adj & mask[:, None, :])
+        allowed = (allowed | torch.eye(n, dtype=torch.bool, device=x.device)).expand(b, n, n)
+        vals, atts = [], []
+        for h, u in zip(hs, us):
+            r = h(obs, u.reshape(b, n, -1), mask, allowed, return_attention)
+            v, a = r if return_attention else (r, None)
+            vals.append(v)
+            atts.append(a)
+        v = torch.stack(vals)
+        return (v, atts) if return_attention else v
+
+
+# ---------------------------------------------------------------------------------------------
+# the centralised critic
+# ---------------------------------------------------------------------------------------------
+class CentralCritic(nn.Module):
+    """One network producing Q^G_1, Q^G_2 (twin heads over x_j = [s_j, a_j, z_ij]) and the
+    counterfactual baseline V^b (its own graph head over [s_j, a_j] with the ego's action zeroed
+    and no latents), sharing the local interaction module (paper Algorithm 1, DESIGN section 7).
+
+    Inputs are normalised: ``obs`` [B, obs_dim]; ``node_s`` [B, n, state_dim]; ``node_a`` [B, n, act_dim]
+    with node 0 = the ego; ``mask`` [B, n] (node 0 always True); ``adj`` optional [B, n, n].
+    """
+
+    def __init__(self, obs_dim: int, state_dim: int, act_dim: int, local: str = "cvae", graph: str = "gat",
+                 latent_dim: int = 20, local_hidden: int = 64, feat_dim: int = 128, mlp_hidden: int = 64,
+                 obs_hidden: int = 256) -> None:
+        super().__init__()
+        if local not in LOCALS:
+            raise ValueError(f"local must be one of {LOCALS}, got {local!r}")
+        self.local, self.latent_dim = local, (latent_dim if local != "none" else 0)
+        if local == "cvae":
+            self.cvae = LocalCVAE(obs_dim, state_dim, act_dim, latent_dim, local_hidden)
+        elif local == "attn":
+            self.attn = LocalAttention(obs_dim, state_dim, act_dim, latent_dim, local_hidden)
+        node_dim = state_dim + act_dim
+        kw = dict(graph=graph, feat_dim=feat_dim, mlp_hidden=mlp_hidden, obs_hidden=obs_hidden)
+        self.q = GraphHeads(2, node_dim + self.latent_dim, obs_dim, **kw)
+        self.v = GraphHeads(1, node_dim, obs_dim, **kw)
+
+    def latents(self, obs: torch.Tensor, node_s: torch.Tensor, node_a: torch.Tensor, mask: torch.Tensor,
+                sample: bool, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """z_ij for every pair (ego i = node 0 of each row, j = every node, including i itself)."""
+        out: dict[str, torch.Tensor] = {}
+        if self.local == "none":
+            return out
+        ego = torch.cat([obs, node_s[:, 0], node_a[:, 0]], dim=-1)
+        node = torch.cat([node_s, node_a], dim=-1)
+        out["ego"], out["node"] = ego, node
+        if self.local == "cvae":
+            mu, logvar = self.cvae.encode(ego, node)
+            if sample:
+                eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
+                z = mu + eps * torch.exp(0.5 * logvar)
+            else:
+                z = mu
+            out.update(mu=mu, logvar=logvar, z=z)
+        else:
+            z, alpha = self.attn(ego, node, mask)
+            out.update(z=z, local_alpha=alpha)
+        out["z"] = out["z"] * mask[..., None]
+        return out
+
+    def forward(self, obs: torch.Tensor, node_s: torch.Tensor, node_a: torch.Tensor, mask: torch.Tensor,
+                adj: torch.Tensor | None = None, sample: bool = False, want: str = "qv",
+                q_heads: tuple[int, ...] | None = None, generator: torch.Generator | None = None,
+                return_attention: bool = False) -> dict[str, torch.Tensor]:
+        """-> dict with ``q`` [K, B] (K = heads asked) if "q" in want, ``v`` [B] if "v" in want,
+        the latents (``z``, ``mu``, ``logvar``, ``ego``, ``node``) and, if asked, attention weights."""
+        out = self.latents(obs, node_s, node_a, mask, sample, generator) if "q" in want else {}
+        if "q" in want:
+            parts = [node_s, node_a] + ([out["z"]] if self.local != "none" else [])
+            res = self.q(obs, torch.cat(parts, dim=-1), mask, adj, q_heads, return_attention)
+            out["q"], out["q_att"] = res if return_attention else (res, None)
+        if "v" in want:
+            a_cf = node_a.clone()
+            a_cf[:, 0] = 0.0  # the counterfactual baseline never sees the ego's action
+            res = self.v(obs, torch.cat([node_s, a_cf], dim=-1), mask, adj, None, return_attention)
+            v, out["v_att"] = res if return_attention else (res, None)
+            out["v"] = v[0]
+        return out

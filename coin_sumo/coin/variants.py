@@ -1,0 +1,111 @@
+"""COIN's ablations (paper Table 2) and appendix variants: the same :class:`COIN` class, other defaults.
+
+Each variant is a thin registered subclass whose ``Config`` only changes the structural switches
+(``local``, ``graph``, ``graph_radius``); all training code is COIN's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from coin_sumo.coin.coin import COIN, COINConfig
+
+
+@dataclass
+class COINNoGATConfig(COINConfig):
+    """COIN without the GAT: node features are mean-pooled over present agents."""
+
+    graph: str = "mean"  #: no graph: masked mean of the node MLP's features
+
+
+@dataclass
+class COINNoVAEConfig(COINConfig):
+    """COIN without the CVAE: GAT nodes are [s_j, a_j] only, no ELBO."""
+
+    local: str = "none"  #: no local interaction module
+
+
+@dataclass
+class COINNoVAEGATConfig(COINConfig):
+    """COIN without the CVAE and without the GAT."""
+
+    local: str = "none"  #: no local interaction module
+    graph: str = "mean"  #: no graph: masked mean pooling
+
+
+@dataclass
+class COINAttnLocalConfig(COINConfig):
+    """COIN with attention-based pairwise fusion in place of the CVAE."""
+
+    local: str = "attn"  #: z_ij = softmax_j(q_i . k_j) v_j, trained by the critic loss only
+
+
+@dataclass
+class COINSparseGraphConfig(COINConfig):
+    """COIN on a 40 m radius graph instead of the fully connected one."""
+
+    graph_radius: float = 40.0  #: edges only between agents within this many metres
+
+
+@dataclass
+class COINGCNConfig(COINConfig):
+    """COIN with a 2-layer GCN in place of the GAT."""
+
+    graph: str = "gcn"  #: symmetric-normalised graph convolution with self loops
+
+
+@dataclass
+class COINSAGEConfig(COINConfig):
+    """COIN with a 2-layer GraphSAGE (mean aggregator) in place of the GAT."""
+
+    graph: str = "sage"  #: W_self h_i + W_nei mean of the neighbours
+
+
+class COINNoGAT(COIN):
+    name: ClassVar[str] = "coin-no-gat"
+    summary: ClassVar[str] = "COIN ablation: no GAT (mean pooling over agents)"
+    Config: ClassVar[type] = COINNoGATConfig
+
+
+class COINNoVAE(COIN):
+    name: ClassVar[str] = "coin-no-vae"
+    summary: ClassVar[str] = "COIN ablation: no CVAE latents"
+    Config: ClassVar[type] = COINNoVAEConfig
+
+
+class COINNoVAEGAT(COIN):
+    name: ClassVar[str] = "coin-no-vae-gat"
+    summary: ClassVar[str] = "COIN ablation: neither CVAE nor GAT"
+    Config: ClassVar[type] = COINNoVAEGATConfig
+
+
+class COINAttnLocal(COIN):
+    name: ClassVar[str] = "coin-attn-local"
+    summary: ClassVar[str] = "COIN variant: attention-based pairwise fusion instead of the CVAE"
+    Config: ClassVar[type] = COINAttnLocalConfig
+
+
+class COINSparseGraph(COIN):
+    name: ClassVar[str] = "coin-sparse-graph"
+    summary: ClassVar[str] = "COIN variant: 40 m radius graph instead of all agents"
+    Config: ClassVar[type] = COINSparseGraphConfig
+
+
+class COINGCN(COIN):
+    name: ClassVar[str] = "coin-gcn"
+    summary: ClassVar[str] = "COIN variant: GCN instead of GAT"
+    Config: ClassVar[type] = COINGCNConfig
+
+
+class COINSAGE(COIN):
+    name: ClassVar[str] = "coin-sage"
+    summary: ClassVar[str] = "COIN variant: GraphSAGE instead of GAT"
+    Config: ClassVar[type] = COINSAGEConfig
+
+
+#: registry name -> class, in the order of the paper's tables
+VARIANTS: dict[str, type[COIN]] = {c.name: c for c in (COIN, COINNoGAT, COINNoVAE, COINNoVAEGAT, COINAttnLocal,
+                                                      COINSparseGraph, COINGCN, COINSAGE)}
+
+__all__ = ["VARIANTS", "COINAttnLocal", "COINGCN", "COINNoGAT", "COINNoVAE", "COINNoVAEGAT", "COINSAGE",
+           "COINSparseGraph"]
