@@ -35,7 +35,7 @@ BEND_NORM = 60.0 + 2 * 3.5
 RESPAWN_BOX = (8.0, 3.0)  # m, the free box needed at a respawn place
 OUTCOMES = ("success", "collision", "off_road", "timeout")
 
-FREE, AGENT, WRECK = 0, 1, 2
+FREE, AGENT, WRECK, LEAVING = 0, 1, 2, 3  # LEAVING: ended this step, removed after observing
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,7 @@ class CoinDrivingEnv(ParallelEnv):
         self.agents: list[str] = []
         self._obs_space = gymnasium.spaces.Box(0.0, 1.0, (OBS_DIM,), np.float32)
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._places = np.array([(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0]) for sl in self.geo.spawn_lanes])
         self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
         self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH)
         self._alloc()
@@ -119,7 +120,7 @@ class CoinDrivingEnv(ParallelEnv):
 
     # -- storage -------------------------------------------------------------------------------
     def _alloc(self) -> None:
-        c = self.n_init
+        c = self.n_init + len(self.geo.spawn_lanes)  # leaving vehicles hold their slot during a step
         self.kind = np.zeros(c, np.int8)
         self.name: list[str | None] = [None] * c
         self.x = np.zeros(c)
@@ -156,20 +157,31 @@ class CoinDrivingEnv(ParallelEnv):
         n_per_lane = [len(sl.slot_xy) for sl in self.geo.spawn_lanes]
         all_slots = [(li, k) for li, n in enumerate(n_per_lane) for k in range(n)]
         chosen = self.rng.choice(len(all_slots), size=self.n_init, replace=False)
-        for c in chosen:
-            li, k = all_slots[int(c)]
-            self._spawn(li, k, jitter=True)
+        if options and "spawns" in options:  # a constructed layout: [(spawn lane, slot, route or None)]
+            layout = list(options["spawns"])
+            if len(layout) > self.n_init:
+                raise ValueError(f"{len(layout)} spawns given but num_agents is {self.n_init}")
+            for li, k, route in layout:
+                self._spawn(int(li), int(k), jitter=False, route=route)
+        else:
+            for c in chosen:
+                li, k = all_slots[int(c)]
+                self._spawn(li, k, jitter=True)
         obs = self._observe(np.array([self.slot_of[a] for a in self.agents], np.int64))
         infos = {a: {"state": st, "spawned": True} for a, st in zip(self.agents, obs[1])}
         return dict(zip(self.agents, obs[0])), infos
 
-    def _spawn(self, lane_idx: int, slot: int, jitter: bool) -> str:
+    def _spawn(self, lane_idx: int, slot: int, jitter: bool, route: int | None = None) -> str:
         sl = self.geo.spawn_lanes[lane_idx]
         free = np.flatnonzero(self.kind == FREE)
         i = int(free[0])
         name = f"agent_{self.next_id}"
         self.next_id += 1
-        route = int(sl.routes[int(self.rng.integers(len(sl.routes)))])
+        pick = int(self.rng.integers(len(sl.routes)))
+        if route is None:
+            route = int(sl.routes[pick])
+        elif route not in sl.routes:
+            raise ValueError(f"route {route} does not start on spawn lane {lane_idx} (its routes: {sl.routes})")
         along = self.rng.uniform(-self.config.jitter_long, self.config.jitter_long) if jitter else 0.0
         across = self.rng.uniform(-self.config.jitter_lat, self.config.jitter_lat) if jitter else 0.0
         hd = sl.slot_heading[slot]
@@ -199,21 +211,26 @@ class CoinDrivingEnv(ParallelEnv):
     def _parse_actions(self, actions: dict) -> np.ndarray:
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict agent -> array of shape (2,), got {type(actions).__name__}")
-        alive = set(self.agents)
-        extra = [a for a in actions if a not in alive]
-        if extra:
-            raise ActionError(f"actions given for agents that are not alive: {sorted(map(str, extra))[:5]}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
+        if len(actions) != len(self.agents) or not all(a in actions for a in self.agents):
+            alive = set(self.agents)
+            extra = [a for a in actions if a not in alive]
+            if extra:
+                raise ActionError(f"actions given for agents that are not alive: {sorted(map(str, extra))[:5]}")
+            missing = [a for a in self.agents if a not in actions]
             raise ActionError(f"no action given for alive agents: {missing[:5]}")
-        out = np.empty((len(self.agents), 2))
-        for row, a in enumerate(self.agents):
-            act = np.asarray(actions[a], dtype=np.float64)
-            if act.shape != (2,):
-                raise ActionError(f"action for {a} must have shape (2,), got {act.shape}")
-            if not np.all(np.isfinite(act)):
-                raise ActionError(f"action for {a} is not finite: {act.tolist()}")
-            out[row] = act
+        try:
+            out = np.array([actions[a] for a in self.agents], dtype=np.float64).reshape(len(self.agents), -1)
+        except (ValueError, TypeError):
+            out = None
+        if out is None or out.shape[1] != 2:
+            for a in self.agents:
+                shape = np.shape(actions[a])
+                if shape != (2,):
+                    raise ActionError(f"action for {a} must have shape (2,), got {shape}")
+            raise ActionError("actions must be arrays of shape (2,)")
+        if not np.isfinite(out).all():
+            bad = [a for a, row in zip(self.agents, out) if not np.isfinite(row).all()]
+            raise ActionError(f"action for {bad[0]} is not finite: {out[self.agents.index(bad[0])].tolist()}")
         return np.clip(out, -1.0, 1.0)
 
     def step(self, actions: dict):
@@ -279,7 +296,7 @@ class CoinDrivingEnv(ParallelEnv):
             else:
                 leaving.append(i)
         for i in leaving:
-            self.kind[i] = FREE  # removed from the obstacle set now, from SUMO after observing
+            self.kind[i] = LEAVING  # out of the obstacle set now, removed from SUMO after observing
         self.agents = [a for a, o in zip(acting, outcome) if o is None]
 
         self.env_step += 1
@@ -288,7 +305,6 @@ class CoinDrivingEnv(ParallelEnv):
         obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)])
         obs_arr, state_arr = self._observe(obs_idx)
         for i in leaving:
-            self.kind[i] = AGENT  # so _free removes it from SUMO
             self._free(i)
         for row, a in enumerate(acting):
             if outcome[row] is not None:
@@ -319,99 +335,34 @@ class CoinDrivingEnv(ParallelEnv):
         self.wreck_outcome[i] = None
 
     def _respawn(self) -> list[str]:
+        """New agents on the free respawn places, in a fixed order, up to num_agents vehicles."""
+        present = (self.kind == AGENT) | (self.kind == WRECK)
+        room = self.n_init - int(np.count_nonzero(present))
+        if room <= 0:
+            return []
+        places = self._places
+        free = kernels.boxes_free(places[:, 0], places[:, 1], places[:, 2], RESPAWN_BOX[0] / 2, RESPAWN_BOX[1] / 2,
+                                  self.x, self.y, self.h, self.hl, self.hw, present)
         new = []
-        box_hl, box_hw = RESPAWN_BOX[0] / 2, RESPAWN_BOX[1] / 2
-        for li, sl in enumerate(self.geo.spawn_lanes):
-            if np.count_nonzero(self.kind != FREE) >= self.n_init:
-                break
-            present = self.kind != FREE
-            if kernels.box_free(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0], box_hl, box_hw,
-                                self.x, self.y, self.h, self.hl, self.hw, present):
-                new.append(self._spawn(li, 0, jitter=False))
+        for li in np.flatnonzero(free)[:room]:
+            new.append(self._spawn(int(li), 0, jitter=False))
         return new
-
-    def _allowed_bits(self, idx: np.ndarray, vidx: np.ndarray) -> np.ndarray:
-        geo = self.geo
-        r = self.route[idx]
-        seg = geo.seg_of_vertex[vidx].astype(np.int64)
-        last = geo.nseg[r] - 1
-        bits = geo.seg_bits[r, seg]
-        bits = bits | geo.seg_bits[r, np.maximum(seg - 1, 0)] | geo.seg_bits[r, np.minimum(seg + 1, last)]
-        return bits
-
-    def _corners(self, idx: np.ndarray) -> np.ndarray:
-        c, s = np.cos(self.h[idx]), np.sin(self.h[idx])
-        hl, hw = self.hl[idx], self.hw[idx]
-        out = np.empty((len(idx), 4, 2))
-        for k, (a, b) in enumerate(((1, 1), (1, -1), (-1, -1), (-1, 1))):
-            out[:, k, 0] = self.x[idx] + a * hl * c - b * hw * s
-            out[:, k, 1] = self.y[idx] + a * hl * s + b * hw * c
-        return out
 
     def _off_road(self, idx: np.ndarray, vidx: np.ndarray) -> np.ndarray:
         """Any footprint corner outside the drivable area of the agent's direction of travel."""
-        geo = self.geo
-        corners = self._corners(idx)
-        cell = np.floor((corners - geo.origin) / geo.cell).astype(np.int64)
-        h, w = geo.raster.shape
-        inside = (cell[..., 0] >= 0) & (cell[..., 0] < w) & (cell[..., 1] >= 0) & (cell[..., 1] < h)
-        cx = np.clip(cell[..., 0], 0, w - 1)
-        cy = np.clip(cell[..., 1], 0, h - 1)
-        bits = np.where(inside, geo.raster[cy, cx], 0)
-        allowed = self._allowed_bits(idx, vidx)[:, None]
-        return np.any((bits & allowed) == 0, axis=1)
+        g = self.geo
+        return kernels.off_road(self.x[idx], self.y[idx], self.h[idx], self.hl[idx], self.hw[idx], self.route[idx],
+                                vidx, g.seg_of_vertex, g.seg_bits, g.nseg, g.raster, g.origin[0], g.origin[1], g.cell)
 
     # -- observation ---------------------------------------------------------------------------
     def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[n, 91] observations and [n, 10] world-frame states of the vehicles in slots idx."""
-        geo = self.geo
-        n = len(idx)
-        obs = np.zeros((n, OBS_DIM), np.float32)
-        state = np.zeros((n, STATE_DIM), np.float32)
-        if n == 0:
-            return obs, state
-        x, y, h, v = self.x[idx], self.y[idx], self.h[idx], self.v[idx]
-        s, lat, vidx, tx, ty = kernels.project_on_routes(
-            x, y, self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start, geo.route_end, 3, 30)
-        nxt = np.minimum(vidx + 1, len(geo.cum) - 1)
-        seglen = np.maximum(geo.cum[nxt] - geo.cum[vidx], 1e-9)
-        f = np.clip((s - geo.cum[vidx]) / seglen, 0.0, 1.0)
-        d_left = geo.d_left[vidx] * (1 - f) + geo.d_left[nxt] * f
-        d_right = geo.d_right[vidx] * (1 - f) + geo.d_right[nxt] * f
-        ch, sh = np.cos(h), np.sin(h)
-        obs[:, 0] = np.clip((d_left - lat) / EDGE_NORM, 0, 1)
-        obs[:, 1] = np.clip((d_right + lat) / EDGE_NORM, 0, 1)
-        obs[:, 2] = np.clip((ch * -ty + sh * tx) / 2 + 0.5, 0, 1)  # cos(heading, lane's lateral direction)
-        obs[:, 3] = np.clip((v * 3.6 + 1) / (MAX_SPEED * 3.6 + 1), 0, 1)
-        obs[:, 4] = np.clip((self.steer[idx] + 1) / 2, 0, 1)
-        obs[:, 5:7] = (self.last_action[idx] + 1) / 2
-        dh = np.abs((h - self.prev_h[idx] + np.pi) % (2 * np.pi) - np.pi)
-        obs[:, 7] = np.clip(dh / DT / 10.0, 0, 1)  # MetaDrive: |d heading| per step / 0.1
-        obs[:, 8] = np.clip((lat * 2 / 4.5 + 1) / 2, 0, 1)
-
-        r = self.route[idx]
-        seg = geo.seg_of_vertex[vidx].astype(np.int64)
-        seg2 = np.minimum(seg + 1, geo.nseg[r] - 1)
-        for col, sg in ((9, seg), (14, seg2)):
-            vec = geo.seg_end_xy[r, sg] - np.stack([x, y], axis=1)
-            state[:, 6 + (col - 9) // 5 * 2: 8 + (col - 9) // 5 * 2] = vec
-            norm = np.linalg.norm(vec, axis=1, keepdims=True)
-            vec = vec * np.minimum(1.0, NAVI_DIST / np.maximum(norm, 1e-9))
-            fwd = vec[:, 0] * ch + vec[:, 1] * sh
-            side = -vec[:, 0] * sh + vec[:, 1] * ch
-            bend = geo.seg_bend[r, sg]
-            obs[:, col] = (fwd / NAVI_DIST + 1) / 2
-            obs[:, col + 1] = (side / NAVI_DIST + 1) / 2
-            obs[:, col + 2] = np.clip(bend[:, 0] / BEND_NORM, 0, 1)
-            obs[:, col + 3] = (bend[:, 1] + 1) / 2
-            obs[:, col + 4] = np.clip((bend[:, 2] / 135 + 1) / 2, 0, 1)
-        present = self.kind != FREE
-        obs[:, 19:] = kernels.lidar(idx, self.x, self.y, self.h, self.hl, self.hw, present, N_BEAMS, LIDAR_RANGE)
-
-        state[:, 0], state[:, 1] = x, y
-        state[:, 2], state[:, 3] = ch, sh
-        state[:, 4], state[:, 5] = v * ch, v * sh
-        return obs, state
+        g = self.geo
+        return kernels.observe(
+            idx, self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route, self.hint,
+            (self.kind == AGENT) | (self.kind == WRECK), self.hl, self.hw, g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right,
+            g.seg_of_vertex, g.nseg, g.seg_end_xy, g.seg_bend, MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM,
+            N_BEAMS, LIDAR_RANGE)
 
     # -- queries -------------------------------------------------------------------------------
     def route_points_ahead(self, agents: list[str], distances: np.ndarray) -> np.ndarray:
@@ -444,7 +395,7 @@ class CoinDrivingEnv(ParallelEnv):
 
     def vehicle_table(self) -> dict[str, np.ndarray]:
         """Poses of all vehicles now in the scene (agents and wrecks), for rendering and tests."""
-        p = np.flatnonzero(self.kind != FREE)
+        p = np.flatnonzero((self.kind == AGENT) | (self.kind == WRECK))
         return {"x": self.x[p].copy(), "y": self.y[p].copy(), "heading": self.h[p].copy(),
                 "speed": self.v[p].copy(), "kind": self.kind[p].copy(),
                 "name": np.array([self.name[i] for i in p], dtype=object),

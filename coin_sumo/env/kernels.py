@@ -210,3 +210,100 @@ def box_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
         if present[j] and _sat_overlap(bx, by, bh, bhl, bhw, x[j], y[j], h[j], hl[j], hw[j]):
             return False
     return True
+
+
+@njit(cache=True)
+def off_road(x, y, h, hl, hw, route, vidx, seg_of_vertex, seg_bits, nseg, raster, ox, oy, cell):
+    """Per agent: is any footprint corner outside the drivable area of its direction of travel?
+
+    A corner is on the road when its raster cell shares a region bit with the route segments
+    around the agent (the previous, current and next one).
+    """
+    n = x.shape[0]
+    out = np.zeros(n, np.bool_)
+    hgt, wid = raster.shape
+    for i in range(n):
+        r = route[i]
+        sg = seg_of_vertex[vidx[i]]
+        allowed = seg_bits[r, sg] | seg_bits[r, max(sg - 1, 0)] | seg_bits[r, min(sg + 1, nseg[r] - 1)]
+        c = math.cos(h[i])
+        s = math.sin(h[i])
+        for a in (-1.0, 1.0):
+            for b in (-1.0, 1.0):
+                px = x[i] + a * hl[i] * c - b * hw[i] * s
+                py = y[i] + a * hl[i] * s + b * hw[i] * c
+                cx = int(math.floor((px - ox) / cell))
+                cy = int(math.floor((py - oy) / cell))
+                if cx < 0 or cy < 0 or cx >= wid or cy >= hgt or (raster[cy, cx] & allowed) == 0:
+                    out[i] = True
+    return out
+
+
+@njit(cache=True)
+def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, hl, hw,
+            pts, cum, route_start, route_end, d_left, d_right, seg_of_vertex, nseg, seg_end_xy, seg_bend,
+            max_speed, dt, edge_norm, navi_dist, bend_norm, n_beams, lidar_range):
+    """[n, 91] observations and [n, 10] world-frame states (DESIGN.md section 5) in one pass."""
+    n = idx.shape[0]
+    obs = np.zeros((n, 19 + n_beams), np.float32)
+    state = np.zeros((n, 10), np.float32)
+    if n == 0:
+        return obs, state
+    px = x[idx]
+    py = y[idx]
+    s, lat, vidx, tx, ty = project_on_routes(px, py, route[idx], hint[idx], pts, cum, route_start, route_end, 3, 30)
+    kmh_max = max_speed * 3.6
+    for row in range(n):
+        i = idx[row]
+        k = vidx[row]
+        seglen = max(cum[k + 1] - cum[k], 1e-9)
+        f = min(max((s[row] - cum[k]) / seglen, 0.0), 1.0)
+        dl = d_left[k] * (1 - f) + d_left[k + 1] * f
+        dr = d_right[k] * (1 - f) + d_right[k + 1] * f
+        ch = math.cos(h[i])
+        sh = math.sin(h[i])
+        obs[row, 0] = min(max((dl - lat[row]) / edge_norm, 0.0), 1.0)
+        obs[row, 1] = min(max((dr + lat[row]) / edge_norm, 0.0), 1.0)
+        obs[row, 2] = min(max((ch * -ty[row] + sh * tx[row]) / 2 + 0.5, 0.0), 1.0)
+        obs[row, 3] = min(max((v[i] * 3.6 + 1) / (kmh_max + 1), 0.0), 1.0)
+        obs[row, 4] = min(max((steer[i] + 1) / 2, 0.0), 1.0)
+        obs[row, 5] = (last_action[i, 0] + 1) / 2
+        obs[row, 6] = (last_action[i, 1] + 1) / 2
+        dh = abs((h[i] - prev_h[i] + math.pi) % (2 * math.pi) - math.pi)
+        obs[row, 7] = min(dh / dt / 10.0, 1.0)
+        obs[row, 8] = min(max((lat[row] * 2 / 4.5 + 1) / 2, 0.0), 1.0)
+        r = route[i]
+        sg = seg_of_vertex[k]
+        for c in range(2):
+            sgc = min(sg + c, nseg[r] - 1)
+            vx = seg_end_xy[r, sgc, 0] - x[i]
+            vy = seg_end_xy[r, sgc, 1] - y[i]
+            state[row, 6 + 2 * c] = vx
+            state[row, 7 + 2 * c] = vy
+            norm = math.sqrt(vx * vx + vy * vy)
+            if norm > navi_dist:
+                vx *= navi_dist / norm
+                vy *= navi_dist / norm
+            col = 9 + 5 * c
+            obs[row, col] = ((vx * ch + vy * sh) / navi_dist + 1) / 2
+            obs[row, col + 1] = ((-vx * sh + vy * ch) / navi_dist + 1) / 2
+            obs[row, col + 2] = min(max(seg_bend[r, sgc, 0] / bend_norm, 0.0), 1.0)
+            obs[row, col + 3] = (seg_bend[r, sgc, 1] + 1) / 2
+            obs[row, col + 4] = min(max((seg_bend[r, sgc, 2] / 135 + 1) / 2, 0.0), 1.0)
+        state[row, 0] = x[i]
+        state[row, 1] = y[i]
+        state[row, 2] = ch
+        state[row, 3] = sh
+        state[row, 4] = v[i] * ch
+        state[row, 5] = v[i] * sh
+    obs[:, 19:] = lidar(idx, x, y, h, hl, hw, present, n_beams, lidar_range)
+    return obs, state
+
+
+@njit(cache=True)
+def boxes_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
+    """For each box (centre, heading, half sizes): is it clear of every present vehicle?"""
+    out = np.ones(bx.shape[0], np.bool_)
+    for k in range(bx.shape[0]):
+        out[k] = box_free(bx[k], by[k], bh[k], bhl, bhw, x, y, h, hl, hw, present)
+    return out

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 LENGTH = 4.51  # m
 WIDTH = 1.852  # m
@@ -32,12 +33,45 @@ _CURV_MAX = np.array([math.tan(math.radians(MAX_STEER_DEG)) / WHEELBASE, 1 / 4.6
 _LAT_ACCEL_LIMIT = (35 / 3.6) ** 2 / 20.0  # m/s^2, the grip limit implied at 35 km/h
 
 
+@njit(cache=True)
+def _max_curvature_scalar(speed: float, speeds: np.ndarray, curv: np.ndarray, lat_limit: float) -> float:
+    if speed <= speeds[-1]:
+        return np.interp(speed, speeds, curv)
+    return min(lat_limit / (speed * speed), curv[-1])
+
+
 def max_curvature(speed: np.ndarray) -> np.ndarray:
     """Path curvature at full lock for each speed (1/m)."""
-    speed = np.asarray(speed, dtype=np.float64)
-    low = np.interp(speed, _CURV_SPEEDS, _CURV_MAX)
-    high = _LAT_ACCEL_LIMIT / np.maximum(speed, 1e-6) ** 2
-    return np.where(speed <= _CURV_SPEEDS[-1], low, np.minimum(high, _CURV_MAX[-1]))
+    speed = np.atleast_1d(np.asarray(speed, dtype=np.float64))
+    return np.array([_max_curvature_scalar(v, _CURV_SPEEDS, _CURV_MAX, _LAT_ACCEL_LIMIT) for v in speed])
+
+
+@njit(cache=True)
+def _step(x, y, heading, speed, action, dt, speeds, curv, lat_limit, engine, brake_decel, roll, drag, vmax):
+    n = x.shape[0]
+    nx = np.empty(n)
+    ny = np.empty(n)
+    nh = np.empty(n)
+    nv = np.empty(n)
+    steer_frac = np.empty(n)
+    for i in range(n):
+        v = speed[i]
+        pedal = action[i, 1]
+        throttle = max(pedal, 0.0)
+        brake = max(-pedal, 0.0)
+        resist = roll + drag * v * v if v > 0 else 0.0
+        accel = (engine * throttle if v < vmax else 0.0) - brake_decel * brake - resist
+        v1 = min(max(v + accel * dt, 0.0), vmax)
+        vm = 0.5 * (v + v1)
+        k = action[i, 0] * _max_curvature_scalar(vm, speeds, curv, lat_limit)
+        hm = heading[i] + 0.5 * vm * k * dt
+        nx[i] = x[i] + vm * math.cos(hm) * dt
+        ny[i] = y[i] + vm * math.sin(hm) * dt
+        h1 = heading[i] + vm * k * dt
+        nh[i] = (h1 + math.pi) % (2 * math.pi) - math.pi
+        nv[i] = v1
+        steer_frac[i] = k / curv[0]
+    return nx, ny, nh, nv, steer_frac
 
 
 def step_vehicles(x, y, heading, speed, action, dt: float = DT):
@@ -45,20 +79,8 @@ def step_vehicles(x, y, heading, speed, action, dt: float = DT):
 
     Returns new (x, y, heading, speed, steer_fraction), where steer_fraction is the curvature used
     as a fraction of the curvature at full lock at rest (the "current steering" observation).
-    Speed is never negative: there is no reverse.
+    Speed is never negative: there is no reverse. Midpoint integration over the 0.1 s step.
     """
-    steer = action[:, 0]
-    pedal = action[:, 1]
-    throttle = np.maximum(pedal, 0.0)
-    brake = np.maximum(-pedal, 0.0)
-    resist = np.where(speed > 0, ROLL_DECEL + DRAG_COEF * speed * speed, 0.0)
-    accel = ENGINE_ACCEL * throttle * (speed < MAX_SPEED) - BRAKE_DECEL * brake - resist
-    new_speed = np.clip(speed + accel * dt, 0.0, MAX_SPEED)
-    v_mid = 0.5 * (speed + new_speed)
-    curvature = steer * max_curvature(v_mid)
-    new_heading = heading + v_mid * curvature * dt
-    h_mid = heading + 0.5 * v_mid * curvature * dt
-    new_x = x + v_mid * np.cos(h_mid) * dt
-    new_y = y + v_mid * np.sin(h_mid) * dt
-    new_heading = (new_heading + np.pi) % (2 * np.pi) - np.pi
-    return new_x, new_y, new_heading, new_speed, curvature / _CURV_MAX[0]
+    return _step(np.asarray(x, np.float64), np.asarray(y, np.float64), np.asarray(heading, np.float64),
+                 np.asarray(speed, np.float64), np.asarray(action, np.float64), dt, _CURV_SPEEDS, _CURV_MAX,
+                 _LAT_ACCEL_LIMIT, ENGINE_ACCEL, BRAKE_DECEL, ROLL_DECEL, DRAG_COEF, MAX_SPEED)

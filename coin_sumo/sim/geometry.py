@@ -23,6 +23,10 @@ import numpy as np
 from coin_sumo.scenarios import ScenarioSpec
 
 RASTER_CELL = 0.1  # m
+# adjacent lanes overlap by this much so no cell on a shared boundary is left out (m)
+LANE_OVERLAP = 0.01
+# raster origin offset so cell centres never fall exactly on lane boundaries (m)
+ORIGIN_JITTER = 0.0123
 SLOT_OFFSETS = (4.0, 12.0, 20.0, 28.0, 36.0, 44.0)  # m from the spawn lane's start (MetaDrive)
 
 
@@ -96,7 +100,7 @@ def _offset_polygon(shape: list[tuple[float, float]], width: float) -> np.ndarra
         scale[1:-1] = 1.0 / cosang
     else:
         scale = np.ones(len(p))
-    off = normal * (width / 2 * scale)[:, None]
+    off = normal * ((width / 2 + LANE_OVERLAP) * scale)[:, None]
     return np.concatenate([p + off, (p - off)[::-1]], axis=0)
 
 
@@ -310,7 +314,7 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
             junction_polygons.append(poly)
     all_pts = np.concatenate([p for p, _ in polys])
     margin = 5.0
-    bounds = (float(all_pts[:, 0].min() - margin), float(all_pts[:, 1].min() - margin),
+    bounds = (float(all_pts[:, 0].min() - margin + ORIGIN_JITTER), float(all_pts[:, 1].min() - margin + ORIGIN_JITTER),
               float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
     raster = _rasterize(polys, bounds, RASTER_CELL)
 

@@ -17,6 +17,7 @@ import libsumo
 
 VEHICLE_TYPE = "coin_agent"
 KEEP_ROUTE_EXACT = 2  # bit1: exact position; bit0 clear: any lane, off-network allowed
+MATCH_THRESHOLD = 5.0  # m: lanes searched around the position; 100 (the default) costs ~4x more
 
 
 def sumo_options(net_file: Path, seed: int) -> list[str]:
@@ -98,7 +99,7 @@ class SumoSimulation:
         spd = speed.tolist()
         move, set_speed = libsumo.vehicle.moveToXY, libsumo.vehicle.setSpeed
         for i, vid in enumerate(ids):
-            move(vid, "", -1, fx[i], fy[i], ang[i], KEEP_ROUTE_EXACT)
+            move(vid, "", -1, fx[i], fy[i], ang[i], KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
             set_speed(vid, spd[i])
         libsumo.simulationStep()
 
@@ -112,6 +113,10 @@ class SumoSimulation:
 
     def id_list(self) -> list[str]:
         return list(libsumo.vehicle.getIDList())
+
+    def pending_list(self) -> list[str]:
+        """Vehicles added but not yet inserted (they enter at the next step's moveToXY)."""
+        return list(libsumo.simulation.getPendingVehicles())
 
     def collisions(self) -> list[tuple[str, str]]:
         """SUMO's own collision reports of the last step (a second signal only)."""
@@ -143,7 +148,7 @@ def raw_libsumo_step_cost(net_file: Path, route: tuple[str, ...], n_vehicles: in
         if k == 20:
             t0 = time.perf_counter()
         for i, vid in enumerate(ids):
-            move(vid, "", -1, float(xs[i]), float(i % 7) * 0.5, 90.0, KEEP_ROUTE_EXACT)
+            move(vid, "", -1, float(xs[i]), float(i % 7) * 0.5, 90.0, KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
             set_speed(vid, 5.0)
         libsumo.simulationStep()
     dt = (time.perf_counter() - t0) / steps

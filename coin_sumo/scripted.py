@@ -1,0 +1,83 @@
+"""A rule-based reference driver: pure pursuit along the route plus gap keeping.
+
+It acts only from what the env exposes to any caller: the route preview
+(`env.route_points_ahead`, points of the agent's route ahead of it in its own frame) and the
+observation (speed, lidar). It proves the scenarios are drivable (with one agent it reaches the
+end of every route) and gives a non-learning reference row for the tables.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coin_sumo.env.env import N_BEAMS
+from coin_sumo.env.vehicle import MAX_SPEED, max_curvature
+
+
+@dataclass
+class ScriptedConfig:
+    """Settings of the scripted driver."""
+
+    #: cruise speed on open road (m/s)
+    cruise_speed: float = 30 / 3.6
+    #: lateral acceleration allowed in bends (m/s^2)
+    lateral_accel: float = 2.0
+    #: pure-pursuit lookahead = base + gain * speed (m)
+    lookahead_base: float = 3.0
+    lookahead_gain: float = 0.6
+    #: lidar half-angle of the cone searched for a leader (deg)
+    gap_cone_deg: float = 15.0
+    #: lidar distance (centre to obstacle) at which the driver wants to stand still (m)
+    standstill_distance: float = 6.0
+    #: time gap kept to the leader (s)
+    time_gap: float = 1.2
+    #: proportional gain from speed error (m/s) to pedal
+    speed_gain: float = 0.6
+
+
+class ScriptedDriver:
+    """Acts for every alive agent of a CoinDrivingEnv: `actions = driver.act(env, obs)`."""
+
+    PREVIEW = np.arange(2.0, 30.0, 2.0)
+
+    def __init__(self, config: ScriptedConfig | None = None):
+        self.config = config or ScriptedConfig()
+        k = int(round(self.config.gap_cone_deg / 5))
+        self.cone = np.r_[np.arange(0, k + 1), np.arange(N_BEAMS - k, N_BEAMS)]
+
+    def act(self, env, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        agents = list(env.agents)
+        if not agents:
+            return {}
+        cfg = self.config
+        obs = np.stack([observations[a] for a in agents])
+        speed = (obs[:, 3] * (MAX_SPEED * 3.6 + 1) - 1) / 3.6
+        speed = np.maximum(speed, 0.0)
+        lookahead = cfg.lookahead_base + cfg.lookahead_gain * speed
+        preview = env.route_points_ahead(agents, self.PREVIEW)  # [n, k, 2] ego frame
+        # pure pursuit towards the preview point nearest the lookahead distance
+        target = np.empty((len(agents), 2))
+        for row in range(len(agents)):
+            target[row, 0] = np.interp(lookahead[row], self.PREVIEW, preview[row, :, 0])
+            target[row, 1] = np.interp(lookahead[row], self.PREVIEW, preview[row, :, 1])
+        dist2 = np.maximum((target ** 2).sum(axis=1), 1e-6)
+        curvature = 2.0 * target[:, 1] / dist2
+        steer = np.clip(curvature / max_curvature(speed), -1.0, 1.0)
+
+        # speed: bends ahead, then the leader in the lidar cone
+        heading = np.unwrap(np.arctan2(np.diff(preview[:, :, 1], axis=1), np.diff(preview[:, :, 0], axis=1)), axis=1)
+        bend = np.abs(np.diff(heading, axis=1)) / np.diff(self.PREVIEW)[1:]  # curvature along the preview
+        bend_max = bend.max(axis=1) if bend.shape[1] else np.zeros(len(agents))
+        v_bend = np.sqrt(cfg.lateral_accel / np.maximum(bend_max, 1e-3))
+        # full lock must still make the bend at that speed
+        for row in range(len(agents)):
+            while v_bend[row] > 1.0 and max_curvature(np.array([v_bend[row]]))[0] < 1.3 * bend_max[row]:
+                v_bend[row] -= 0.5
+        gap = obs[:, 19:][:, self.cone].min(axis=1) * 40.0
+        v_gap = np.maximum(0.0, (gap - cfg.standstill_distance) / cfg.time_gap)
+        v_target = np.minimum.reduce([np.full(len(agents), cfg.cruise_speed), v_bend, v_gap])
+        pedal = np.clip(cfg.speed_gain * (v_target - speed), -1.0, 1.0)
+        pedal = np.where(v_target < 0.1, -1.0, pedal)
+        actions = np.stack([steer, pedal], axis=1).astype(np.float32)
+        return dict(zip(agents, actions))
