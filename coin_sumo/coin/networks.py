@@ -198,7 +198,7 @@ class GraphHead(nn.Module):
             h2 = F.relu(self.g2(agg2))
             att = (alpha1, alpha2)
         elif self.graph == "gcn":
-            a = allowed.float()
+            a = allowed.to(u.dtype)
             deg = a.sum(-1)  # includes the self loop
             norm = a * torch.rsqrt(deg[:, :, None] * deg[:, None, :])  # D^-1/2 A D^-1/2
             agg = torch.bmm(norm, u).reshape(b * n, hm)
@@ -210,14 +210,14 @@ class GraphHead(nn.Module):
         elif self.graph == "sage":
             h0 = self.w2(u2)
             nei = allowed & ~torch.eye(n, dtype=torch.bool, device=u.device)  # neighbours exclude self
-            mean_op = nei.float() / nei.sum(-1, keepdim=True).clamp_min(1).float()  # no neighbours -> 0
+            mean_op = nei.to(u.dtype) / nei.sum(-1, keepdim=True).clamp_min(1).to(u.dtype)  # no neighbours -> 0
             m1 = torch.bmm(mean_op, h0.reshape(b, n, -1)).reshape(b * n, -1)
             h1 = F.relu(self.s1_self(h0) + self.s1_nei(m1)).reshape(b, n, -1)
             m2 = torch.bmm(mean_op[:, 0:1, :], h1).squeeze(1)
             h2 = F.relu(self.s2_self(h1[:, 0]) + self.s2_nei(m2))
             att = (mean_op, mean_op[:, 0, :])
         else:  # "mean": no graph, masked mean of h^(0) = W2 mean(u) + b2 over present agents
-            w = mask.float() / mask.float().sum(-1, keepdim=True)  # [B, n]
+            w = mask.to(u.dtype) / mask.to(u.dtype).sum(-1, keepdim=True)  # [B, n]
             h2 = self.w2(torch.bmm(w[:, None, :], u).squeeze(1))
             att = (None, w)
         v = self.out(torch.cat([h2, self.obs_mlp(obs)], dim=-1)).squeeze(-1)

@@ -1,0 +1,297 @@
+"""COIN's equations on tiny, partly hand-set networks (paper Eqs. 3, 7-12; DESIGN section 7).
+
+The fast dense implementation (fused layers, additive attention, ego-row readout) is checked against
+naive reference implementations written the way the paper states them.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.distributions import Normal, kl_divergence
+
+sys.path.insert(0, str(Path(__file__).parent))
+from method_harness import feed_random_frames  # noqa: E402
+
+from coin_sumo.coin import COIN, VARIANTS  # noqa: E402
+from coin_sumo.coin.networks import CentralCritic, GraphHeads, LocalCVAE, radius_adjacency  # noqa: E402
+
+torch.set_num_threads(1)
+
+OBS, ST, ACT = 91, 10, 2
+TINY = dict(hidden=16, local_hidden=8, gat_dim=8, gat_mlp_hidden=6, latent_dim=4, batch_size=16,
+            buffer_size=5000, warmup_transitions=0, learning_starts=16)
+
+
+def random_graph(b: int = 5, n: int = 6, seed: int = 0, min_present: int = 1):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.rand(b, OBS, generator=g)
+    node_s = torch.randn(b, n, ST, generator=g)
+    node_a = torch.rand(b, n, ACT, generator=g) * 2 - 1
+    counts = torch.randint(min_present, n + 1, (b,), generator=g)
+    counts[0] = n  # one full row
+    mask = torch.arange(n)[None, :] < counts[:, None]
+    return obs, node_s, node_a, mask
+
+
+def pad(x: torch.Tensor, extra: int, value: float) -> torch.Tensor:
+    shape = list(x.shape)
+    shape[1] = extra
+    return torch.cat([x, torch.full(shape, value, dtype=x.dtype)], dim=1)
+
+
+def tiny_coin(cls=COIN, seed: int = 0, **over) -> COIN:
+    m = cls(config=cls.Config(**{**TINY, **over}), device="cpu", seed=seed)
+    feed_random_frames(m, 40, n_agents=6, seed=seed)
+    return m
+
+
+# ---- reference implementations, written as the paper states them ---------------------------------
+def reference_gat_head(head, obs, x, allowed):
+    """Naive GAT: h0 = MLP(x); layer l: Wh, e_ij = LeakyReLU(a^T [Wh_i || Wh_j]) with the explicit
+    concatenation, masked softmax, ReLU(sum_j alpha_ij Wh_j); read the ego's (node 0) h^(2)."""
+    h = head.w2(F.leaky_relu(head.w1(x), 0.2))  # [B, n, F]
+    for g, att in ((head.g1, head.att1), (head.g2, head.att2)):
+        wh = g(h)
+        n = wh.shape[1]
+        cat = torch.cat([wh[:, :, None, :].expand(-1, -1, n, -1), wh[:, None, :, :].expand(-1, n, -1, -1)], -1)
+        a = torch.cat([att[:, 0], att[:, 1]])  # [a_src; a_dst]
+        e = F.leaky_relu(cat @ a, 0.2)
+        alpha = torch.softmax(e.masked_fill(~allowed, float("-inf")), -1)
+        h = F.relu(alpha @ wh)
+    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
+
+
+def reference_gcn_head(head, obs, x, allowed):
+    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    a = allowed.double()
+    deg = a.sum(-1)
+    norm = a / torch.sqrt(deg[:, :, None] * deg[:, None, :])
+    for g in (head.g1, head.g2):
+        h = F.relu(norm @ g(h))
+    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
+
+
+def reference_sage_head(head, obs, x, allowed):
+    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    nei = (allowed & ~torch.eye(allowed.shape[-1], dtype=torch.bool)).double()
+    mean = nei / nei.sum(-1, keepdim=True).clamp_min(1)
+    for s_self, s_nei in ((head.s1_self, head.s1_nei), (head.s2_self, head.s2_nei)):
+        h = F.relu(s_self(h) + s_nei(mean @ h))
+    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
+
+
+def reference_mean_head(head, obs, x, mask):
+    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    w = mask.double() / mask.double().sum(-1, keepdim=True)
+    return head.out(torch.cat([(w[..., None] * h).sum(1), head.obs_mlp(obs)], -1)).squeeze(-1)
+
+
+@pytest.mark.parametrize("graph", ["gat", "gcn", "sage", "mean"])
+@pytest.mark.parametrize("sparse", [False, True])
+def test_graph_heads_match_reference(graph, sparse):
+    torch.manual_seed(0)
+    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, feat_dim=8, mlp_hidden=6, obs_hidden=16).double()
+    obs, node_s, node_a, mask = (t.double() if t.is_floating_point() else t for t in random_graph(b=7, n=6))
+    x = torch.cat([node_s, node_a], -1)
+    adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
+    got = heads(obs, x, mask, adj)
+    allowed = mask[:, None, :] & mask[:, :, None]
+    if adj is not None:
+        allowed = allowed & adj
+    allowed = allowed | torch.eye(6, dtype=torch.bool)
+    for k, head in enumerate(heads.heads):
+        xz = x * mask[..., None]
+        if graph == "gat":
+            ref = reference_gat_head(head, obs, xz, allowed)
+        elif graph == "gcn":
+            ref = reference_gcn_head(head, obs, xz, allowed)
+        elif graph == "sage":
+            ref = reference_sage_head(head, obs, xz, allowed)
+        else:
+            ref = reference_mean_head(head, obs, xz, mask)
+        torch.testing.assert_close(got[k], ref, rtol=1e-9, atol=1e-9)
+
+
+def test_gat_attention_rows_sum_to_one_over_present_agents_only():
+    torch.manual_seed(1)
+    heads = GraphHeads(2, ST + ACT, OBS, graph="gat", feat_dim=8, mlp_hidden=6, obs_hidden=16)
+    obs, node_s, node_a, mask = random_graph(b=8, n=7, seed=3)
+    for adj in (None, radius_adjacency(node_s[..., :2] * 3, mask, 2.0)):
+        _, atts = heads(obs, torch.cat([node_s, node_a], -1), mask, adj, return_attention=True)
+        allowed = mask[:, None, :] & (torch.ones_like(mask[:, :, None]) if adj is None else adj)
+        allowed = allowed | torch.eye(7, dtype=torch.bool)
+        for alpha1, alpha2 in atts:
+            rows = mask[:, :, None].expand_as(alpha1)  # rows of real agents
+            torch.testing.assert_close(alpha1.sum(-1)[mask], torch.ones(int(mask.sum())))
+            assert torch.all(alpha1[rows & ~allowed] == 0)  # masked / out-of-graph agents: exactly 0
+            assert torch.all(alpha1[rows & allowed] > 0)
+            torch.testing.assert_close(alpha2.sum(-1), torch.ones(8))  # the ego's layer-2 row
+            assert torch.all(alpha2[~allowed[:, 0]] == 0) and torch.all(alpha2[~mask] == 0)
+            assert torch.all(alpha2[allowed[:, 0]] > 0)
+
+
+@pytest.mark.parametrize("local,graph,radius", [("cvae", "gat", 0.0), ("cvae", "gat", 1.0), ("attn", "gat", 0.0),
+                                                ("none", "mean", 0.0), ("cvae", "gcn", 0.0), ("cvae", "sage", 1.0)])
+def test_padding_never_changes_a_result(local, graph, radius):
+    torch.manual_seed(2)
+    net = CentralCritic(OBS, ST, ACT, local=local, graph=graph, latent_dim=4, local_hidden=8, feat_dim=8,
+                        mlp_hidden=6, obs_hidden=16)
+    obs, node_s, node_a, mask = random_graph(b=6, n=5, seed=4)
+
+    def run(s, a, m):
+        adj = radius_adjacency(s[..., :2], m, radius) if radius > 0 else None
+        return net(obs, s, a, m, adj, sample=False, want="qv")
+
+    base = run(node_s, node_a, mask)
+    # garbage in padded slots (even inf/nan-free huge values), and 4 extra padded nodes
+    s2 = pad(node_s.masked_fill(~mask[..., None], 1e3), 4, -7e2)
+    a2 = pad(node_a.masked_fill(~mask[..., None], 5.0), 4, 3.0)
+    m2 = pad(mask, 4, False)
+    padded = run(s2, a2, m2)
+    torch.testing.assert_close(padded["q"], base["q"], rtol=0, atol=1e-6)
+    torch.testing.assert_close(padded["v"], base["v"], rtol=0, atol=1e-6)
+    if local != "none":
+        torch.testing.assert_close(padded["z"][:, :5][mask], base["z"][mask], rtol=0, atol=1e-6)
+
+
+def test_baseline_ignores_ego_action_and_latents_while_q_does_not():
+    torch.manual_seed(3)
+    net = CentralCritic(OBS, ST, ACT, latent_dim=4, local_hidden=8, feat_dim=8, mlp_hidden=6, obs_hidden=16)
+    obs, node_s, node_a, mask = random_graph(b=6, n=5, seed=5)
+    base = net(obs, node_s, node_a, mask, want="qv")
+    a2 = node_a.clone()
+    a2[:, 0] = -a2[:, 0]  # another ego action
+    other_action = net(obs, node_s, a2, mask, want="qv")
+    torch.testing.assert_close(other_action["v"], base["v"], rtol=0, atol=0)
+    assert (other_action["q"] - base["q"]).abs().min() > 1e-6
+    with torch.no_grad():  # other latents: perturb the CVAE encoder only
+        for p in net.cvae.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    other_z = net(obs, node_s, node_a, mask, want="qv")
+    assert (other_z["z"] - base["z"]).abs().max() > 1e-3
+    torch.testing.assert_close(other_z["v"], base["v"], rtol=0, atol=0)
+    assert (other_z["q"] - base["q"]).abs().min() > 1e-6
+    # ...and V^b does depend on the other agents' actions (it is V(o_i, s_i, s_-i, a_-i))
+    a3 = node_a.clone()
+    a3[:, 1:] = -a3[:, 1:]
+    assert (net(obs, node_s, a3, mask, want="v")["v"] - base["v"])[mask[:, 1]].abs().min() > 1e-7
+
+
+def test_cvae_loss_is_reconstruction_plus_closed_form_kl():
+    torch.manual_seed(4)
+    cvae = LocalCVAE(OBS, ST, ACT, latent_dim=4, hidden=8)
+    obs, node_s, node_a, mask = random_graph(b=6, n=5, seed=6)
+    ego = torch.cat([obs, node_s[:, 0], node_a[:, 0]], -1)
+    node = torch.cat([node_s, node_a], -1)
+    mu, logvar = cvae.encode(ego, node)
+    z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+    y = torch.randn(6, OBS + ST + 1)
+    pairs = torch.multinomial(mask.float(), 3, replacement=True)
+    got = cvae.loss(ego, node, mask, mu, logvar, z, y, pairs, kl_weight=1.0)
+    # reference: decode each sampled pair from the concatenated inputs; unit-variance Gaussian NLL (no const)
+    recon_terms, kl_terms = [], []
+    for b in range(6):
+        for p in pairs[b].tolist():
+            assert mask[b, p]
+            y_hat = cvae.decode(ego[b:b + 1], node[b:b + 1, p:p + 1], z[b:b + 1, p:p + 1])[0, 0]
+            recon_terms.append(0.5 * ((y_hat - y[b]) ** 2).sum())
+        for j in range(5):
+            if mask[b, j]:
+                q = Normal(mu[b, j], torch.exp(0.5 * logvar[b, j]))
+                kl_terms.append(kl_divergence(q, Normal(torch.zeros(4), torch.ones(4))).sum())
+    recon, kl = torch.stack(recon_terms).mean(), torch.stack(kl_terms).mean()
+    torch.testing.assert_close(got["recon"], recon)
+    torch.testing.assert_close(got["kl"], kl)
+    torch.testing.assert_close(got["loss"], recon + kl)
+    # the encoder's factored first layer is one Linear on the concatenation [o_i, s_i, a_i, s_j, a_j]
+    w = torch.cat([cvae.enc_ego.weight, cvae.enc_node.weight], 1)
+    full = F.linear(torch.cat([ego[:, None].expand(-1, 5, -1), node], -1), w, cvae.enc_ego.bias)
+    torch.testing.assert_close(cvae.enc_ego(ego)[:, None] + cvae.enc_node(node), full)
+
+
+def _set_constant(linear: torch.nn.Linear, value: float) -> None:
+    with torch.no_grad():
+        linear.weight.zero_()
+        linear.bias.fill_(value)
+
+
+@pytest.mark.parametrize("name", ["coin", "coin-no-vae-gat"])
+def test_actor_loss_is_eq12(name):
+    m = tiny_coin(VARIANTS[name])
+    batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    # 1) against the method's own networks evaluated independently
+    loss, _ = m.actor_loss(batch)
+    a = m.actor(batch.obs)
+    q_i1 = m.critic.local_q.q1(torch.cat([batch.obs, a], -1)).squeeze(-1)
+    node_s, node_a, mask, adj = m.graph_inputs(batch.obs, batch.states, a, batch.others_states,
+                                               batch.others_actions, batch.others_mask)
+    out = m.critic.central(batch.obs, node_s, node_a, mask, adj, want="qv")
+    torch.testing.assert_close(loss, -(q_i1 + out["q"][0] - out["v"]).mean())
+    # only the actor gets gradients from the actor loss
+    m.actor.zero_grad(set_to_none=True)
+    m.critic.zero_grad(set_to_none=True)
+    loss.backward()
+    assert all(p.grad is None for p in m.critic.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.actor.parameters())
+    # 2) hand-set heads: Q^I_1 = 1.5, Q^G_1 = 4.0, V^b = 2.5  ->  L = -(1.5 + 4.0 - 2.5) = -3
+    _set_constant(m.critic.local_q.q1[-1], 1.5)
+    _set_constant(m.critic.central.q.heads[0].out, 4.0)
+    _set_constant(m.critic.central.q.heads[1].out, -100.0)  # Q^G_2 must not enter
+    _set_constant(m.critic.central.v.heads[0].out, 2.5)
+    _set_constant(m.critic.local_q.q2[-1], -100.0)  # nor Q^I_2
+    loss, _ = m.actor_loss(batch)
+    torch.testing.assert_close(loss, torch.tensor(-3.0))
+
+
+def test_clipped_double_q_targets_with_clipped_smoothing_noise():
+    m = tiny_coin(target_noise=50.0, target_noise_clip=0.3, gamma=0.9)
+    batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    state = m.gen.get_state()
+    y_i, y_g = m.targets(batch)
+    # replay the same noise draws by hand: ego's a' first, then the present others' a'
+    g = torch.Generator().manual_seed(0)
+    g.set_state(state)
+    with torch.no_grad():
+        mu = m.actor_target(batch.next_obs)
+        eps = (torch.randn(mu.shape, generator=g) * 50.0).clamp(-0.3, 0.3)
+        a2 = (mu + eps).clamp(-1, 1)
+        assert (eps.abs() == 0.3).float().mean() > 0.9  # the clip is what bounds the noise here
+        assert torch.all((a2 - mu).abs() <= 0.3 + 1e-6) and torch.all(a2.abs() <= 1)
+        q1 = m.critic_target.local_q.q1(torch.cat([batch.next_obs, a2], -1)).squeeze(-1)
+        q2 = m.critic_target.local_q.q2(torch.cat([batch.next_obs, a2], -1)).squeeze(-1)
+        ref_i = batch.rewards + 0.9 * (1 - batch.terminated) * torch.minimum(q1, q2)
+        torch.testing.assert_close(y_i, ref_i)
+        om = batch.others_mask
+        mu_o = m.actor_target(batch.others_next_obs[om])
+        a_o = torch.zeros_like(batch.others_actions)
+        a_o[om] = (mu_o + (torch.randn(mu_o.shape, generator=g) * 50.0).clamp(-0.3, 0.3)).clamp(-1, 1)
+        next_mask = om & (batch.others_terminated < 0.5)
+        node_s, node_a, mask, adj = m.graph_inputs(batch.next_obs, batch.next_states, a2, batch.others_next_states,
+                                                   a_o, next_mask)
+        qg = m.critic_target.central(batch.next_obs, node_s, node_a, mask, adj, want="q")["q"]
+        ref_g = batch.global_rewards + 0.9 * (1 - batch.terminated) * torch.minimum(qg[0], qg[1])
+        torch.testing.assert_close(y_g, ref_g)
+        assert not torch.equal(qg[0], qg[1])
+    # the critic loss regresses Q^G_1, Q^G_2 and V^b on y^G and Q^I_k on y^I (Eqs. 7, 9, 10)
+    m.gen.set_state(state)
+    loss, stats = m.critic_loss(batch)
+    assert torch.isfinite(loss) and stats["baseline_loss"] >= 0 and stats["vae_kl"] >= 0
+
+
+def test_latents_give_every_ordered_pair():
+    m = tiny_coin()
+    from method_harness import ToyRespawnEnv  # noqa: F401  (harness import check only)
+    import numpy as np
+    from coin_sumo.methods.replay import frame_from_arrays
+    rng = np.random.default_rng(0)
+    n = 4
+    fr = frame_from_arrays([f"a{i}" for i in range(n)], rng.uniform(0, 1, (n, OBS)), rng.normal(0, 10, (n, ST)),
+                           rng.uniform(-1, 1, (n, ACT)), rng.normal(size=n), rng.uniform(0, 1, (n, OBS)),
+                           rng.normal(0, 10, (n, ST)))
+    z = m.latents(fr)["z"]
+    assert z.shape == (n, n, 4) and np.isfinite(z).all()
+    assert not np.allclose(z[0, 1], z[1, 0])  # z_ij is conditioned on the ego: not symmetric
