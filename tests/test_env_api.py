@@ -1,0 +1,156 @@
+"""The env as a PettingZoo ParallelEnv: API conformance, determinism, bad input, rendering."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import coin_sumo
+from coin_sumo.env import OBS_DIM, STATE_DIM, ActionError
+from coin_sumo.scenarios import UnknownScenarioError
+from coin_sumo.sim.geometry import NetworkFileError
+
+BENCH = ["intersection", "roundabout", "bottleneck"]
+
+
+@pytest.mark.filterwarnings("ignore:No agents present but not all possible_agents")  # ids are reserved ahead
+@pytest.mark.parametrize("scenario", BENCH)
+def test_parallel_api(make, scenario):
+    env = make(scenario, horizon=150, max_agent_steps=200)
+    parallel_api_test(env, num_cycles=400)
+
+
+@pytest.mark.parametrize("scenario", BENCH)
+def test_observation_and_state_layout(make, scenario):
+    env = make(scenario)
+    obs, infos = env.reset(seed=1)
+    assert len(env.agents) == env.spec_.default_agents
+    for a in env.agents:
+        assert obs[a].shape == (OBS_DIM,) and obs[a].dtype == np.float32
+        assert np.all((obs[a] >= 0) & (obs[a] <= 1))
+        assert infos[a]["state"].shape == (STATE_DIM,)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs, rew, term, trunc, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        for a, o in obs.items():
+            assert np.all((o >= 0) & (o <= 1)), a
+        acted = [a for a in infos if not infos[a].get("spawned")]
+        g = {infos[a]["global_reward"] for a in acted}
+        assert len(g) <= 1
+        if acted:
+            assert g.pop() == pytest.approx(np.mean([rew[a] for a in acted]), abs=1e-9)
+
+
+def _rollout(env, seed, steps=300):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(123)
+    trace = []
+    for _ in range(steps):
+        acts = {a: rng.uniform(-1, 1, 2) * (0.2, 1.0) for a in env.agents}
+        obs, rew, term, trunc, infos = env.step(acts)
+        trace.append((sorted(obs), np.concatenate([obs[a] for a in sorted(obs)]) if obs else np.zeros(0),
+                      [rew[a] for a in sorted(rew)]))
+        if not env.agents:
+            break
+    return trace
+
+
+@pytest.mark.parametrize("scenario", BENCH)
+def test_reset_is_deterministic_over_300_steps(make, scenario):
+    env = make(scenario)
+    first, second, other = _rollout(env, 7), _rollout(env, 7), _rollout(env, 8)
+    assert len(first) == len(second)
+    for (ids1, o1, r1), (ids2, o2, r2) in zip(first, second):
+        assert ids1 == ids2 and np.array_equal(o1, o2) and r1 == r2
+    assert any(not np.array_equal(o1, o3) for (_, o1, _), (_, o3, _) in zip(first, other))
+
+
+def test_out_of_range_actions_are_clipped(make):
+    env = make("intersection", num_agents=4)
+    env.reset(seed=3)
+    big = {a: np.array([5.0, 3.0]) for a in env.agents}
+    obs_big, *_ = env.step(big)
+    env.reset(seed=3)
+    obs_one, *_ = env.step({a: np.array([1.0, 1.0]) for a in env.agents})
+    for a in obs_one:
+        assert np.array_equal(obs_big[a], obs_one[a])
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda a: {a[0]: np.array([np.nan, 0.0])}, "not finite"),
+    (lambda a: {a[0]: np.array([np.inf, 0.0])}, "not finite"),
+    (lambda a: {a[0]: np.zeros(3)}, "shape (2,)"),
+    (lambda a: {"agent_9999": np.zeros(2)}, "not alive"),
+    (lambda a: {}, "no action given"),
+])
+def test_bad_actions_raise_clear_errors(make, bad, message):
+    env = make("intersection", num_agents=1)
+    env.reset(seed=0)
+    actions = bad(env.agents)
+    if message not in ("not alive", "no action given"):
+        actions = {**{a: np.zeros(2) for a in env.agents}, **actions}
+    with pytest.raises(ActionError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        env.step(actions)
+    # nothing was lost: the env still steps
+    env.step({a: np.zeros(2) for a in env.agents})
+
+
+def test_ended_agent_cannot_act(make):
+    env = make("straight", num_agents=1, allow_respawn=False, max_agent_steps=2)
+    env.reset(seed=0)
+    a = env.agents[0]
+    env.step({a: np.zeros(2)})
+    env.step({a: np.zeros(2)})
+    assert env.agents == []
+    with pytest.raises(ActionError, match="not alive"):
+        env.step({a: np.zeros(2)})
+
+
+def test_unknown_scenario_lists_the_valid_ones():
+    with pytest.raises(UnknownScenarioError, match="intersection, roundabout, bottleneck"):
+        coin_sumo.make_env("highway")
+
+
+def test_missing_and_corrupted_network_files(tmp_path):
+    with pytest.raises(NetworkFileError, match="not found"):
+        coin_sumo.make_env("intersection", net_file=str(tmp_path / "nope.net.xml"))
+    broken = tmp_path / "broken.net.xml"
+    from coin_sumo.scenarios import get_scenario
+
+    text = get_scenario("intersection").net_file.read_text()
+    broken.write_text(text[: len(text) // 2])
+    with pytest.raises(NetworkFileError, match="not valid XML"):
+        coin_sumo.make_env("intersection", net_file=str(broken))
+    other = tmp_path / "other.net.xml"
+    shutil.copy(get_scenario("straight").net_file, other)
+    with pytest.raises(NetworkFileError, match="lacks edge"):
+        coin_sumo.make_env("intersection", net_file=str(other))
+
+
+def test_respawned_agents_get_fresh_ids(make):
+    env = make("bottleneck")
+    env.reset(seed=2)
+    seen, ended = set(env.agents), set()
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        _, _, term, trunc, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        for a, info in infos.items():
+            if info.get("spawned"):
+                assert a not in seen  # never reused
+                seen.add(a)
+            if term.get(a) or trunc.get(a):
+                ended.add(a)
+        assert not (set(env.agents) & ended)
+    assert len(seen) > env.spec_.default_agents  # respawning happened
+
+
+def test_render_rgb_array(make):
+    env = make("roundabout", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert min(frame.shape[:2]) > 300
+    agent_px = np.all(frame == (40, 90, 200), axis=2).sum()
+    assert agent_px > 40 * 20  # 40 cars of roughly 4.5 m x 1.9 m at ~0.4 m per pixel
