@@ -200,18 +200,21 @@ def validate_method_class(cls: Any) -> type[Method]:
 
 def config_docs(config_cls: type) -> dict[str, str]:
     """Field name -> its one-line doc (the ``#:`` comment after the field), for ``--help``-style listings."""
-    try:
-        src = inspect.getsource(config_cls)
-    except (OSError, TypeError):
-        return {}
     docs: dict[str, str] = {}
     names = {f.name for f in dataclasses.fields(config_cls)}
-    for line in src.splitlines():
-        stripped = line.strip()
-        if "#:" in stripped and ":" in stripped.split("#:")[0]:
-            fname = stripped.split(":")[0].strip()
-            if fname in names:
-                docs[fname] = stripped.split("#:", 1)[1].strip()
+    for klass in reversed(config_cls.__mro__):  # inherited fields first, overridden docs win
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            src = inspect.getsource(klass)
+        except (OSError, TypeError):
+            continue
+        for line in src.splitlines():
+            stripped = line.strip()
+            if "#:" in stripped and ":" in stripped.split("#:")[0]:
+                fname = stripped.split(":")[0].strip()
+                if fname in names:
+                    docs[fname] = stripped.split("#:", 1)[1].strip()
     return docs
 
 

@@ -1,0 +1,188 @@
+"""The Method contract, the registry (entry points, plugins from files) and their error messages."""
+from __future__ import annotations
+
+import dataclasses
+import re
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from coin_sumo.methods.base import ContractError, JointFrame, Method, config_docs, config_from_dict, \
+    resolve_device, validate_method_class
+from coin_sumo.methods.registry import PluginError, UnknownMethodError, get_method, list_methods, load_plugin, \
+    make_method, registered_names
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+TEMPLATE = ROOT / "examples" / "plugin_template.py"
+
+
+def test_builtins_register_through_entry_points():
+    names = registered_names()
+    assert {"itd3", "traco"} <= set(names)
+    listed = dict(list_methods())
+    assert listed["itd3"] and not listed["itd3"].startswith("BROKEN")
+    assert "no public code" in listed["traco"]
+    for name in names:  # every registered method satisfies the contract, with documented config fields
+        if listed[name].startswith("BROKEN"):
+            continue
+        cls = get_method(name)
+        validate_method_class(cls)
+        fields = {f.name for f in dataclasses.fields(cls.Config)}
+        assert set(config_docs(cls.Config)) == fields, f"{name}: config fields without a #: doc"
+
+
+def test_unknown_method_lists_registered_names():
+    with pytest.raises(UnknownMethodError) as exc:
+        get_method("no-such-method")
+    msg = str(exc.value)
+    assert "no-such-method" in msg and "itd3" in msg and "traco" in msg
+
+
+def test_device_auto_and_config_overrides():
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    m = make_method("itd3", device="cpu", buffer_size=1000, batch_size="32")
+    assert m.config.batch_size == 32 and m.device.type == "cpu"
+    with pytest.raises(ValueError, match="unknown config field.*'nope'.*known"):
+        config_from_dict(m.Config, {"nope": 1})
+
+
+def test_contract_check_names_what_is_missing():
+    class NoUpdate(Method):
+        name = "x"
+        summary = "x"
+
+        @dataclasses.dataclass
+        class Config:
+            a: int = 1  #: doc
+
+        def act(self, obs, agent_ids, states=None, deterministic=False): ...
+        def observe(self, frame): ...
+        def update_due(self, env_steps): ...
+        def state_dict(self): ...
+        def load_state_dict(self, state): ...
+
+    with pytest.raises(ContractError, match=r"NoUpdate .*missing method 'update\(\)'"):
+        validate_method_class(NoUpdate)
+
+    class NoDefaults(NoUpdate):
+        @dataclasses.dataclass
+        class Config:
+            a: int  #: no default
+
+        def update(self): ...
+
+    with pytest.raises(ContractError, match=r"defaults for Config fields \['a'\]"):
+        validate_method_class(NoDefaults)
+    with pytest.raises(ContractError, match="'summary'"):
+        validate_method_class(type("Bare", (), {"name": "b"}))
+
+
+def test_joint_frame_check():
+    n = 3
+    f = JointFrame(ids=["a", "b", "c"], obs=np.zeros((n, 91), np.float32), states=np.zeros((n, 10), np.float32),
+                   actions=np.zeros((n, 2), np.float32), rewards=np.zeros(n, np.float32), global_reward=0.0,
+                   terminated=np.zeros(n, bool), truncated=np.zeros(n, bool), next_obs=np.zeros((2, 91), np.float32),
+                   next_states=np.zeros((n, 10), np.float32))
+    with pytest.raises(ValueError, match="next_obs"):
+        f.check()
+
+
+# ---- plugins from files ------------------------------------------------------------------------
+def test_readme_template_is_the_example_file():
+    md = (ROOT / "docs" / "ADD_A_BASELINE.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", md, re.S)
+    assert blocks and blocks[-1] == TEMPLATE.read_text()
+
+
+def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
+    from method_harness import ToyRespawnEnv, check_frame_pairing
+
+    from coin_sumo.train import read_log, train
+
+    md = (ROOT / "docs" / "ADD_A_BASELINE.md").read_text()
+    src = re.findall(r"```python\n(.*?)```", md, re.S)[-1]
+    path = tmp_path / "my_method.py"
+    path.write_text(src)
+    cls = load_plugin(path)
+    assert cls.name == "my-ddpg" and get_method("my-ddpg") is cls
+    assert ("my-ddpg", cls.summary) in list_methods()
+    m = make_method("my-ddpg", device="cpu", seed=0, learning_starts=20, batch_size=16, buffer_size=2000)
+    seen: list[JointFrame] = []
+    observe = m.observe
+    m.observe = lambda f: (seen.append(f), observe(f))  # also check the frames it got
+    res = train(m, "toy", 120, seed=0, out_dir=tmp_path / "run", env_fn=lambda: ToyRespawnEnv())
+    assert res["updates"] > 50 and len(read_log(tmp_path / "run")) >= 4
+    for f in seen:
+        check_frame_pairing(f)
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert state["method"] == "my-ddpg"
+
+
+def test_plugin_on_the_real_env(tmp_path):
+    pytest.importorskip("coin_sumo.env")
+    from coin_sumo.train import train
+
+    cls = load_plugin(TEMPLATE)
+    m = cls(91, 10, 2, cls.Config(learning_starts=30, batch_size=16, buffer_size=5000), device="cpu", seed=0)
+    res = train(m, "straight", 60, seed=0, out_dir=tmp_path, env_overrides={"horizon": 20, "max_agent_steps": 40})
+    assert res["env_steps"] == 60 and res["updates"] > 0
+
+
+def write(tmp_path: Path, name: str, body: str) -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(body))
+    return p
+
+
+def test_plugin_that_fails_to_import_names_the_file_and_line(tmp_path):
+    p = write(tmp_path, "broken.py", """\
+        import numpy as np
+        raise RuntimeError("boom")
+        """)
+    with pytest.raises(PluginError) as exc:
+        load_plugin(p)
+    msg = str(exc.value)
+    assert str(p) in msg and "line 2" in msg and "RuntimeError: boom" in msg and "\n" not in msg
+    p2 = write(tmp_path, "syntax.py", "def f(:\n")
+    with pytest.raises(PluginError, match=r"syntax\.py failed to import \(line 1\): SyntaxError"):
+        load_plugin(p2)
+    p3 = write(tmp_path, "missing_dep.py", "import not_a_real_module_xyz\n")
+    with pytest.raises(PluginError, match="missing_dep.py.*No module named 'not_a_real_module_xyz'"):
+        load_plugin(p3)
+    with pytest.raises(PluginError, match="file not found"):
+        load_plugin(tmp_path / "nope.py")
+
+
+def test_plugin_lacking_the_contract_names_what_is_missing(tmp_path):
+    src = TEMPLATE.read_text()
+    # the template minus its update() and with no summary
+    no_update = re.sub(r"    def update\(self\).*?(?=\n    def state_dict)", "", src, flags=re.S)
+    no_update = no_update.replace('    summary = "example plugin: independent DDPG with parameter sharing"\n', "")
+    p = write(tmp_path, "incomplete.py", no_update)
+    with pytest.raises(PluginError) as exc:
+        load_plugin(p)
+    msg = str(exc.value)
+    assert str(p) in msg and "method 'update()'" in msg and "'summary'" in msg and "\n" not in msg
+    p2 = write(tmp_path, "empty.py", "X = 1\n")
+    with pytest.raises(PluginError, match=r"empty\.py: no Method class found"):
+        load_plugin(p2)
+
+
+def test_a_broken_entry_point_does_not_break_listing(tmp_path, monkeypatch):
+    """A real (temporary) distribution whose entry point cannot import is listed as BROKEN; the others still load."""
+    dist = tmp_path / "broken_plugin-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[coin_sumo.methods]\nbroken-one = not_a_module_abc:Thing\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    listed = dict(list_methods())
+    assert listed["broken-one"].startswith("BROKEN") and "not_a_module_abc" in listed["broken-one"]
+    assert not listed["itd3"].startswith("BROKEN")
+    with pytest.raises(PluginError, match="broken-one.*failed to import"):
+        get_method("broken-one")
+    assert "broken-one" not in sys.modules

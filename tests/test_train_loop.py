@@ -1,0 +1,229 @@
+"""The training loop: id handling across respawns, logging, checkpoints, resume, refusals; the test protocol."""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import pytest
+import torch
+from method_harness import FAST_TD3, ToyRespawnEnv, check_frame_pairing
+
+from coin_sumo.methods.base import JointFrame, Method
+from coin_sumo.methods.registry import make_method
+from coin_sumo.train import LOG_COLUMNS, CheckpointMismatchError, build_frame, episode_seed, read_log, train
+
+torch.set_num_threads(1)
+
+
+@dataclass
+class RecorderConfig:
+    seed_actions: int = 0  #: unused; the contract wants a documented, defaulted config
+
+
+class Recorder(Method):
+    """A real (trivial) method: random actions, keeps every frame it is given, and every act() call."""
+
+    name: ClassVar[str] = "recorder"
+    summary: ClassVar[str] = "test method that records frames"
+    Config: ClassVar[type] = RecorderConfig
+
+    def __init__(self, obs_dim=91, state_dim=10, act_dim=2, config=None, device="cpu", seed=0):
+        super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
+        self.rng = np.random.default_rng(seed)
+        self.frames: list[JointFrame] = []
+        self.acted: list[list[str]] = []
+
+    def act(self, obs, agent_ids, states=None, deterministic=False):
+        self.acted.append(list(agent_ids))
+        return self.rng.uniform(-1, 1, (len(obs), 2)).astype(np.float32)
+
+    def observe(self, frame):
+        self.frames.append(frame)
+
+    def update_due(self, env_steps):
+        return False
+
+    def update(self):
+        return {}
+
+    def state_dict(self):
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state):
+        self.rng.bit_generator.state = state["rng"]
+
+
+def test_loop_never_pairs_one_agents_obs_with_anothers_next_obs(tmp_path):
+    rec = Recorder()
+    train(rec, "toy", 120, seed=1, out_dir=tmp_path, env_fn=lambda: ToyRespawnEnv(horizon=30))
+    assert len(rec.frames) == 120
+    ended: set[str] = set()
+    spawned_total = ended_total = 0
+    for k, f in enumerate(rec.frames):
+        check_frame_pairing(f)  # obs/state/reward/action echo of every row belong to that row's id
+        assert f.ids == rec.acted[k]  # the frame's rows are exactly the agents acted for
+        if f.step == 0:
+            ended = set()  # the toy env restarts its ids each episode
+        assert not (set(f.ids) & ended), "an agent that ended came back"
+        ended |= {a for a, d in zip(f.ids, f.dones, strict=True) if d}
+        ended_total += int(f.dones.sum())
+        if k + 1 < len(rec.frames) and rec.frames[k + 1].episode == f.episode:
+            new = set(rec.frames[k + 1].ids) - set(f.ids)
+            spawned_total += len(new)
+            # agents that spawn during step k only appear from frame k+1 on, with their first obs
+            assert all(rec.frames[k + 1].states[rec.frames[k + 1].ids.index(a), 1] == 0 for a in new)
+    assert spawned_total > 50 and ended_total > 50  # the stream really had respawns
+
+
+def test_pairing_check_can_fail():
+    """The pairing check is not vacuous: a frame whose next obs are shuffled across agents is caught."""
+    env = ToyRespawnEnv()
+    obs_d, info_d = env.reset(seed=0)
+    ids = list(env.agents)
+    obs = np.stack([obs_d[a] for a in ids])
+    states = np.stack([info_d[a]["state"] for a in ids])
+    act = np.zeros((len(ids), 2), np.float32)
+    out = env.step({a: act[i] for i, a in enumerate(ids)})
+    good = build_frame(ids, obs, states, act, out)
+    check_frame_pairing(good)
+    bad = build_frame(ids, obs, states, act, out)
+    bad.next_obs = bad.next_obs[::-1].copy()
+    with pytest.raises(AssertionError):
+        check_frame_pairing(bad)
+
+
+def test_missing_agent_in_step_output_is_an_error():
+    env = ToyRespawnEnv()
+    obs_d, info_d = env.reset(seed=0)
+    ids = list(env.agents)
+    obs = np.stack([obs_d[a] for a in ids])
+    states = np.stack([info_d[a]["state"] for a in ids])
+    act = np.zeros((len(ids), 2), np.float32)
+    nobs, rew, term, trunc, infos = env.step({a: act[i] for i, a in enumerate(ids)})
+    del nobs[ids[1]]
+    with pytest.raises(RuntimeError, match=f"no observation for agent '{ids[1]}'"):
+        build_frame(ids, obs, states, act, (nobs, rew, term, trunc, infos))
+
+
+def test_log_rows_and_episode_seeds(tmp_path):
+    rec = Recorder()
+    res = train(rec, "toy", 100, seed=7, out_dir=tmp_path, env_fn=lambda: ToyRespawnEnv(horizon=20))
+    rows = read_log(tmp_path)
+    assert list(rows[0]) == list(LOG_COLUMNS)
+    assert [int(r["episode"]) for r in rows] == list(range(res["episodes"]))
+    assert [int(r["episode_seed"]) for r in rows] == [episode_seed(7, k) for k in range(len(rows))]
+    assert len({episode_seed(7, k) for k in range(100)}) == 100 and episode_seed(7, 0) != episode_seed(8, 0)
+    # mean per-agent return: reward = agent index k for each step it lives (3 + k % 4 steps)
+    first = [f for f in rec.frames if f.episode == 0]
+    per_agent: dict[str, float] = {}
+    for f in first:
+        for a, r in zip(f.ids, f.rewards, strict=True):
+            per_agent[a] = per_agent.get(a, 0.0) + float(r)
+    assert float(rows[0]["mean_return"]) == pytest.approx(np.mean(list(per_agent.values())), rel=1e-5)
+    assert int(rows[0]["complete"]) == 1 and int(rows[-1]["env_steps"]) == 100
+
+
+def small_itd3(seed: int = 0, **kw) -> Method:
+    return make_method("itd3", device="cpu", seed=seed, **{**FAST_TD3, "checkpoint_replay": True, **kw})
+
+
+def test_resume_continues_exactly(tmp_path):
+    """Train 200 steps at once vs 100 + resume to 200: identical parameters and log (toy episodes are 25 steps)."""
+    env = lambda: ToyRespawnEnv(horizon=20)  # noqa: E731
+    a = small_itd3()
+    train(a, "toy", 200, seed=3, out_dir=tmp_path / "a", env_fn=env, checkpoint_every=60)
+    b = small_itd3()
+    train(b, "toy", 100, seed=3, out_dir=tmp_path / "b", env_fn=env, checkpoint_every=60)
+    ckpt = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
+    assert ckpt["env_steps"] == 100 and ckpt["method"] == "itd3" and ckpt["scenario"] == "toy"
+    b2 = small_itd3(seed=99)  # a fresh process would build the method anew: every state comes from the file
+    res = train(b2, "toy", 200, seed=3, out_dir=tmp_path / "b", env_fn=env, checkpoint_every=60)
+    assert res["env_steps"] == 200
+    for pa, pb in zip(a.actor.parameters(), b2.actor.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    drop = {"wall_s", "updates"}
+    la = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "a")]
+    lb = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "b")]
+    assert la == lb
+
+
+def test_checkpoint_from_another_method_or_scenario_is_refused(tmp_path):
+    env = lambda: ToyRespawnEnv(horizon=5)  # noqa: E731
+    train(small_itd3(), "toy", 30, seed=0, out_dir=tmp_path, env_fn=env)
+    traco = make_method("traco", device="cpu", seed=0, **FAST_TD3)
+    with pytest.raises(CheckpointMismatchError, match="written by method 'itd3', not 'traco'"):
+        train(traco, "toy", 60, seed=0, out_dir=tmp_path, env_fn=env)
+    with pytest.raises(CheckpointMismatchError, match="on scenario 'toy', not 'bottleneck'"):
+        train(small_itd3(), "bottleneck", 60, seed=0, out_dir=tmp_path, env_fn=env)
+
+
+def test_interrupted_log_rows_are_dropped_on_resume(tmp_path):
+    env = lambda: ToyRespawnEnv(horizon=20)  # noqa: E731
+    train(Recorder(), "toy", 50, seed=0, out_dir=tmp_path, env_fn=env)
+    with open(tmp_path / "train_log.csv", "a", newline="") as fh:  # a row written after the last checkpoint
+        csv.writer(fh).writerow([5] + [0] * (len(LOG_COLUMNS) - 1))
+    train(Recorder(), "toy", 100, seed=0, out_dir=tmp_path, env_fn=env)
+    assert [int(r["episode"]) for r in read_log(tmp_path)] == [0, 1, 2, 3]
+
+
+# ---- the real environment ----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def real_env():
+    return pytest.importorskip("coin_sumo.env")
+
+
+def test_real_env_frames_pair_each_agent_with_itself(real_env, tmp_path):
+    """On the intersection with respawns: every row's next state is within one step's travel of its state."""
+    rec = Recorder()
+    train(rec, "intersection", 150, seed=0, out_dir=tmp_path, num_agents=12,
+          env_overrides={"horizon": 120, "max_agent_steps": 60})
+    all_ids = [a for f in rec.frames for a in f.ids]
+    assert len(set(all_ids)) > 12  # agents ended and new ones spawned
+    for f in rec.frames:
+        speed = np.hypot(f.states[:, 4], f.states[:, 5])
+        jump = np.hypot(*(f.next_states[:, :2] - f.states[:, :2]).T)
+        assert (jump <= 0.1 * 23.0 + 0.5).all(), f"an agent jumped {jump.max():.1f} m in one step"
+        assert (speed < 23.0).all()
+        np.testing.assert_array_equal(f.obs.shape, (len(f), 91))
+
+
+def test_evaluate_is_deterministic_and_records_trajectories(real_env):
+    from coin_sumo.evaluate import evaluate
+
+    m = small_itd3()
+    over = {"horizon": 40, "max_agent_steps": 80}
+    ev1 = evaluate(m, "intersection", [11, 12], num_agents=10, env_overrides=over)
+    ev2 = evaluate(m, "intersection", [11, 12], num_agents=10, env_overrides=over)
+    strip = lambda rows: [{k: repr(v) for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(ev1["episodes"]) == strip(ev2["episodes"]) and ev1["trajectories"] == ev2["trajectories"]
+    assert [r["seed"] for r in ev1["episodes"]] == [11, 12]
+    for r in ev1["episodes"]:
+        for k in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency", "avg_travel_steps"):
+            assert k in r
+        assert r["agents_seen"] >= 10
+
+
+class FullThrottle(Recorder):
+    """Drives straight ahead at full throttle: on a busy intersection this collides."""
+
+    name: ClassVar[str] = "full-throttle"
+
+    def act(self, obs, agent_ids, states=None, deterministic=False):
+        return np.tile(np.array([0.0, 1.0], np.float32), (len(obs), 1))
+
+
+def test_evaluate_trajectories_and_collision_points(real_env):
+    from coin_sumo.evaluate import evaluate
+
+    ev = evaluate(FullThrottle(), "intersection", [3], env_overrides={"horizon": 60, "max_agent_steps": 120})
+    row = ev["episodes"][0]
+    traj = ev["trajectories"][3]
+    assert len(traj) == row["agents_seen"]
+    for pts in traj.values():
+        steps = [p[0] for p in pts]
+        assert steps == list(range(steps[0], steps[0] + len(steps)))  # one point per step, no gaps
+    assert len(ev["collisions"]) == row["num_collision"] > 0
+    for c in ev["collisions"]:  # a collision point is the agent's position on its collision step (its last)
+        assert traj[c["agent"]][-1] == (c["step"], c["x"], c["y"])
