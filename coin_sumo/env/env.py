@@ -34,6 +34,7 @@ EDGE_NORM = 18.0  # (3 + 1) lanes x 4.5 m, MetaDrive's normaliser for road-edge 
 BEND_NORM = 60.0 + 2 * 3.5
 RESPAWN_BOX = (8.0, 3.0)  # m, the free box needed at a respawn place
 OUTCOMES = ("success", "collision", "off_road", "timeout")
+NONE, SUCCESS, COLLISION, OFF_ROAD, TIMEOUT = 0, 1, 2, 3, 4  # outcome codes: OUTCOMES[code - 1]
 
 FREE, AGENT, WRECK, LEAVING = 0, 1, 2, 3  # LEAVING: ended this step, removed after observing
 
@@ -264,17 +265,14 @@ class CoinDrivingEnv(ParallelEnv):
         succ = (s >= geo.route_length[self.route[idx]] - cfg.success_distance) & ~off
         self.steps[idx] += 1
 
-        rewards = cfg.driving_reward * progress + cfg.speed_reward * self.v[idx] / MAX_SPEED
-        outcome: list[str | None] = [None] * len(acting)
-        for row in range(len(acting)):
-            if succ[row]:
-                outcome[row], rewards[row] = "success", cfg.success_reward
-            elif hit[row]:
-                outcome[row], rewards[row] = "collision", cfg.collision_penalty
-            elif off[row]:
-                outcome[row], rewards[row] = "off_road", cfg.off_road_penalty
-            elif self.steps[idx[row]] >= cfg.max_agent_steps:
-                outcome[row] = "timeout"
+        # outcome codes, later ones win: timeout < off-road < collision < success
+        code = np.where(self.steps[idx] >= cfg.max_agent_steps, TIMEOUT, NONE).astype(np.int8)
+        code[off] = OFF_ROAD
+        code[hit] = COLLISION
+        code[succ] = SUCCESS
+        dense = cfg.driving_reward * progress + cfg.speed_reward * self.v[idx] / MAX_SPEED
+        rewards = np.choose(code, (dense, np.full_like(dense, cfg.success_reward), np.full_like(dense, cfg.collision_penalty),
+                                   np.full_like(dense, cfg.off_road_penalty), dense))
         global_reward = float(rewards.mean()) if len(acting) else 0.0
 
         # wrecks age; ended agents leave (successes and timeouts at once, others as wrecks)
@@ -282,45 +280,40 @@ class CoinDrivingEnv(ParallelEnv):
             self.wreck_timer[i] -= 1
             if self.wreck_timer[i] <= 0:
                 self._free(i)
+        ended_rows = np.flatnonzero(code).tolist()
         leaving = []
-        for row, a in enumerate(acting):
-            if outcome[row] is None:
-                continue
-            i = idx[row]
-            self.finished[a] = (outcome[row], int(self.steps[i]))
-            if outcome[row] in ("collision", "off_road"):
+        for row in ended_rows:
+            a, i, outcome = acting[row], int(idx[row]), OUTCOMES[code[row] - 1]
+            self.finished[a] = (outcome, int(self.steps[i]))
+            if outcome in ("collision", "off_road"):
                 self.kind[i] = WRECK
                 self.wreck_timer[i] = cfg.wreck_steps
-                self.wreck_outcome[i] = outcome[row]
+                self.wreck_outcome[i] = outcome
                 self.v[i] = 0.0
             else:
+                self.kind[i] = LEAVING  # out of the obstacle set now, removed from SUMO after observing
                 leaving.append(i)
-        for i in leaving:
-            self.kind[i] = LEAVING  # out of the obstacle set now, removed from SUMO after observing
-        self.agents = [a for a, o in zip(acting, outcome) if o is None]
+        if ended_rows:
+            self.agents = [a for a, c in zip(acting, code.tolist()) if c == NONE]
 
         self.env_step += 1
         new_agents = self._respawn() if cfg.allow_respawn and self.env_step < cfg.horizon else []
 
-        obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)])
+        obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)]) if new_agents else idx
         obs_arr, state_arr = self._observe(obs_idx)
         for i in leaving:
             self._free(i)
-        for row, a in enumerate(acting):
-            if outcome[row] is not None:
-                del self.slot_of[a]
+        for row in ended_rows:
+            del self.slot_of[acting[row]]
 
         names = acting + new_agents
         obs = dict(zip(names, obs_arr))
-        rew = {a: float(r) for a, r in zip(acting, rewards)}
-        term = {a: o in ("success", "collision", "off_road") for a, o in zip(acting, outcome)}
-        trunc = {a: o == "timeout" for a, o in zip(acting, outcome)}
-        infos: dict[str, dict] = {}
-        for row, a in enumerate(acting):
-            info = {"state": state_arr[row], "global_reward": global_reward}
-            if outcome[row] is not None:
-                info["outcome"] = outcome[row]
-            infos[a] = info
+        rew = dict(zip(acting, rewards.tolist()))
+        term = dict(zip(acting, ((code >= SUCCESS) & (code <= OFF_ROAD)).tolist()))
+        trunc = dict(zip(acting, (code == TIMEOUT).tolist()))
+        infos = {a: {"state": st, "global_reward": global_reward} for a, st in zip(acting, state_arr)}
+        for row in ended_rows:
+            infos[acting[row]]["outcome"] = OUTCOMES[code[row] - 1]
         for k, a in enumerate(new_agents):
             rew[a] = 0.0
             term[a] = False

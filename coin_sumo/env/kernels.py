@@ -104,16 +104,23 @@ def _ray_box(ox, oy, dx, dy, hl, hw):
 def lidar(egos, x, y, h, hl, hw, present, n_beams, max_range):
     """[len(egos), n_beams] hit distance / max_range (1 = nothing hit); beams clockwise from heading.
 
-    Hits other vehicles only (present agents and wrecks), as MetaDrive's MARL lidar.
+    Hits other vehicles only (present agents and wrecks), as MetaDrive's MARL lidar. Each nearby box
+    is culled to the beams inside its bounding circle's angular span before the exact slab test.
     """
     out = np.ones((egos.shape[0], n_beams))
     dth = TWO_PI / n_beams
     n = x.shape[0]
+    cos_h = np.cos(h)
+    sin_h = np.sin(h)
+    beam_c = np.cos(-np.arange(n_beams) * dth)
+    beam_s = np.sin(-np.arange(n_beams) * dth)
     for row in range(egos.shape[0]):
         e = egos[row]
         ex = x[e]
         ey = y[e]
         eh = h[e]
+        ce = cos_h[e]
+        se = sin_h[e]
         for j in range(n):
             if j == e or not present[j]:
                 continue
@@ -123,36 +130,25 @@ def lidar(egos, x, y, h, hl, hw, present, n_beams, max_range):
             dist = math.sqrt(dx * dx + dy * dy)
             if dist - diag > max_range:
                 continue
-            cj = math.cos(h[j])
-            sj = math.sin(h[j])
-            # ego position and the beam directions in box j's frame
+            cj = cos_h[j]
+            sj = sin_h[j]
+            # the ego in box j's frame
             ox = -(dx * cj + dy * sj)
             oy = -(-dx * sj + dy * cj)
-            phi_c = math.atan2(dy, dx)
             if dist <= diag:
-                lo = -math.pi
-                hi = math.pi
+                m0 = 0
+                m1 = n_beams - 1
             else:
-                lo = 1e9
-                hi = -1e9
-                for cx_s in (-1.0, 1.0):
-                    for cy_s in (-1.0, 1.0):
-                        wx = x[j] + cx_s * hl[j] * cj - cy_s * hw[j] * sj - ex
-                        wy = y[j] + cx_s * hl[j] * sj + cy_s * hw[j] * cj - ey
-                        rel = math.atan2(wy, wx) - phi_c
-                        rel = (rel + math.pi) % TWO_PI - math.pi
-                        lo = min(lo, rel)
-                        hi = max(hi, rel)
-            # beam k points at eh - k*dth; it lies in [phi_c + lo, phi_c + hi]
-            m0 = math.ceil((eh - phi_c - hi) / dth)
-            m1 = math.floor((eh - phi_c - lo) / dth)
-            if m1 - m0 >= n_beams:
-                m1 = m0 + n_beams - 1
+                phi_c = math.atan2(dy, dx)
+                half = math.asin(diag / dist)
+                # beam k points at eh - k*dth; keep those within phi_c +- half
+                m0 = int(math.ceil((eh - phi_c - half) / dth))
+                m1 = int(math.floor((eh - phi_c + half) / dth))
             for m in range(m0, m1 + 1):
                 k = ((m % n_beams) + n_beams) % n_beams
-                ang = eh - k * dth
-                wdx = math.cos(ang)
-                wdy = math.sin(ang)
+                # beam direction: heading rotated by -k*dth, then into box j's frame
+                wdx = ce * beam_c[k] - se * beam_s[k]
+                wdy = se * beam_c[k] + ce * beam_s[k]
                 bdx = wdx * cj + wdy * sj
                 bdy = -wdx * sj + wdy * cj
                 t = _ray_box(ox, oy, bdx, bdy, hl[j], hw[j])
@@ -228,14 +224,15 @@ def off_road(x, y, h, hl, hw, route, vidx, seg_of_vertex, seg_bits, nseg, raster
         allowed = seg_bits[r, sg] | seg_bits[r, max(sg - 1, 0)] | seg_bits[r, min(sg + 1, nseg[r] - 1)]
         c = math.cos(h[i])
         s = math.sin(h[i])
-        for a in (-1.0, 1.0):
-            for b in (-1.0, 1.0):
-                px = x[i] + a * hl[i] * c - b * hw[i] * s
-                py = y[i] + a * hl[i] * s + b * hw[i] * c
-                cx = int(math.floor((px - ox) / cell))
-                cy = int(math.floor((py - oy) / cell))
-                if cx < 0 or cy < 0 or cx >= wid or cy >= hgt or (raster[cy, cx] & allowed) == 0:
-                    out[i] = True
+        for corner in range(4):
+            a = 1.0 if corner < 2 else -1.0
+            b = 1.0 if corner % 2 == 0 else -1.0
+            px = x[i] + a * hl[i] * c - b * hw[i] * s
+            py = y[i] + a * hl[i] * s + b * hw[i] * c
+            cx = int(math.floor((px - ox) / cell))
+            cy = int(math.floor((py - oy) / cell))
+            if cx < 0 or cy < 0 or cx >= wid or cy >= hgt or (raster[cy, cx] & allowed) == 0:
+                out[i] = True
     return out
 
 

@@ -17,6 +17,9 @@ import libsumo
 
 VEHICLE_TYPE = "coin_agent"
 KEEP_ROUTE_EXACT = 2  # bit1: exact position; bit0 clear: any lane, off-network allowed
+# the SWIG functions themselves: the env and the raw baseline both skip libsumo's Python wrappers
+_MOVE_TO_XY = getattr(libsumo, "_libsumo").vehicle_moveToXY
+_SET_SPEED = getattr(libsumo, "_libsumo").vehicle_setSpeed
 MATCH_THRESHOLD = 5.0  # m: lanes searched around the position; 100 (the default) costs ~4x more
 
 
@@ -48,6 +51,8 @@ class SumoSimulation:
         self.width = width
         self.started = False
         self.vehicles: set[str] = set()
+        #: when a list, every libsumo command is appended to it (for `replay_raw`, the perf baseline)
+        self.trace: list | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
     def reset(self, seed: int) -> None:
@@ -84,11 +89,15 @@ class SumoSimulation:
         libsumo.vehicle.setSpeedMode(vid, 32)
         libsumo.vehicle.setLaneChangeMode(vid, 0)
         self.vehicles.add(vid)
+        if self.trace is not None:
+            self.trace.append(("add", vid, route_id))
 
     def remove(self, vid: str) -> None:
         if vid in self.vehicles:
             libsumo.vehicle.remove(vid)
             self.vehicles.discard(vid)
+            if self.trace is not None:
+                self.trace.append(("remove", vid))
 
     def move(self, ids: list[str], x: np.ndarray, y: np.ndarray, heading: np.ndarray, speed: np.ndarray) -> None:
         """Place every vehicle at its pose (centre x, y; math heading) and speed, then step SUMO."""
@@ -97,11 +106,13 @@ class SumoSimulation:
         fy = (y + half * np.sin(heading)).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
         spd = speed.tolist()
-        move, set_speed = libsumo.vehicle.moveToXY, libsumo.vehicle.setSpeed
+        move, set_speed = _MOVE_TO_XY, _SET_SPEED
         for i, vid in enumerate(ids):
             move(vid, "", -1, fx[i], fy[i], ang[i], KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
             set_speed(vid, spd[i])
         libsumo.simulationStep()
+        if self.trace is not None:
+            self.trace.append(("move", list(ids), fx, fy, ang, spd))
 
     def poses(self, ids: list[str]) -> np.ndarray:
         """[N, 3] front-bumper x, y and navigational angle as SUMO reports them (for tests)."""
@@ -126,32 +137,38 @@ class SumoSimulation:
         return libsumo.simulation.getTime()
 
 
-def raw_libsumo_step_cost(net_file: Path, route: tuple[str, ...], n_vehicles: int, steps: int) -> float:
-    """Seconds per step of raw libsumo: n moveToXY + setSpeed calls and one simulationStep.
+def replay_raw(net_file: Path, routes: dict[str, tuple[str, ...]], trace: list, seed: int = 0) -> tuple[float, int]:
+    """Replay a recorded trace with bare libsumo calls; return (seconds, steps).
 
-    The baseline `coin-bench perf` compares the env against, measured in the same process.
+    The baseline `coin-bench perf` compares the env against: the same vehicle.add / remove,
+    moveToXY + setSpeed and simulationStep calls the env made, with none of the env's own work.
     """
     import time
 
-    libsumo.start(["sumo", *sumo_options(net_file, 0)])
+    libsumo.start(["sumo", *sumo_options(net_file, seed)])
     SumoSimulation._active_owner = None
-    libsumo.route.add("r", list(route))
-    ids = [f"v{i}" for i in range(n_vehicles)]
-    for vid in ids:
-        libsumo.vehicle.add(vid, "r", departSpeed="0")
-        libsumo.vehicle.setSpeedMode(vid, 32)
-        libsumo.vehicle.setLaneChangeMode(vid, 0)
-    xs = np.linspace(-50, 50, n_vehicles)
-    move, set_speed = libsumo.vehicle.moveToXY, libsumo.vehicle.setSpeed
-    t0 = 0.0
-    for k in range(steps + 20):
-        if k == 20:
-            t0 = time.perf_counter()
-        for i, vid in enumerate(ids):
-            move(vid, "", -1, float(xs[i]), float(i % 7) * 0.5, 90.0, KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
-            set_speed(vid, 5.0)
-        libsumo.simulationStep()
-    dt = (time.perf_counter() - t0) / steps
+    libsumo.vehicletype.copy("DEFAULT_VEHTYPE", VEHICLE_TYPE)
+    for rid, edges in routes.items():
+        libsumo.route.add(rid, list(edges))
+    add, remove = libsumo.vehicle.add, libsumo.vehicle.remove
+    speed_mode, lc_mode = libsumo.vehicle.setSpeedMode, libsumo.vehicle.setLaneChangeMode
+    move, set_speed, step = _MOVE_TO_XY, _SET_SPEED, libsumo.simulationStep
+    steps = 0
+    t0 = time.perf_counter()
+    for item in trace:
+        if item[0] == "move":
+            _, ids, fx, fy, ang, spd = item
+            for i, vid in enumerate(ids):
+                move(vid, "", -1, fx[i], fy[i], ang[i], KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
+                set_speed(vid, spd[i])
+            step()
+            steps += 1
+        elif item[0] == "add":
+            add(item[1], item[2], typeID=VEHICLE_TYPE, departSpeed="0")
+            speed_mode(item[1], 32)
+            lc_mode(item[1], 0)
+        else:
+            remove(item[1])
+    elapsed = time.perf_counter() - t0
     libsumo.close()
-    return dt
-
+    return elapsed, steps

@@ -1,0 +1,1 @@
+"""Benchmark harness: performance measurement (and, later, jobs, executors and the results store)."""
