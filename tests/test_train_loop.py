@@ -227,3 +227,39 @@ def test_evaluate_trajectories_and_collision_points(real_env):
     assert len(ev["collisions"]) == row["num_collision"] > 0
     for c in ev["collisions"]:  # a collision point is the agent's position on its collision step (its last)
         assert traj[c["agent"]][-1] == (c["step"], c["x"], c["y"])
+
+
+def test_cli_helpers_list_and_single_job_train(real_env, tmp_path, capsys):
+    import argparse
+
+    from coin_sumo.methods import registry
+    from coin_sumo import train as train_mod
+
+    parser = argparse.ArgumentParser(prog="coin-bench")
+    sub = parser.add_subparsers(dest="command")
+    registry.add_cli(sub)
+    train_mod.add_cli(sub)
+    args = parser.parse_args(["list"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "itd3" in out and "traco" in out
+    args = parser.parse_args(["train", "--method", "itd3", "--scenario", "straight", "--steps", "60", "--seed", "1",
+                              "--out", str(tmp_path), "--device", "cpu", "--set", "buffer_size=5000",
+                              "--set", "learning_starts=20", "--set", "batch_size=16", "--set", "hidden=32",
+                              "--env", "horizon=10", "--env", "max_agent_steps=40", "--test-seeds", "5,6"])
+    assert args.func(args) == 0
+    assert (tmp_path / "checkpoint.pt").exists() and (tmp_path / "train_log.csv").exists()
+    with open(tmp_path / "test_episodes.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["seed"] for r in rows] == ["5", "6"] and "success_rate" in rows[0]
+    assert (tmp_path / "trajectories.json").exists() and (tmp_path / "collisions.csv").exists()
+
+
+def test_perf_reports_update_times_and_replay_bytes():
+    from coin_sumo.methods.perf import format_update_times, td3_family_update_times
+
+    res = td3_family_update_times(methods=["itd3", "traco"], batch_size=32, num_agents=8, repeats=5, n_frames=20)
+    for name in ("itd3", "traco"):
+        r = res["methods"][name]
+        assert r["mean_ms"] > 0 and r["replay_bytes_per_agent_transition"] <= 1000, r
+    assert "with actor" in format_update_times(res)
