@@ -247,8 +247,9 @@ def test_actor_loss_is_eq12(name):
     torch.testing.assert_close(loss, torch.tensor(-3.0))
 
 
-def test_clipped_double_q_targets_with_clipped_smoothing_noise():
-    m = tiny_coin(target_noise=50.0, target_noise_clip=0.3, gamma=0.9)
+@pytest.mark.parametrize("others_next_actions", ["stored", "target_policy"])
+def test_clipped_double_q_targets_with_clipped_smoothing_noise(others_next_actions):
+    m = tiny_coin(target_noise=50.0, target_noise_clip=0.3, gamma=0.9, others_next_actions=others_next_actions)
     batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
     state = m.gen.get_state()
     y_i, y_g = m.targets(batch)
@@ -266,9 +267,14 @@ def test_clipped_double_q_targets_with_clipped_smoothing_noise():
         ref_i = batch.rewards + 0.9 * (1 - batch.terminated) * torch.minimum(q1, q2)
         torch.testing.assert_close(y_i, ref_i)
         om = batch.others_mask
-        mu_o = m.actor_target(batch.others_next_obs[om])
         a_o = torch.zeros_like(batch.others_actions)
-        a_o[om] = (mu_o + (torch.randn(mu_o.shape, generator=g) * 50.0).clamp(-0.3, 0.3)).clamp(-1, 1)
+        if others_next_actions == "target_policy":  # Eq. 11's text: smoothed target policy on o'_-i
+            mu_o = m.actor_target(batch.others_next_obs[om])
+            a_o[om] = (mu_o + (torch.randn(mu_o.shape, generator=g) * 50.0).clamp(-0.3, 0.3)).clamp(-1, 1)
+        else:  # Algorithm 1: a'_j = mu(o'_j) + eps stored when observed, looked up by the others' rows
+            rows = batch.others_rows[om.numpy()]
+            a_o[om] = torch.from_numpy(m.next_actions[rows])
+            assert torch.all(a_o[om].abs() <= 1) and a_o[om].abs().sum() > 0
         next_mask = om & (batch.others_terminated < 0.5)
         node_s, node_a, mask, adj = m.graph_inputs(batch.next_obs, batch.next_states, a2, batch.others_next_states,
                                                    a_o, next_mask)

@@ -51,6 +51,7 @@ class COINConfig(TD3Config):
     vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
     kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
     vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
+    others_next_actions: str = "stored"  #: a'_-i in y^G: "stored" = mu(o') + eps computed when the frame is observed (Algorithm 1, lines 13-15); "target_policy" = smoothed target policy at update time (Eq. 11's text; costs a 256-wide actor pass per other agent per sample)
 
 
 def coin_actor_loss(q_i1: torch.Tensor, q_g1: torch.Tensor, v_b: torch.Tensor) -> torch.Tensor:
@@ -91,11 +92,20 @@ class COIN(TD3Core):
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True
     sample_others: ClassVar[bool] = True
-    sample_others_next_obs: ClassVar[bool] = True  # o'_-i, for the others' target actions a'_-i (Eq. 11)
 
     def __init__(self, obs_dim: int = 91, state_dim: int = 10, act_dim: int = 2, config: Any = None,
                  device: str | torch.device = "auto", seed: int = 0) -> None:
         super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
+        cfg = self.config
+        if cfg.others_next_actions not in ("stored", "target_policy"):
+            raise ValueError(f"others_next_actions must be 'stored' or 'target_policy', got {cfg.others_next_actions!r}")
+        #: o'_-i is sampled only when the others' next actions come from the target policy
+        self.sample_others_next_obs = cfg.others_next_actions == "target_policy"
+        #: per replay row: a' = clip(mu(o') + eps) computed at observe time (Algorithm 1, line 14)
+        self.next_actions = np.zeros((self.replay.capacity, act_dim), np.float32)
+        # the critic has many small tensors: the multi-tensor Adam is several times faster on CPU too
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
 
     def build(self) -> None:
         self.actor = Actor(self.obs_dim, self.act_dim, self.config.hidden)
@@ -113,12 +123,39 @@ class COIN(TD3Core):
         adj = radius_adjacency(node_raw[..., :2], mask, self.config.graph_radius) if self.config.graph_radius > 0 else None
         return node_s, node_a, mask, adj
 
+    def observe(self, frame: JointFrame) -> None:
+        super().observe(frame)
+        n = len(frame)
+        if n == 0:
+            return
+        rows = slice(self.replay.write_row - n, self.replay.write_row)  # where the replay just put the frame
+        with torch.no_grad():
+            a = self.actor(torch.as_tensor(np.asarray(frame.next_obs, np.float32), device=self.device)).cpu().numpy()
+        noise = self.np_rng.normal(0.0, self.config.exploration_noise, a.shape) if self.config.exploration_noise > 0 else 0.0
+        self.next_actions[rows] = np.clip(a + noise, -1.0, 1.0)
+
     def _others_next_actions(self, batch: ReplayBatch) -> torch.Tensor:
-        """a'_-i: the target policy's smoothed actions on the others' next observations (present ones only)."""
-        out = torch.zeros_like(batch.others_actions)
+        """a'_-i for y^G: stored mu(o'_j) + eps (Algorithm 1), or the smoothed target policy on o'_-i (Eq. 11 text)."""
         m = batch.others_mask
+        if self.config.others_next_actions == "stored":
+            rows = np.where(batch.others_rows >= 0, batch.others_rows, 0)
+            a = torch.from_numpy(self.next_actions[rows]).to(self.device)
+            return a * m[..., None]
+        out = torch.zeros_like(batch.others_actions)
         out[m] = self.smoothed_target_action(batch.others_next_obs[m])
         return out
+
+    def state_dict(self) -> dict[str, Any]:
+        out = super().state_dict()
+        if "replay" in out:
+            out["replay_next_actions"] = torch.from_numpy(self.next_actions[: self.replay.high].copy())
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        if "replay_next_actions" in state:
+            self.next_actions[:] = 0.0
+            self.next_actions[: len(state["replay_next_actions"])] = state["replay_next_actions"].numpy()
 
     # ---- losses ---------------------------------------------------------------------------
     def targets(self, batch: ReplayBatch) -> tuple[torch.Tensor, torch.Tensor]:
