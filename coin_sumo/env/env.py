@@ -253,16 +253,13 @@ class CoinDrivingEnv(ParallelEnv):
                       self.h[present_idx], self.v[present_idx])
 
         # progress, collisions, off-road, success
-        s, lat, vidx, tx, ty = kernels.project_on_routes(
-            self.x[idx], self.y[idx], self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start,
-            geo.route_end, 3, 30)
+        s, vidx, hit, off, succ = kernels.assess(
+            idx, self.x, self.y, self.h, self.hl, self.hw, self.kind != FREE, self.route, self.hint, geo.pts,
+            geo.cum, geo.route_start, geo.route_end, geo.route_length, geo.seg_of_vertex, geo.seg_bits, geo.nseg,
+            geo.raster, geo.origin[0], geo.origin[1], geo.cell, cfg.success_distance)
         progress = s - self.s[idx]
         self.s[idx] = s
         self.hint[idx] = vidx
-        present = self.kind != FREE
-        hit = kernels.box_collisions(self.x, self.y, self.h, self.hl, self.hw, present)[idx]
-        off = self._off_road(idx, vidx)
-        succ = (s >= geo.route_length[self.route[idx]] - cfg.success_distance) & ~off
         self.steps[idx] += 1
 
         # outcome codes, later ones win: timeout < off-road < collision < success
@@ -340,12 +337,6 @@ class CoinDrivingEnv(ParallelEnv):
         for li in np.flatnonzero(free)[:room]:
             new.append(self._spawn(int(li), 0, jitter=False))
         return new
-
-    def _off_road(self, idx: np.ndarray, vidx: np.ndarray) -> np.ndarray:
-        """Any footprint corner outside the drivable area of the agent's direction of travel."""
-        g = self.geo
-        return kernels.off_road(self.x[idx], self.y[idx], self.h[idx], self.hl[idx], self.hw[idx], self.route[idx],
-                                vidx, g.seg_of_vertex, g.seg_bits, g.nseg, g.raster, g.origin[0], g.origin[1], g.cell)
 
     # -- observation ---------------------------------------------------------------------------
     def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -304,3 +304,21 @@ def boxes_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
     for k in range(bx.shape[0]):
         out[k] = box_free(bx[k], by[k], bh[k], bhl, bhw, x, y, h, hl, hw, present)
     return out
+
+
+@njit(cache=True)
+def assess(idx, x, y, h, hl, hw, present, route, hint, pts, cum, route_start, route_end, route_length,
+           seg_of_vertex, seg_bits, nseg, raster, ox, oy, cell, success_distance):
+    """After the move: progress along the route, box collisions, off-road and arrival of the agents idx.
+
+    Returns (s, vidx, hit, off, success); success requires being on the road.
+    """
+    s, lat, vidx, tx, ty = project_on_routes(x[idx], y[idx], route[idx], hint[idx], pts, cum, route_start,
+                                             route_end, 3, 30)
+    hit = box_collisions(x, y, h, hl, hw, present)[idx]
+    off = off_road(x[idx], y[idx], h[idx], hl[idx], hw[idx], route[idx], vidx, seg_of_vertex, seg_bits, nseg,
+                   raster, ox, oy, cell)
+    succ = np.zeros(idx.shape[0], np.bool_)
+    for row in range(idx.shape[0]):
+        succ[row] = (s[row] >= route_length[route[idx[row]]] - success_distance) and not off[row]
+    return s, vidx, hit, off, succ
