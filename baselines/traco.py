@@ -133,6 +133,8 @@ class TraCo(TD3Core):
     def orders(self, critic: TraCoCritic, batch: ReplayBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(z, neighbour mask) at the sampled step, from the others' states and the actions they took."""
         mask = neighbour_mask(batch.states, batch.others_states, batch.others_mask, self.config.radius)
+        if not bool(mask.any()):  # nobody within the radius anywhere in the batch: no orders (z = 0), skip the work
+            return batch.obs.new_zeros(batch.obs.shape[0], self.config.d_z), mask
         z, _ = critic.coordinator(batch.obs, batch.states, batch.others_states, batch.others_actions, mask)
         return z, mask
 
@@ -141,9 +143,10 @@ class TraCo(TD3Core):
         """z' from the next states and the others' smoothed TARGET next actions (others that ended are gone)."""
         valid = batch.others_mask & (batch.others_terminated < 0.5)
         mask = neighbour_mask(batch.next_states, batch.others_next_states, valid, self.config.radius)
-        a_next = torch.zeros_like(batch.others_actions)
-        if mask.any():  # target actions only for the neighbours that matter (packed, not B x M)
-            a_next[mask] = self.smoothed_target_action(batch.others_next_obs[mask])
+        if not bool(mask.any()):
+            return batch.next_obs.new_zeros(batch.next_obs.shape[0], self.config.d_z)
+        a_next = torch.zeros_like(batch.others_actions)  # target actions only for the neighbours that matter
+        a_next[mask] = self.smoothed_target_action(batch.others_next_obs[mask])
         z, _ = self.critic_target.coordinator(batch.next_obs, batch.next_states, batch.others_next_states,
                                               a_next, mask)
         return z
@@ -164,10 +167,11 @@ class TraCo(TD3Core):
         z, mask = self.orders(self.critic, batch)
         y_s, y_tot = self.targets(batch, mask)
         q1, q2 = self.critic.individual(batch.obs, batch.actions)
+        b = batch.obs.shape[0]
         x_z = torch.cat([batch.obs, z], -1)
         x_0 = torch.cat([batch.obs, torch.zeros_like(z)], -1)  # the same input with the order removed
-        d1, d2 = self.critic.domain(x_z, batch.actions)
-        c1, c2 = self.critic.domain(x_0, batch.actions)
+        q_both = self.critic.domain(torch.cat([x_z, x_0]), torch.cat([batch.actions, batch.actions]))
+        (d1, c1), (d2, c2) = (q.split(b) for q in q_both)
         loss_s = mse(q1, y_s) + mse(q2, y_s)
         loss_tot = mse(d1, y_tot) + mse(d2, y_tot) + mse(c1, y_tot) + mse(c2, y_tot)
         loss = loss_s + loss_tot
