@@ -79,11 +79,15 @@ class Coordinator(nn.Module):
         """Return (z [B, d_z], attention [B, heads, M]); rows of ``mask`` that are all False give z = 0."""
         b, m = mask.shape
         q = self.query(torch.cat([obs, normalise_state(ego_states)], dim=-1)).view(b, self.heads, self.dh)
-        h = self.encode(self.neighbour_features(ego_states, other_states, other_actions))
-        k = self.key(h).view(b, m, self.heads, self.dh)
-        v = self.value(h).view(b, m, self.heads, self.dh)
-        scores = torch.einsum("bhd,bmhd->bhm", q, k) / math.sqrt(self.dh)
-        scores = scores.masked_fill(~mask[:, None, :], -1e9)
+        # keys/values only for the real neighbours (packed): typically a fraction of the B x M slots
+        ib, im = mask.nonzero(as_tuple=True)
+        feats = self.neighbour_features(ego_states[ib], other_states[ib, im][:, None], other_actions[ib, im][:, None])
+        h = self.encode(feats[:, 0])
+        k = self.key(h).view(-1, self.heads, self.dh)
+        v_packed = self.value(h).view(-1, self.heads, self.dh)
+        scores = q.new_full((b, m, self.heads), -1e9)
+        scores = scores.index_put((ib, im), (q[ib] * k).sum(-1) / math.sqrt(self.dh)).transpose(1, 2)
+        v = q.new_zeros((b, m, self.heads, self.dh)).index_put((ib, im), v_packed)
         attn = torch.softmax(scores, dim=-1) * mask[:, None, :]
         ctx = torch.einsum("bhm,bmhd->bhd", attn, v).reshape(b, self.heads * self.dh)
         has = mask.any(dim=1, keepdim=True).to(ctx.dtype)
