@@ -58,7 +58,7 @@ def test_dense_episode_with_respawn(make, scenario):
     assert len(appeared) > env.spec_.default_agents
     m = env.episode_metrics()
     total = sum(counted.values())
-    assert total == len(appeared) == m["num_agents"]
+    assert total == len(appeared) == m["num_finished"]
     assert m["success_rate"] == pytest.approx(100 * counted["success"] / total)
     assert m["collision_rate"] == pytest.approx(100 * counted["collision"] / total)
     assert m["off_road_rate"] == pytest.approx(100 * counted["off_road"] / total)

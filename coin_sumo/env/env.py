@@ -394,6 +394,11 @@ class CoinDrivingEnv(ParallelEnv):
             self.geo.pts, self.geo.cum, self.geo.route_start, self.geo.route_end, 0, 100000)
         self.s[i], self.hint[i] = s[0], vidx[0]
 
+    @property
+    def num_agents_initial(self) -> int:
+        """Agents at the start of an episode (also the cap on live + wrecked vehicles)."""
+        return self.n_init
+
     def route_of(self, agent: str) -> tuple[str, ...]:
         return self.geo.route_edges[self.route[self.slot_of[agent]]]
 
@@ -410,7 +415,7 @@ class CoinDrivingEnv(ParallelEnv):
             "success_rate": pct(succ), "collision_rate": pct(coll), "off_road_rate": pct(off),
             "safety": float(-(coll + off)), "efficiency": (succ - coll - off) / 1000.0,
             "avg_travel_steps": float(np.mean(steps)) if steps else float("nan"),
-            "num_agents": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
+            "num_finished": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
             "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,
         }
 
