@@ -80,7 +80,8 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
 
     :return: ``{"episodes": [row, ...], "trajectories": {seed: {agent: [(step, x, y), ...]}},
         "collisions": [{"seed", "agent", "step", "x", "y"}, ...], "scenario", "method", "num_agents"}``.
-        Each row has seed, num_agents, agents_seen, steps and the six metrics (plus the env's counts).
+        Each row has method, scenario, seed, initial_agents (the episode's initial agent count),
+        agents_seen, steps, the six metrics and the env's counts (num_agents = agents counted, ...).
     """
     if env_fn is not None:
         env = env_fn()
@@ -94,8 +95,8 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
     try:
         for seed in test_seeds:
             ep = run_episode(method, env, int(seed), record_trajectories)
-            row = {"method": method.name, "scenario": scenario, "num_agents": num_agents
-                   if num_agents is not None else getattr(env, "num_agents_initial", None), **ep["row"]}
+            initial = num_agents if num_agents is not None else getattr(env, "n_init", None)
+            row = {"method": method.name, "scenario": scenario, "initial_agents": initial, **ep["row"]}
             rows.append(row)
             if record_trajectories:
                 trajectories[int(seed)] = ep["trajectories"]

@@ -202,7 +202,7 @@ def test_evaluate_is_deterministic_and_records_trajectories(real_env):
     for r in ev1["episodes"]:
         for k in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency", "avg_travel_steps"):
             assert k in r
-        assert r["agents_seen"] >= 10
+        assert r["agents_seen"] >= 10 and r["initial_agents"] == 10 and r["method"] == "itd3"
 
 
 class FullThrottle(Recorder):
@@ -219,6 +219,7 @@ def test_evaluate_trajectories_and_collision_points(real_env):
 
     ev = evaluate(FullThrottle(), "intersection", [3], env_overrides={"horizon": 60, "max_agent_steps": 120})
     row = ev["episodes"][0]
+    assert row["initial_agents"] == 30  # the intersection's default
     traj = ev["trajectories"][3]
     assert len(traj) == row["agents_seen"]
     for pts in traj.values():
