@@ -120,3 +120,15 @@ def test_edge_cases():
     buf.add(tagged_frame(1, 1))  # a lone agent: others padded with one masked slot
     b = buf.sample(3)
     assert b.others_states.shape == (3, 1, 10) and not b.others_mask.any()
+
+
+def test_state_normalisation_and_neighbour_matrix():
+    from coin_sumo.methods.nets import neighbour_matrix, normalise_state
+
+    s = np.array([[100, -50, 1, 0, 22.2, -11.1, 50, 25, -50, 0]], np.float32)
+    np.testing.assert_allclose(normalise_state(s), [[1, -0.5, 1, 0, 1, -0.5, 1, 0.5, -1, 0]], rtol=1e-6)
+    torch.testing.assert_close(normalise_state(torch.from_numpy(s)), torch.from_numpy(normalise_state(s)))
+    pos = np.zeros((3, 10), np.float32)
+    pos[1, 0], pos[2, 1] = 39.0, 41.0
+    nm = neighbour_matrix(pos, 40.0)
+    assert nm.tolist() == [[False, True, False], [True, False, False], [False, False, False]]

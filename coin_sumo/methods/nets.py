@@ -22,6 +22,18 @@ def normalise_state(states: np.ndarray | torch.Tensor) -> np.ndarray | torch.Ten
     return np.asarray(states, np.float32) / STATE_SCALE
 
 
+def neighbour_matrix(states: np.ndarray, radius: float) -> np.ndarray:
+    """[N, N] bool: agent j is within ``radius`` metres of agent i (j != i), from one frame's states [N, 10].
+
+    For methods that define neighbourhoods per frame (CoPO's 40 m, MFPO's 10 m, TraCo's 40 m).
+    """
+    p = np.asarray(states, np.float32)[:, :2]
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+    out = d2 < radius * radius
+    np.fill_diagonal(out, False)
+    return out
+
+
 def ego_frame(ego_states: torch.Tensor, other_states: torch.Tensor) -> torch.Tensor:
     """Other agents' states relative to the ego, in the ego's heading frame (SI units).
 
@@ -106,5 +118,6 @@ def num_params(modules: Iterable[nn.Module]) -> int:
     return sum(p.numel() for m in modules for p in m.parameters())
 
 
-__all__ = ["STATE_SCALE", "Actor", "TwinQ", "ego_frame", "freeze", "hard_update", "mlp", "normalise_state",
+__all__ = ["STATE_SCALE", "Actor", "TwinQ", "ego_frame", "freeze", "hard_update", "mlp", "neighbour_matrix",
+           "normalise_state",
            "num_params", "soft_update"]
