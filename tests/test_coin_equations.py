@@ -98,11 +98,15 @@ def test_graph_heads_match_reference(graph, sparse):
     obs, node_s, node_a, mask = (t.double() if t.is_floating_point() else t for t in random_graph(b=7, n=6))
     x = torch.cat([node_s, node_a], -1)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
+    x.requires_grad_(True)
     got = heads(obs, x, mask, adj)
+    w = torch.randn(got.shape, dtype=got.dtype)
+    grads = torch.autograd.grad((got * w).sum(), [x] + list(heads.parameters()), allow_unused=True)
     allowed = mask[:, None, :] & mask[:, :, None]
     if adj is not None:
         allowed = allowed & adj
     allowed = allowed | torch.eye(6, dtype=torch.bool)
+    refs = []
     for k, head in enumerate(heads.heads):
         xz = x * mask[..., None]
         if graph == "gat":
@@ -114,6 +118,14 @@ def test_graph_heads_match_reference(graph, sparse):
         else:
             ref = reference_mean_head(head, obs, xz, mask)
         torch.testing.assert_close(got[k], ref, rtol=1e-9, atol=1e-9)
+        refs.append(ref)
+    # the hand-written backward (EgoReadout) and the fused layers give the naive formulation's gradients
+    ref_grads = torch.autograd.grad((torch.stack(refs) * w).sum(), [x] + list(heads.parameters()), allow_unused=True)
+    for g, r in zip(grads, ref_grads, strict=True):
+        if r is None:
+            assert g is None or torch.all(g == 0)
+        else:
+            torch.testing.assert_close(g, r, rtol=1e-8, atol=1e-9)
 
 
 def test_gat_attention_rows_sum_to_one_over_present_agents_only():
@@ -231,6 +243,11 @@ def test_actor_loss_is_eq12(name):
                                                batch.others_actions, batch.others_mask)
     out = m.critic.central(batch.obs, node_s, node_a, mask, adj, want="qv")
     torch.testing.assert_close(loss, -(q_i1 + out["q"][0] - out["v"]).mean())
+    # inside an update the critic step's V^b on the same batch is reused (it is a constant of Eq. 12)
+    m.critic_loss(batch)
+    torch.testing.assert_close(m._v_cache[1], out["v"].detach())
+    torch.testing.assert_close(m.actor_loss(batch)[0], loss)
+    assert m._v_cache is None
     # only the actor gets gradients from the actor loss
     m.actor.zero_grad(set_to_none=True)
     m.critic.zero_grad(set_to_none=True)

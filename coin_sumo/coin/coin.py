@@ -45,9 +45,9 @@ class COINConfig(TD3Config):
     graph: str = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
     graph_radius: float = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
     latent_dim: int = 20  #: size of z_ij (paper: 20)
-    local_hidden: int = 64  #: hidden width of the CVAE encoder/decoder (not given in the paper)
+    local_hidden: int = 32  #: hidden width of the CVAE encoder/decoder layers (not given in the paper; sized for the update-time budget)
     gat_dim: int = 128  #: node feature width of the GAT (paper: MLP to 128)
-    gat_mlp_hidden: int = 64  #: hidden width of the 2-layer node MLP (not given in the paper)
+    gat_mlp_hidden: int = 32  #: hidden width of the 2-layer node MLP x_j (32-d) -> 32 -> 128 (not given in the paper; sized for the update-time budget)
     vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
     kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
     vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
@@ -97,6 +97,7 @@ class COIN(TD3Core):
                  device: str | torch.device = "auto", seed: int = 0) -> None:
         super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
         cfg = self.config
+        self._v_cache: tuple[ReplayBatch, torch.Tensor] | None = None
         if cfg.others_next_actions not in ("stored", "target_policy"):
             raise ValueError(f"others_next_actions must be 'stored' or 'target_policy', got {cfg.others_next_actions!r}")
         #: o'_-i is sampled only when the others' next actions come from the target policy
@@ -182,6 +183,7 @@ class COIN(TD3Core):
                                                       batch.others_actions, batch.others_mask)
         central = self.critic.central
         out = central(batch.obs, node_s, node_a, mask, adj, sample=True, want="qv", generator=self.gen)
+        self._v_cache = (batch, out["v"].detach())  # V^b on this batch, reused as Eq. 12's constant
         qg = out["q"]
         loss_g = mse(qg[0], y_g) + mse(qg[1], y_g)
         loss_v = mse(out["v"], y_g)
@@ -207,8 +209,15 @@ class COIN(TD3Core):
             q_i1 = self.critic.local_q.q1_only(batch.obs, a)
             q_g1 = self.critic.central(batch.obs, node_s, node_a, mask, adj, sample=False, want="q",
                                        q_heads=(0,))["q"][0]
-        with torch.no_grad():
-            v_b = self.critic.central(batch.obs, node_s, node_a.detach(), mask, adj, want="v")["v"]
+        cached = getattr(self, "_v_cache", None)
+        if cached is not None and cached[0] is batch:
+            # V^b does not depend on the actor, so it is a constant in Eq. 12: the value the critic step
+            # just computed on this same batch (before its optimiser step) saves a graph pass
+            v_b = cached[1]
+        else:
+            with torch.no_grad():
+                v_b = self.critic.central(batch.obs, node_s, node_a.detach(), mask, adj, want="v")["v"]
+        self._v_cache = None
         return {"q_i1": q_i1, "q_g1": q_g1, "v_b": v_b}
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:

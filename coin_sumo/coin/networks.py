@@ -131,6 +131,52 @@ class LocalAttention(nn.Module):
         return alpha[..., None] * v, alpha
 
 
+class EgoReadout(torch.autograd.Function):
+    """GAT layer 1's output and layer 2 for the ego's row only, as one autograd node.
+
+    forward: h1 = ReLU(agg @ Wf^T + bf) [B*n, F]; t = h1 @ w_att^T (w_att = [a_src; a_dst]^T W, [2, F]);
+    e_0j = LeakyReLU(t_0,src + t_j,dst); alpha = softmax_j over ``allowed_ego``; out = sum_j alpha_j h1_j [B, F].
+    Why hand-written: autograd would materialise three [B*n, F] gradients of h1 (from the scores, from
+    the aggregation, and their sum); here one batched rank-2 product gives it, then the ReLU mask.
+    ``tests/test_coin_equations.py`` checks values and gradients against the naive formulation.
+    """
+
+    @staticmethod
+    def forward(ctx, agg, wf, bf, w_att, allowed_ego, slope, b, n):
+        h1 = torch.addmm(bf, agg, wf.t()).relu_()  # [P, F]
+        t = F.linear(h1, w_att).reshape(b, n, 2)
+        x = t[:, 0:1, 0] + t[:, :, 1]  # [B, n] pre-LeakyReLU scores of the ego row
+        alpha = masked_softmax(F.leaky_relu(x, slope), allowed_ego)
+        out = torch.bmm(alpha[:, None, :], h1.reshape(b, n, -1)).squeeze(1)
+        ctx.save_for_backward(agg, wf, w_att, h1, x, alpha)
+        ctx.slope, ctx.b, ctx.n = slope, b, n
+        ctx.mark_non_differentiable(alpha)
+        return out, alpha
+
+    @staticmethod
+    def backward(ctx, g_out, _g_alpha):
+        agg, wf, w_att, h1, x, alpha = ctx.saved_tensors
+        b, n, slope = ctx.b, ctx.n, ctx.slope
+        h1v = h1.reshape(b, n, -1)
+        d_alpha = (h1v * g_out[:, None, :]).sum(-1)  # [B, n] (faster than a batched mat-vec here)
+        d_e = alpha * (d_alpha - (alpha * d_alpha).sum(-1, keepdim=True))  # softmax backward (0 where masked)
+        d_x = torch.where(x > 0, d_e, d_e * slope)  # LeakyReLU backward
+        d_src = d_x.sum(-1)  # [B]: every score of the row shares the ego's source term
+        # dL/dh1_j = alpha_j g_out + d_x_j a_dst (+ d_src a_src for the ego row): one batched rank-2 product
+        left = torch.stack([alpha, d_x], dim=-1)  # [B, n, 2]
+        right = torch.stack([g_out, w_att[1].expand_as(g_out)], dim=1)  # [B, 2, F]
+        g_h1 = torch.bmm(left, right)
+        g_h1[:, 0] += d_src[:, None] * w_att[0]
+        g_pre = torch.ops.aten.threshold_backward(g_h1.reshape(b * n, -1), h1, 0)  # ReLU mask
+        g_agg = g_pre @ wf if ctx.needs_input_grad[0] else None
+        g_wf = g_pre.t() @ agg if ctx.needs_input_grad[1] else None
+        g_bf = g_pre.sum(0) if ctx.needs_input_grad[2] else None
+        g_watt = None
+        if ctx.needs_input_grad[3]:
+            g_watt = torch.stack([d_src @ h1v[:, 0], torch.mv(h1.t(), d_x.reshape(-1))])
+        return g_agg, g_wf, g_bf, g_watt, None, None, None, None
+
+
 # ---------------------------------------------------------------------------------------------
 # graph heads: x_j -> node MLP -> 2 graph layers -> ego readout, + MLP(o_i) -> value
 # ---------------------------------------------------------------------------------------------
@@ -185,16 +231,13 @@ class GraphHead(nn.Module):
             bf = self.g1.weight @ self.w2.bias  # [F]
         if self.graph == "gat":
             # scores a.(Wf u + bf) without building Wh: two [B, n] vectors, additive form
-            s = (u2 @ (wf.t() @ self.att1) + bf @ self.att1).reshape(b, n, 2)
+            # (F.linear with a contiguous [2, D] weight: the skinny product is ~4x faster than u @ [D, 2] on CPU)
+            s = F.linear(u2, self.att1.t() @ wf, bf @ self.att1).reshape(b, n, 2)
             e = F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], self.slope)  # [B, n(i), n(j)]
             alpha1 = masked_softmax(e, allowed)
             agg = torch.bmm(alpha1, u).reshape(b * n, hm)  # aggregate the narrow hidden, then transform
-            h1 = torch.addmm(bf, agg, wf.t()).relu_()  # [P, F]
-            c2 = self.g2.weight.t() @ self.att2  # [F, 2]
-            t = (h1 @ c2).reshape(b, n, 2)
-            e2 = F.leaky_relu(t[:, 0:1, 0] + t[:, :, 1], self.slope)  # ego row only: [B, n]
-            alpha2 = masked_softmax(e2, allowed_ego)
-            agg2 = torch.bmm(alpha2[:, None, :], h1.reshape(b, n, -1)).squeeze(1)  # [B, F]
+            # layer-1 output h1 = ReLU(Wf agg + bf) and the ego-row layer 2, with a hand-written backward
+            agg2, alpha2 = EgoReadout.apply(agg, wf, bf, self.att2.t() @ self.g2.weight, allowed_ego, self.slope, b, n)
             h2 = F.relu(self.g2(agg2))
             att = (alpha1, alpha2)
         elif self.graph == "gcn":
