@@ -320,6 +320,8 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--checkpoint-every", type=int, default=50_000, help="env steps between checkpoints")
     p.add_argument("--test-seeds", default="", help="comma-separated test seeds to evaluate on after training")
     p.add_argument("--no-trajectories", action="store_true", help="do not record test trajectories")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch CPU threads (default 1: jobs run as parallel processes; more threads oversubscribe)")
     p.set_defaults(func=cli_train)
 
 
@@ -329,6 +331,8 @@ def cli_train(args: Any) -> int:
     from coin_sumo.evaluate import evaluate, write_evaluation
     from coin_sumo.methods.registry import load_plugin, make_method
 
+    if args.torch_threads and args.torch_threads > 0:
+        torch.set_num_threads(args.torch_threads)
     for path in args.plugin:
         load_plugin(path)
     method = make_method(args.method, device=args.device, seed=args.seed, **_parse_kv(args.set))
