@@ -150,6 +150,24 @@ def load_checkpoint(path: str | Path, method: Method | None = None, scenario: st
     return ckpt
 
 
+def load_trained(path: str | Path, device: str = "auto") -> Method:
+    """Rebuild the method a checkpoint was written by (registered name + saved config) and load its state.
+
+    A method from a plugin file must be loaded (``load_plugin``) before this is called.
+    """
+    from coin_sumo.methods.base import config_from_dict
+    from coin_sumo.methods.registry import get_method
+
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    cls = get_method(ckpt["method"])
+    config = config_from_dict(cls.Config, ckpt.get("config") or {})
+    from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM
+
+    method = cls(OBS_DIM, STATE_DIM, ACT_DIM, config, device, 0)
+    method.load_state_dict(ckpt["method_state"])
+    return method
+
+
 # ---- the CSV log -------------------------------------------------------------------------------
 def _fmt(v: Any) -> str:
     if v is None:
@@ -183,14 +201,15 @@ def read_log(out_dir: str | Path) -> list[dict[str, str]]:
 
 
 # ---- the loop ----------------------------------------------------------------------------------
-def train(method: Method, scenario: str, total_env_steps: int, seed: int, out_dir: str | Path,
+def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, out_dir: str | Path,
           num_agents: int | None = None, env_overrides: dict[str, Any] | None = None,
           log_every: int = 1, checkpoint_every: int = 50_000, resume: bool = True,
           env_fn: Callable[[], Any] | None = None, progress: Callable[[dict[str, Any]], None] | None = None,
           max_wall_s: float | None = None) -> dict[str, Any]:
     """Train ``method`` on ``scenario`` for ``total_env_steps`` env steps; write log + checkpoints to ``out_dir``.
 
-    :param method: a constructed Method (its seed/device are its own).
+    :param method: a constructed Method (its seed/device are its own), or a registered name (built with
+        ``seed`` and its default config on ``device="auto"``).
     :param scenario: scenario name passed to ``coin_sumo.make_env``.
     :param total_env_steps: stop after this many env steps in total (a resumed run counts its past steps).
     :param seed: train seed; episode k resets with ``episode_seed(seed, k)``; also seeds python/numpy/torch.
@@ -206,6 +225,10 @@ def train(method: Method, scenario: str, total_env_steps: int, seed: int, out_di
     :param max_wall_s: stop (with a checkpoint) after this many seconds of wall time.
     :return: dict with env_steps, episodes, updates, log and checkpoint paths, wall_s.
     """
+    if isinstance(method, str):
+        from coin_sumo.methods.registry import make_method
+
+        method = make_method(method, seed=seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log_path, ckpt_path = out / LOG_NAME, out / CHECKPOINT_NAME
@@ -356,4 +379,4 @@ def cli_train(args: Any) -> int:
 
 
 __all__ = ["CHECKPOINT_NAME", "LOG_COLUMNS", "LOG_NAME", "CheckpointMismatchError", "add_cli", "build_frame",
-           "cli_train", "episode_seed", "load_checkpoint", "read_log", "save_checkpoint", "train"]
+           "cli_train", "episode_seed", "load_checkpoint", "load_trained", "read_log", "save_checkpoint", "train"]

@@ -264,3 +264,14 @@ def test_perf_reports_update_times_and_replay_bytes():
         r = res["methods"][name]
         assert r["mean_ms"] > 0 and r["replay_bytes_per_agent_transition"] <= 1000, r
     assert "with actor" in format_update_times(res)
+
+
+def test_load_trained_rebuilds_the_method_from_its_checkpoint(tmp_path):
+    from coin_sumo.train import load_trained
+
+    m = small_itd3(hidden=32)
+    train(m, "toy", 80, seed=0, out_dir=tmp_path, env_fn=lambda: ToyRespawnEnv(horizon=5))
+    m2 = load_trained(tmp_path / "checkpoint.pt", device="cpu")
+    assert type(m2) is type(m) and m2.config == m.config
+    obs = np.random.default_rng(0).uniform(0, 1, (4, 91)).astype(np.float32)
+    np.testing.assert_array_equal(m.act(obs, list("abcd"), None, True), m2.act(obs, list("abcd"), None, True))
