@@ -145,11 +145,17 @@ class TD3Core(Method):
             self.critic_opt.step()
             stats.update(cst)
             if self.n_updates % cfg.policy_delay == 0:
-                aloss, ast = self.actor_loss(batch)
-                self.actor_opt.zero_grad(set_to_none=True)
-                aloss.backward()
-                self.actor_opt.step()
-                self.critic_opt.zero_grad(set_to_none=True)  # drop the actor loss's critic grads
+                critic_params = [p for p in self.critic.parameters() if p.requires_grad]
+                for p in critic_params:  # the actor step needs no critic weight gradients: skip computing them
+                    p.requires_grad_(False)
+                try:
+                    aloss, ast = self.actor_loss(batch)
+                    self.actor_opt.zero_grad(set_to_none=True)
+                    aloss.backward()
+                    self.actor_opt.step()
+                finally:
+                    for p in critic_params:
+                        p.requires_grad_(True)
                 soft_update(self.critic_target, self.critic, cfg.tau)
                 soft_update(self.actor_target, self.actor, cfg.tau)
                 stats.update(ast)
