@@ -1,0 +1,166 @@
+"""Executors: run job specs, each in its own process (libsumo holds one simulation per process).
+
+Both executors yield the same events, `(job spec, result dict)`, as jobs finish; a result is
+{"state": "done", ...} or {"state": "failed", "error": "..."}. Retrying is the caller's business.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import multiprocessing as mp
+import os
+import signal
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any, Iterator
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to kill this worker when its parent dies (a SIGKILLed run leaves no orphans)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _child(spec: dict[str, Any]) -> None:
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    from coin_sumo.bench.jobs import run_job_captured
+
+    result = run_job_captured(spec)
+    if result["state"] != "done":
+        Path(spec["job_dir"], "failure.json").write_text(json.dumps(result))
+        os._exit(1)
+    os._exit(0)
+
+
+class LocalExecutor:
+    """A pool of `workers` processes, one fresh process per job (spawned, so nothing is inherited)."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 1):
+        if workers < 1:
+            raise ValueError("--workers must be at least 1")
+        self.workers = workers
+        self.ctx = mp.get_context("spawn")
+        self.running: dict[str, tuple[Any, dict[str, Any]]] = {}
+
+    def run(self, jobs: list[dict[str, Any]], on_start=None, on_tick=None
+            ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+        queue = deque(jobs)
+        while queue or self.running:
+            while queue and len(self.running) < self.workers:
+                spec = queue.popleft()
+                failure = Path(spec["job_dir"], "failure.json")
+                if failure.exists():
+                    failure.unlink()
+                proc = self.ctx.Process(target=_child, args=(spec,), name=f"coin-bench:{spec['id']}")
+                proc.start()
+                self.running[spec["id"]] = (proc, spec)
+                if on_start is not None:
+                    on_start(spec)
+            time.sleep(0.05)
+            if on_tick is not None:
+                on_tick()
+            for jid in list(self.running):
+                proc, spec = self.running[jid]
+                if proc.is_alive():
+                    continue
+                proc.join()
+                del self.running[jid]
+                yield spec, self._result(spec, proc.exitcode)
+
+    @staticmethod
+    def _result(spec: dict[str, Any], exitcode: int | None) -> dict[str, Any]:
+        out = Path(spec["job_dir"])
+        if exitcode == 0 and (out / "result.json").exists():
+            return json.loads((out / "result.json").read_text())
+        if (out / "failure.json").exists():
+            return json.loads((out / "failure.json").read_text())
+        return {"state": "failed", "error": f"worker process died (exit code {exitcode})"}
+
+    def stop(self) -> None:
+        for proc, _ in self.running.values():
+            proc.terminate()
+        for proc, _ in self.running.values():
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+        self.running.clear()
+
+
+def _check_reachable(address: str) -> None:
+    """Fail fast, with one line, when nothing listens at host:port (before Ray's own long attempts)."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise RuntimeError(f"--ray-address must look like host:port, got {address!r}")
+    try:
+        with socket.create_connection((host, int(port)), timeout=5):
+            pass
+    except OSError as exc:
+        raise RuntimeError(f"cannot reach the Ray cluster at {address}: {exc.strerror or exc}") from None
+
+
+class RayExecutor:
+    """The same jobs as Ray tasks on a cluster (`address`) or a local Ray instance (address None).
+
+    Each task runs in a fresh worker process (`max_calls=1`), asks for one CPU, and for one GPU when
+    the job's device may use CUDA and the cluster has GPUs.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int = 1, address: str | None = None):
+        try:
+            import ray
+        except ImportError:
+            raise RuntimeError("the Ray executor needs Ray: pip install 'coin-sumo[ray]'") from None
+        self.ray = ray
+        if address and address != "auto":
+            _check_reachable(address)
+        try:
+            if not ray.is_initialized():
+                if address:
+                    ray.init(address=address, log_to_driver=False, include_dashboard=False)
+                else:
+                    ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise RuntimeError(f"cannot reach the Ray cluster at {address or 'local'}: "
+                               f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        self.gpus = float(ray.cluster_resources().get("GPU", 0))
+        self.pending: dict[Any, dict[str, Any]] = {}
+
+    def run(self, jobs: list[dict[str, Any]], on_start=None, on_tick=None
+            ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+        from coin_sumo.bench.jobs import run_job_captured
+
+        ray = self.ray
+        for spec in jobs:
+            gpus = 1 if self.gpus >= 1 and spec.get("device", "auto") in ("auto", "cuda") else 0
+            task = ray.remote(max_calls=1, num_cpus=1, num_gpus=gpus)(run_job_captured)
+            self.pending[task.remote(spec)] = spec
+            if on_start is not None:
+                on_start(spec)  # submitted: Ray decides when it starts
+        while self.pending:
+            done, _ = ray.wait(list(self.pending), num_returns=1, timeout=1.0)
+            if on_tick is not None:
+                on_tick()
+            for ref in done:
+                spec = self.pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a worker that died
+                    result = {"state": "failed", "error": f"ray task failed: {type(exc).__name__}"}
+                yield spec, result
+
+    def stop(self) -> None:
+        for ref in list(self.pending):
+            self.ray.cancel(ref, force=True)
+        self.pending.clear()

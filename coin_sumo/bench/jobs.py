@@ -1,0 +1,140 @@
+"""A job is (method, scenario, train seed): train, checkpoint, evaluate, write. It runs in its own process.
+
+`run_job(spec)` is what a worker process (local pool or Ray task) executes; `spec` is plain JSON data
+so the same job can be shipped to any executor. Everything a job writes lives in its own folder and is
+written atomically; `result.json` is written last and marks the job finished.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import os
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from coin_sumo.bench.store import atomic_write_json, atomic_write_text
+
+
+def paired_env_seed(train_seed: int, test_seed: int) -> int:
+    """Env seed of test episode (train seed k, test seed j): the same scenario instance for every method."""
+    return 1_000_003 * (int(train_seed) + 1) + int(test_seed)
+
+
+def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
+    """The job specs of a resolved run config, in a fixed order (method, scenario, seed)."""
+    from coin_sumo.bench.store import job_id
+
+    proto = resolved["protocol"]
+    sweep = resolved.get("sweep", {})
+    jobs = []
+    for method in resolved["methods"]:
+        for scenario in resolved["scenarios"]:
+            for seed in proto["train_seeds"]:
+                jid = job_id(method, scenario, seed)
+                jobs.append({
+                    "id": jid, "method": method, "scenario": scenario, "train_seed": int(seed),
+                    "train_env_steps": int(proto["train_env_steps"]),
+                    "checkpoint_every": int(proto.get("checkpoint_every", 50_000)),
+                    "test_seeds": [int(s) for s in proto["test_seeds"]],
+                    "train_env": dict(resolved.get("train_env", {})), "test_env": dict(resolved.get("test_env", {})),
+                    "sweep_counts": [int(c) for c in sweep.get(scenario, [])] if sweep.get("enabled") else [],
+                    "sweep_test_seeds": [int(s) for s in sweep.get("test_seeds", [])],
+                    "method_config": dict(resolved.get("method_config", {})),
+                    "plugins": list(resolved.get("plugins", [])), "device": resolved.get("device", "auto"),
+                    "job_dir": str(root / "jobs" / jid),
+                })
+    return jobs
+
+
+def build_method(spec: dict[str, Any]):
+    """Instantiate the job's method; profile-wide config fields apply where the method has them."""
+    from coin_sumo.methods.registry import get_method, load_plugin, make_method
+
+    for path in spec.get("plugins", []):
+        load_plugin(path)
+    cls = get_method(spec["method"])
+    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    overrides = {k: v for k, v in spec.get("method_config", {}).items() if k in fields}
+    return make_method(cls, device=spec.get("device", "auto"), seed=spec["train_seed"], **overrides), overrides
+
+
+def _csv_text(rows: list[dict[str, Any]]) -> str:
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def run_job(spec: dict[str, Any]) -> dict[str, Any]:
+    """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
+    import json
+
+    import torch
+
+    from coin_sumo.evaluate import evaluate
+    from coin_sumo.train import train
+
+    torch.set_num_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
+    out = Path(spec["job_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    method, used_config = build_method(spec)
+    atomic_write_json(out / "config.json", {**spec, "method_config_used": used_config,
+                                            "method_config_full": dataclasses.asdict(method.config)})
+
+    def progress(row: dict[str, Any]) -> None:
+        atomic_write_json(out / "progress.json", {"env_steps": row["env_steps"], "total": spec["train_env_steps"]})
+
+    trained = train(method, spec["scenario"], spec["train_env_steps"], spec["train_seed"], out,
+                    env_overrides=spec["train_env"], checkpoint_every=spec["checkpoint_every"], progress=progress)
+    progress({"env_steps": trained["env_steps"]})
+
+    k = spec["train_seed"]
+    seeds = [paired_env_seed(k, j) for j in spec["test_seeds"]]
+    result = evaluate(method, spec["scenario"], seeds, env_overrides=spec["test_env"], record_trajectories=True)
+    rows = []
+    for j, row in zip(spec["test_seeds"], result["episodes"]):
+        rows.append({"method": spec["method"], "scenario": spec["scenario"], "train_seed": k, "test_seed": j,
+                     **{key: v for key, v in row.items() if key not in ("method", "scenario")}})
+    atomic_write_text(out / "test_episodes.csv", _csv_text(rows))
+    test_of = dict(zip(seeds, spec["test_seeds"]))
+    atomic_write_text(out / "collisions.csv", _csv_text(
+        [{"test_seed": test_of[c["seed"]], **c} for c in result["collisions"]]) or "test_seed,seed,agent,step,x,y\n")
+    atomic_write_json(out / "trajectories.json", {str(test_of[s]): t for s, t in result["trajectories"].items()})
+
+    sweep_rows = []
+    for count in spec["sweep_counts"]:
+        sw = evaluate(method, spec["scenario"], [paired_env_seed(k, j) for j in spec["sweep_test_seeds"]],
+                      num_agents=count, env_overrides=spec["test_env"], record_trajectories=False)
+        for j, row in zip(spec["sweep_test_seeds"], sw["episodes"]):
+            sweep_rows.append({"method": spec["method"], "scenario": spec["scenario"], "train_seed": k,
+                               "test_seed": j, **{key: v for key, v in row.items() if key not in ("method", "scenario")},
+                               "initial_agents": count})
+    if sweep_rows:
+        atomic_write_text(out / "sweep.csv", _csv_text(sweep_rows))
+
+    summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
+               "test_episodes": len(rows), "sweep_episodes": len(sweep_rows), "wall_s": round(time.time() - t0, 2)}
+    atomic_write_text(out / "result.json", json.dumps(summary, indent=1))
+    return summary
+
+
+def run_job_captured(spec: dict[str, Any]) -> dict[str, Any]:
+    """run_job that never raises: failures come back as {"state": "failed", "error": one line}."""
+    try:
+        return run_job(spec)
+    except BaseException as exc:  # noqa: BLE001 - everything a job can throw is reported the same way
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+        out = Path(spec["job_dir"])
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "error.txt", traceback.format_exc())
+        return {"state": "failed", "error": line}

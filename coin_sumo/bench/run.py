@@ -1,0 +1,246 @@
+"""`coin-bench run`: the benchmark protocol over methods x scenarios x train seeds, resumable.
+
+The run is planned from a profile (plain TOML), written to `results/<name>/run.toml`, and executed job
+by job by an executor (local process pool or Ray). The manifest records each job's state; running
+the same command again skips finished jobs and continues interrupted ones from their checkpoints.
+A job that fails is retried once, then marked failed; the run goes on and ends non-zero.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from coin_sumo.bench import config as cfgmod
+from coin_sumo.bench.jobs import plan_jobs
+from coin_sumo.bench.store import ResultsStore
+
+TABLE1_METHODS = ("coin", "ippo", "itd3", "cppo", "mfpo", "copo", "traco")
+ABLATIONS = ("coin", "coin-no-gat", "coin-no-vae", "coin-no-vae-gat", "coin-attn-local", "coin-sparse-graph",
+             "coin-gcn", "coin-sage")
+MAX_ATTEMPTS = 2  # a failed job is retried once
+
+
+class RunError(RuntimeError):
+    pass
+
+
+def resolve(args: argparse.Namespace) -> dict[str, Any]:
+    """The resolved config of a run: profile + choices + overrides, validated against the registry."""
+    from coin_sumo.methods.registry import get_method, load_plugin
+    from coin_sumo.scenarios import BENCHMARK_SCENARIOS, get_scenario
+
+    plugins = [str(Path(p).resolve()) for p in (args.plugin or [])]
+    plugin_names = [load_plugin(p).name for p in plugins]
+    methods: list[str] = []
+    if args.all_methods:
+        methods += TABLE1_METHODS
+    if args.ablations:
+        methods += ABLATIONS
+    if args.methods:
+        methods += [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        methods = list(plugin_names)
+    if not methods:
+        raise RunError("choose methods: --all-methods, --ablations or --methods a,b,...")
+    methods = list(dict.fromkeys(methods))
+    for m in methods:
+        get_method(m)  # an unknown name lists the registered ones
+    scenarios = [s.strip() for s in args.scenarios.split(",")] if args.scenarios else list(BENCHMARK_SCENARIOS)
+    for s in scenarios:
+        get_scenario(s)
+    profile = cfgmod.load_profile(args.profile)
+    if args.train_seeds:
+        profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds")
+    if args.test_seeds:
+        profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds")
+    profile = cfgmod.apply_overrides(profile, args.set or [])
+    resolved = {"profile": args.profile, "methods": methods, "scenarios": scenarios, "device": args.device,
+                "plugins": plugins}
+    for section in cfgmod.SCHEMA:
+        resolved[section] = profile.get(section, {})
+    return resolved
+
+
+def _int_list(text: str, flag: str) -> list[int]:
+    try:
+        if "-" in text and "," not in text:
+            a, b = text.split("-")
+            return list(range(int(a), int(b) + 1))
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise RunError(f"{flag} takes integers like 0,1,2 or 0-7, got {text!r}") from None
+
+
+def describe(resolved: dict[str, Any], jobs: list[dict[str, Any]]) -> str:
+    proto = resolved["protocol"]
+    n_test = len(proto["test_seeds"])
+    sweep = sum(len(j["sweep_counts"]) * len(j["sweep_test_seeds"]) for j in jobs)
+    steps = sum(j["train_env_steps"] for j in jobs)
+    lines = [f"{len(jobs)} jobs = {len(resolved['methods'])} methods x {len(resolved['scenarios'])} scenarios x "
+             f"{len(proto['train_seeds'])} train seeds (profile {resolved['profile']})",
+             f"  training: {proto['train_env_steps']:,} env steps per job, {steps:,} in all",
+             f"  testing:  {n_test} test seeds per job = {n_test * len(proto['train_seeds'])} test episodes per "
+             f"method and scenario, {n_test * len(jobs)} in all; generalisation sweep: {sweep} episodes",
+             "  methods:  " + ", ".join(resolved["methods"]),
+             "  scenarios: " + ", ".join(resolved["scenarios"])]
+    return "\n".join(lines)
+
+
+class Progress:
+    """One status line: jobs done / running / failed, and each running job's env steps."""
+
+    def __init__(self, total: int, stream=sys.stderr):
+        self.total = total
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.last = 0.0
+
+    def show(self, done: int, failed: int, running: dict[str, dict[str, Any]], force: bool = False) -> None:
+        now = time.time()
+        if not force and now - self.last < (0.5 if self.tty else 15.0):
+            return
+        self.last = now
+        parts = []
+        for jid, spec in running.items():
+            prog = Path(spec["job_dir"], "progress.json")
+            try:
+                p = json.loads(prog.read_text())
+                parts.append(f"{jid} {p['env_steps']}/{spec['train_env_steps']}")
+            except (OSError, ValueError, KeyError):
+                parts.append(f"{jid} starting")
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        line = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} done, {failed} failed"
+                + (" | " + "; ".join(parts) if parts else ""))
+        if self.tty:
+            self.stream.write("\r" + line[:200].ljust(200))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+
+
+def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", workers: int = 1,
+            ray_address: str | None = None, quiet: bool = False) -> dict[str, Any]:
+    """Run (or resume) the jobs of `resolved` in the store at `root`; return the final manifest."""
+    from coin_sumo.bench.executors import LocalExecutor, RayExecutor
+
+    root = Path(root).resolve()
+    # the executor first: a missing Ray cluster is reported before anything is written
+    executor = RayExecutor(workers, ray_address) if executor_name == "ray" else LocalExecutor(workers)
+    store = ResultsStore(root)
+    resumed = store.open(resolved)
+    try:
+        jobs = plan_jobs(resolved, root)
+        manifest = store.read_manifest()
+        states = manifest.setdefault("jobs", {})
+        todo = []
+        for spec in jobs:
+            entry = states.setdefault(spec["id"], {"state": "pending", "attempts": 0})
+            if store.job_done(spec["id"]):
+                entry["state"] = "done"
+            else:
+                if entry["state"] in ("running", "done"):
+                    entry["state"] = "interrupted"
+                entry["attempts"] = 0  # a new command gives every unfinished job its two attempts
+                todo.append(spec)
+        store.write_manifest(manifest)
+        if not quiet:
+            skipped = len(jobs) - len(todo)
+            print(f"{'resuming' if resumed else 'starting'} {root}: {len(todo)} jobs to run"
+                  + (f", {skipped} finished jobs skipped" if skipped else ""), file=sys.stderr)
+        progress = Progress(len(jobs))
+        done = sum(1 for e in states.values() if e["state"] == "done")
+        failed = 0
+        running: dict[str, dict[str, Any]] = {}
+        queue = list(todo)
+        try:
+            while queue:
+                def started(spec: dict[str, Any]) -> None:
+                    states[spec["id"]].update(state="running", attempts=states[spec["id"]]["attempts"] + 1,
+                                              started=time.strftime("%Y-%m-%dT%H:%M:%S"))
+                    running[spec["id"]] = spec
+                    store.write_manifest(manifest)
+
+                retry = []
+                events = executor.run(queue, on_start=started,
+                                      on_tick=None if quiet else lambda: progress.show(done, failed, running))
+                for spec, result in events:
+                    entry = states[spec["id"]]
+                    running.pop(spec["id"], None)
+                    if result.get("state") == "done":
+                        entry.update(state="done", error=None, wall_s=result.get("wall_s"),
+                                     finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
+                        done += 1
+                    elif entry["attempts"] < MAX_ATTEMPTS:
+                        entry.update(state="pending", error=result.get("error"))
+                        retry.append(spec)
+                    else:
+                        entry.update(state="failed", error=result.get("error"))
+                        failed += 1
+                    store.write_manifest(manifest)
+                    if not quiet:
+                        progress.show(done, failed, running, force=True)
+                queue = retry
+                if not quiet:
+                    progress.show(done, failed, running, force=True)
+        except KeyboardInterrupt:
+            executor.stop()
+            for jid in running:
+                states[jid]["state"] = "interrupted"
+            store.write_manifest(manifest)
+            if not quiet:
+                progress.end()
+            raise
+        if not quiet:
+            progress.end()
+        return manifest
+    finally:
+        store.close()
+
+
+def cli_run(args: argparse.Namespace) -> int:
+    resolved = resolve(args)
+    out = Path(args.out) if args.out else Path("results") / f"{resolved['profile']}"
+    jobs = plan_jobs(resolved, out.resolve())
+    print(describe(resolved, jobs))
+    if args.dry_run:
+        return 0
+    t0 = time.time()
+    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
+    failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
+    done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")
+    print(f"{done}/{len(manifest['jobs'])} jobs done in {time.time() - t0:.0f} s; results in {out}")
+    if failed:
+        print(f"{len(failed)} jobs failed:", file=sys.stderr)
+        for jid, e in failed.items():
+            print(f"  {jid}: {e.get('error')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def add_cli(subparsers: Any) -> None:
+    p = subparsers.add_parser("run", help="train and test methods x scenarios x seeds into a results store")
+    p.add_argument("--all-methods", action="store_true", help="the seven methods of Table 1: " + ", ".join(TABLE1_METHODS))
+    p.add_argument("--methods", help="comma list of registered method names (ablations and plugins included)")
+    p.add_argument("--ablations", action="store_true", help="COIN and its variants")
+    p.add_argument("--scenarios", help="comma list (default: intersection,roundabout,bottleneck)")
+    p.add_argument("--profile", default="paper", help="smoke | quick | paper, or a .toml file (default paper)")
+    p.add_argument("--train-seeds", help="override the profile's train seeds: 0,1,2 or 0-7")
+    p.add_argument("--test-seeds", help="override the profile's test seeds")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override any profile field")
+    p.add_argument("--out", help="results store folder (default results/<profile>)")
+    p.add_argument("--workers", type=int, default=2, help="parallel job processes (default 2)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--plugin", action="append", help="load a method from this .py file")
+    p.add_argument("--dry-run", action="store_true", help="print the job plan and its size, run nothing")
+    p.set_defaults(func=cli_run)

@@ -1,0 +1,186 @@
+"""`coin-bench run`: the protocol end to end on small runs, resume after SIGKILL, failures, pairing, Ray."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from coin_sumo.bench.jobs import paired_env_seed
+
+TINY = ["--profile", "smoke", "--set", "protocol.train_env_steps=120", "--set", "protocol.checkpoint_every=30",
+        "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0, 1]", "--set", "train_env.horizon=30",
+        "--set", "test_env.horizon=40", "--set", "sweep.test_seeds=[0]", "--set", "sweep.bottleneck=[8]",
+        "--set", "method_config.learning_starts=64", "--set", "method_config.warmup_transitions=64"]
+
+BROKEN_PLUGIN = '''
+from baselines.itd3 import ITD3
+
+
+class BrokenNaN(ITD3):
+    """ITD3 whose update always fails, as a NaN loss would."""
+
+    name = "broken-nan"
+    summary = "fails on purpose"
+
+    def update(self):
+        raise FloatingPointError("loss is NaN")
+'''
+
+
+def cli(*args, timeout=900, env=None):
+    return subprocess.run([sys.executable, "-m", "coin_sumo.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def episodes(path: Path) -> list[dict[str, str]]:
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r.pop("wall_s", None)
+    return rows
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "store"
+    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out), "--workers", "2")
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_run_writes_a_complete_store(reference_run):
+    out = reference_run
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {j: e["state"] for j, e in manifest["jobs"].items()} == {
+        "itd3__bottleneck__seed0": "done", "traco__bottleneck__seed0": "done"}
+    assert "train_env_steps = 120" in (out / "run.toml").read_text()
+    for jid in manifest["jobs"]:
+        d = out / "jobs" / jid
+        for name in ("config.json", "train_log.csv", "checkpoint.pt", "test_episodes.csv", "trajectories.json",
+                     "collisions.csv", "sweep.csv", "result.json"):
+            assert (d / name).exists(), (jid, name)
+        rows = episodes(d / "test_episodes.csv")
+        assert [(r["train_seed"], r["test_seed"]) for r in rows] == [("0", "0"), ("0", "1")]
+        assert all(0 <= float(r["success_rate"]) <= 100 for r in rows)
+        sweep = episodes(d / "sweep.csv")
+        assert [r["initial_agents"] for r in sweep] == ["8"]
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_test_episodes_pair_across_methods(reference_run):
+    """Episode (train seed k, test seed j) starts from the same spawn layout for every method."""
+    starts = {}
+    for method in ("itd3", "traco"):
+        traj = json.loads((reference_run / "jobs" / f"{method}__bottleneck__seed0" / "trajectories.json").read_text())
+        starts[method] = {j: sorted((round(p[0][1], 6), round(p[0][2], 6)) for p in t.values() if p[0][0] == 0)
+                          for j, t in traj.items()}
+    assert starts["itd3"] == starts["traco"]
+    assert starts["itd3"]["0"] != starts["itd3"]["1"]  # and the test seeds differ
+    assert paired_env_seed(0, 1) != paired_env_seed(1, 0)
+
+
+def test_rerun_skips_finished_jobs(reference_run):
+    before = (reference_run / "jobs" / "itd3__bottleneck__seed0" / "result.json").stat().st_mtime
+    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(reference_run))
+    assert res.returncode == 0, res.stderr
+    assert "2 finished jobs skipped" in res.stderr
+    assert (reference_run / "jobs" / "itd3__bottleneck__seed0" / "result.json").stat().st_mtime == before
+
+
+def test_changed_config_is_refused(reference_run):
+    manifest = (reference_run / "manifest.json").read_text()
+    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY,
+              "--set", "protocol.train_env_steps=999", "--out", str(reference_run))
+    assert res.returncode != 0
+    assert "protocol.train_env_steps: 120 -> 999" in res.stderr and "Traceback" not in res.stderr
+    assert (reference_run / "manifest.json").read_text() == manifest  # nothing lost
+
+
+def test_sigkill_mid_run_then_resume_gives_identical_results(reference_run, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "coin_sumo.cli", "run", "--methods", "itd3,traco", "--scenarios", "bottleneck",
+           *TINY, "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = out / "jobs" / "itd3__bottleneck__seed0" / "checkpoint.pt"
+    deadline = time.time() + 600
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    assert ckpt.exists(), "no checkpoint appeared"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)  # the worker dies with its parent
+    assert not (out / "jobs" / "traco__bottleneck__seed0" / "result.json").exists()
+    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    for jid in ("itd3__bottleneck__seed0", "traco__bottleneck__seed0"):
+        assert episodes(out / "jobs" / jid / "test_episodes.csv") == \
+            episodes(reference_run / "jobs" / jid / "test_episodes.csv"), jid
+
+
+def test_failing_job_is_retried_then_reported(tmp_path):
+    plugin = tmp_path / "broken.py"
+    plugin.write_text(BROKEN_PLUGIN)
+    out = tmp_path / "store"
+    res = cli("run", "--methods", "itd3,broken-nan", "--plugin", str(plugin), "--scenarios", "bottleneck", *TINY,
+              "--out", str(out))
+    assert res.returncode == 1
+    assert "broken-nan__bottleneck__seed0: FloatingPointError: loss is NaN" in res.stderr
+    manifest = json.loads((out / "manifest.json").read_text())["jobs"]
+    assert manifest["broken-nan__bottleneck__seed0"]["state"] == "failed"
+    assert manifest["broken-nan__bottleneck__seed0"]["attempts"] == 2  # retried once
+    assert manifest["itd3__bottleneck__seed0"]["state"] == "done"  # the other job still finished
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--methods", "nope"], "unknown method"),
+    (["--methods", "itd3", "--scenarios", "highway"], "valid scenarios: intersection"),
+    (["--methods", "itd3", "--profile", "huge"], "unknown profile 'huge'"),
+    (["--methods", "itd3", "--set", "protocol.train_seeds=seven"], "protocol.train_seeds must be list"),
+    (["--methods", "itd3", "--set", "nonsense"], "must look like section.key=value"),
+    (["--methods", "itd3", "--executor", "ray", "--ray-address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
+])
+def test_bad_input_is_one_clear_line(tmp_path, args, message):
+    res = cli("run", *args, "--profile" if "--profile" not in args else "--dry-run",
+              *(["smoke"] if "--profile" not in args else []), "--out", str(tmp_path / "s"), timeout=300)
+    assert res.returncode != 0
+    assert message in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_malformed_profile_file(tmp_path):
+    bad = tmp_path / "mine.toml"
+    bad.write_text("[protocol\ntrain_env_steps = 3\n")
+    res = cli("run", "--methods", "itd3", "--profile", str(bad), "--dry-run")
+    assert res.returncode != 0 and "malformed profile" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_unwritable_out(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    res = cli("run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--out", str(blocker / "sub"))
+    assert res.returncode != 0 and "cannot write to" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_dry_run_prints_the_plan():
+    res = cli("run", "--all-methods", "--profile", "paper", "--dry-run")
+    assert res.returncode == 0, res.stderr
+    assert "168 jobs = 7 methods x 3 scenarios x 8 train seeds" in res.stdout
+    assert "160 test episodes per method and scenario" in res.stdout
+
+
+def test_ray_executor_matches_local(reference_run, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out),
+              "--executor", "ray", "--workers", "2")
+    assert res.returncode == 0, res.stderr
+    for jid in ("itd3__bottleneck__seed0", "traco__bottleneck__seed0"):
+        assert episodes(out / "jobs" / jid / "test_episodes.csv") == \
+            episodes(reference_run / "jobs" / jid / "test_episodes.csv"), jid
