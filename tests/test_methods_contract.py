@@ -186,3 +186,13 @@ def test_a_broken_entry_point_does_not_break_listing(tmp_path, monkeypatch):
     with pytest.raises(PluginError, match="broken-one.*failed to import"):
         get_method("broken-one")
     assert "broken-one" not in sys.modules
+
+
+def test_plugin_may_not_take_a_registered_name(tmp_path):
+    src = TEMPLATE.read_text().replace('name = "my-ddpg"', 'name = "itd3"')
+    with pytest.raises(PluginError, match="'itd3' is already registered by baselines.itd3:ITD3"):
+        load_plugin(write(tmp_path, "clash.py", src))
+    assert get_method("itd3").__module__ == "baselines.itd3"  # the built-in is untouched
+    first = load_plugin(TEMPLATE)
+    again = load_plugin(write(tmp_path, "copy.py", TEMPLATE.read_text()))  # loading a plugin again replaces it
+    assert get_method("my-ddpg") is again and again is not first

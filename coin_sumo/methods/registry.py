@@ -113,7 +113,11 @@ def load_plugin(path: str | Path, register_it: bool = True) -> type[Method]:
     except ContractError as exc:
         raise PluginError(f"plugin {p}: {exc}") from exc
     if register_it:
-        _RUNTIME[cls.name] = cls
+        taken = {ep.name: ep.value for ep in _entry_points()}
+        if cls.name in taken:
+            raise PluginError(f"plugin {p}: method name '{cls.name}' is already registered by {taken[cls.name]}; "
+                              "give the plugin another name")
+        _RUNTIME[cls.name] = cls  # a plugin loaded again (or another file with its name) replaces it
     return cls
 
 
