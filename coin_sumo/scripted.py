@@ -40,6 +40,7 @@ class ScriptedDriver:
     """Acts for every alive agent of a CoinDrivingEnv: `actions = driver.act(env, obs)`."""
 
     PREVIEW = np.arange(2.0, 30.0, 2.0)
+    SPEEDS = np.arange(1.0, 23.0, 0.5)  # candidate speeds (m/s) for the full-lock check
 
     def __init__(self, config: ScriptedConfig | None = None):
         self.config = config or ScriptedConfig()
@@ -56,24 +57,27 @@ class ScriptedDriver:
         speed = np.maximum(speed, 0.0)
         lookahead = cfg.lookahead_base + cfg.lookahead_gain * speed
         preview = env.route_points_ahead(agents, self.PREVIEW)  # [n, k, 2] ego frame
-        # pure pursuit towards the preview point nearest the lookahead distance
-        target = np.empty((len(agents), 2))
-        for row in range(len(agents)):
-            target[row, 0] = np.interp(lookahead[row], self.PREVIEW, preview[row, :, 0])
-            target[row, 1] = np.interp(lookahead[row], self.PREVIEW, preview[row, :, 1])
+        # pure pursuit towards the route point at the lookahead distance
+        n = len(agents)
+        rows = np.arange(n)
+        pos = np.interp(lookahead, self.PREVIEW, np.arange(len(self.PREVIEW)))
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, len(self.PREVIEW) - 1)
+        f = (pos - lo)[:, None]
+        target = preview[rows, lo] * (1 - f) + preview[rows, hi] * f
         dist2 = np.maximum((target ** 2).sum(axis=1), 1e-6)
         curvature = 2.0 * target[:, 1] / dist2
         steer = np.clip(curvature / max_curvature(speed), -1.0, 1.0)
 
-        # speed: bends ahead, then the leader in the lidar cone
+        # speed: the fastest speed at which both the grip and full lock still make the bends ahead
         heading = np.unwrap(np.arctan2(np.diff(preview[:, :, 1], axis=1), np.diff(preview[:, :, 0], axis=1)), axis=1)
-        bend = np.abs(np.diff(heading, axis=1)) / np.diff(self.PREVIEW)[1:]  # curvature along the preview
-        bend_max = bend.max(axis=1) if bend.shape[1] else np.zeros(len(agents))
+        bend = np.abs(np.diff(heading, axis=1)) / np.diff(self.PREVIEW)[1:]
+        bend_max = bend.max(axis=1)
         v_bend = np.sqrt(cfg.lateral_accel / np.maximum(bend_max, 1e-3))
-        # full lock must still make the bend at that speed
-        for row in range(len(agents)):
-            while v_bend[row] > 1.0 and max_curvature(np.array([v_bend[row]]))[0] < 1.3 * bend_max[row]:
-                v_bend[row] -= 0.5
+        lock_ok = max_curvature(self.SPEEDS)[None, :] >= 1.3 * bend_max[:, None]  # [n, speeds]
+        v_lock = np.where(lock_ok.any(axis=1), self.SPEEDS[np.argmin(lock_ok, axis=1) - 1], self.SPEEDS[0])
+        v_lock = np.where(lock_ok.all(axis=1), self.SPEEDS[-1], v_lock)
+        v_bend = np.maximum(np.minimum(v_bend, v_lock), self.SPEEDS[0])
         gap = obs[:, 19:][:, self.cone].min(axis=1) * 40.0
         v_gap = np.maximum(0.0, (gap - cfg.standstill_distance) / cfg.time_gap)
         v_target = np.minimum.reduce([np.full(len(agents), cfg.cruise_speed), v_bend, v_gap])

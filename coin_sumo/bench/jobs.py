@@ -120,6 +120,17 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     if sweep_rows:
         atomic_write_text(out / "sweep.csv", _csv_text(sweep_rows))
 
+    from coin_sumo.methods.base import Method
+
+    if type(method).latents is not Method.latents:  # COIN-style z_ij for the report's t-SNE (one extra episode)
+        from coin_sumo.report.latents import collect_latents
+
+        try:
+            collect_latents(method, spec["scenario"], seeds[0], out / "latents.npz", env_overrides=spec["test_env"],
+                            meta={"method": spec["method"], "train_seed": k, "test_seed": spec["test_seeds"][0]})
+        except Exception:  # noqa: BLE001 - an analysis extra must not fail a trained job; the report notes it
+            atomic_write_text(out / "latents_error.txt", traceback.format_exc())
+
     summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
                "test_episodes": len(rows), "sweep_episodes": len(sweep_rows), "wall_s": round(time.time() - t0, 2)}
     atomic_write_text(out / "result.json", json.dumps(summary, indent=1))

@@ -23,10 +23,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+from numba import njit, prange
 from torch import nn
 
+FUSED_CPU_BACKWARD = True  #: use the numba kernels in EgoReadout's backward on CPU (float32)
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 
@@ -131,6 +134,29 @@ class LocalAttention(nn.Module):
         return alpha[..., None] * v, alpha
 
 
+@njit(parallel=True, fastmath=True, cache=True)
+def _row_dot(h1: np.ndarray, g: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """out[p] = h1[p] . g[p // n]: one read of h1 (CPU backward of EgoReadout)."""
+    for p in prange(h1.shape[0]):
+        b = p // n
+        acc = 0.0
+        for f in range(h1.shape[1]):
+            acc += h1[p, f] * g[b, f]
+        out[p] = acc
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def _readout_grad(h1: np.ndarray, alpha: np.ndarray, d_x: np.ndarray, g: np.ndarray, w_dst: np.ndarray,
+                  w_src: np.ndarray, d_src: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover
+    """out = ReLU'(h1) * (alpha_j g_b + d_x_j w_dst [+ d_src_b w_src on the ego row]), in one pass."""
+    for p in prange(h1.shape[0]):
+        b = p // n
+        a, dx = alpha[p], d_x[p]
+        ds = d_src[b] if p % n == 0 else 0.0
+        for f in range(h1.shape[1]):
+            out[p, f] = (a * g[b, f] + dx * w_dst[f] + ds * w_src[f]) if h1[p, f] > 0 else 0.0
+
+
 class EgoReadout(torch.autograd.Function):
     """GAT layer 1's output and layer 2 for the ego's row only, as one autograd node.
 
@@ -158,16 +184,29 @@ class EgoReadout(torch.autograd.Function):
         agg, wf, w_att, h1, x, alpha = ctx.saved_tensors
         b, n, slope = ctx.b, ctx.n, ctx.slope
         h1v = h1.reshape(b, n, -1)
-        d_alpha = (h1v * g_out[:, None, :]).sum(-1)  # [B, n] (faster than a batched mat-vec here)
+        g_out = g_out.contiguous()
+        fused = FUSED_CPU_BACKWARD and h1.device.type == "cpu" and h1.dtype == torch.float32
+        if fused:  # numba: each [B*n, F] pass once instead of 3-4 eager passes
+            d_alpha = torch.empty(b * n, dtype=h1.dtype)
+            _row_dot(h1.numpy(), g_out.numpy(), n, d_alpha.numpy())
+            d_alpha = d_alpha.reshape(b, n)
+        else:
+            d_alpha = (h1v * g_out[:, None, :]).sum(-1)  # [B, n]
         d_e = alpha * (d_alpha - (alpha * d_alpha).sum(-1, keepdim=True))  # softmax backward (0 where masked)
         d_x = torch.where(x > 0, d_e, d_e * slope)  # LeakyReLU backward
         d_src = d_x.sum(-1)  # [B]: every score of the row shares the ego's source term
-        # dL/dh1_j = alpha_j g_out + d_x_j a_dst (+ d_src a_src for the ego row): one batched rank-2 product
-        left = torch.stack([alpha, d_x], dim=-1)  # [B, n, 2]
-        right = torch.stack([g_out, w_att[1].expand_as(g_out)], dim=1)  # [B, 2, F]
-        g_h1 = torch.bmm(left, right)
-        g_h1[:, 0] += d_src[:, None] * w_att[0]
-        g_pre = torch.ops.aten.threshold_backward(g_h1.reshape(b * n, -1), h1, 0)  # ReLU mask
+        # dL/dpre_j = ReLU'(h1_j) (alpha_j g_out + d_x_j a_dst (+ d_src a_src for the ego row))
+        if fused:
+            g_pre = torch.empty_like(h1)
+            _readout_grad(h1.numpy(), alpha.contiguous().reshape(-1).numpy(), d_x.contiguous().reshape(-1).numpy(),
+                          g_out.numpy(), w_att[1].detach().contiguous().numpy(), w_att[0].detach().contiguous().numpy(),
+                          d_src.contiguous().numpy(), n, g_pre.numpy())
+        else:
+            left = torch.stack([alpha, d_x], dim=-1)  # [B, n, 2]
+            right = torch.stack([g_out, w_att[1].expand_as(g_out)], dim=1)  # [B, 2, F]
+            g_h1 = torch.bmm(left, right)
+            g_h1[:, 0] += d_src[:, None] * w_att[0]
+            g_pre = torch.ops.aten.threshold_backward(g_h1.reshape(b * n, -1), h1, 0)  # ReLU mask
         g_agg = g_pre @ wf if ctx.needs_input_grad[0] else None
         g_wf = g_pre.t() @ agg if ctx.needs_input_grad[1] else None
         g_bf = g_pre.sum(0) if ctx.needs_input_grad[2] else None

@@ -352,30 +352,10 @@ class CoinDrivingEnv(ParallelEnv):
     def route_points_ahead(self, agents: list[str], distances: np.ndarray) -> np.ndarray:
         """[n, k, 2] points of each agent's route at the given distances ahead of its projection, in
         the agent's frame (x forward, y left). The navigation preview a rule-based driver uses."""
-        geo = self.geo
+        g = self.geo
         idx = np.array([self.slot_of[a] for a in agents], np.int64)
-        s, lat, vidx, tx, ty = kernels.project_on_routes(
-            self.x[idx], self.y[idx], self.route[idx], self.hint[idx], geo.pts, geo.cum, geo.route_start,
-            geo.route_end, 3, 30)
-        out = np.empty((len(idx), len(distances), 2))
-        for row, i in enumerate(idx):
-            r = self.route[i]
-            a, b = geo.route_start[r], geo.route_end[r] + 1
-            target = np.minimum(s[row] + np.asarray(distances), geo.route_length[r] + 20.0)
-            cum = geo.cum[a:b]
-            px = np.interp(target, cum, geo.pts[a:b, 0])
-            py = np.interp(target, cum, geo.pts[a:b, 1])
-            beyond = target > cum[-1]
-            if np.any(beyond):  # extend past the route's end along its last direction
-                d = geo.pts[b - 1] - geo.pts[b - 2]
-                d = d / np.linalg.norm(d)
-                px = np.where(beyond, geo.pts[b - 1, 0] + (target - cum[-1]) * d[0], px)
-                py = np.where(beyond, geo.pts[b - 1, 1] + (target - cum[-1]) * d[1], py)
-            dx, dy = px - self.x[i], py - self.y[i]
-            c, sn = math.cos(self.h[i]), math.sin(self.h[i])
-            out[row, :, 0] = dx * c + dy * sn
-            out[row, :, 1] = -dx * sn + dy * c
-        return out
+        return kernels.points_ahead(self.x[idx], self.y[idx], self.h[idx], self.route[idx], self.s[idx],
+                                    np.asarray(distances, np.float64), g.pts, g.cum, g.route_start, g.route_end)
 
     def vehicle_table(self) -> dict[str, np.ndarray]:
         """Poses of all vehicles now in the scene (agents and wrecks), for rendering and tests."""

@@ -322,3 +322,36 @@ def assess(idx, x, y, h, hl, hw, present, route, hint, pts, cum, route_start, ro
     for row in range(idx.shape[0]):
         succ[row] = (s[row] >= route_length[route[idx[row]]] - success_distance) and not off[row]
     return s, vidx, hit, off, succ
+
+
+@njit(cache=True)
+def points_ahead(x, y, h, route, s, distances, pts, cum, route_start, route_end):
+    """[n, k, 2] route points at arc length s + d (d in distances) in each vehicle's frame.
+
+    Past the route's end the last piece is extended straight on.
+    """
+    n = x.shape[0]
+    k = distances.shape[0]
+    out = np.empty((n, k, 2))
+    for i in range(n):
+        r = route[i]
+        a = route_start[r]
+        b = route_end[r]
+        c = math.cos(h[i])
+        sn = math.sin(h[i])
+        v = a
+        for j in range(k):
+            target = s[i] + distances[j]
+            while v < b - 1 and cum[v + 1] < target:
+                v += 1
+            seg = max(cum[v + 1] - cum[v], 1e-9)
+            f = (target - cum[v]) / seg
+            if v < b - 1:
+                f = min(max(f, 0.0), 1.0)
+            px = pts[v, 0] + f * (pts[v + 1, 0] - pts[v, 0])
+            py = pts[v, 1] + f * (pts[v + 1, 1] - pts[v, 1])
+            dx = px - x[i]
+            dy = py - y[i]
+            out[i, j, 0] = dx * c + dy * sn
+            out[i, j, 1] = -dx * sn + dy * c
+    return out
