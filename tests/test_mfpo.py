@@ -1,0 +1,68 @@
+"""MFPO: SB3-style checks and the mean-field critic input (mean obs and action over exactly the agents within 10 m)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import test_ppo_common as common
+import torch
+from method_harness import (LEARN_ENV, check_same_seed_same_updates, check_save_load_same_actions,
+                            check_trains_on_scenario, untrained_and_trained_success)
+from test_cppo import placed_frame
+
+from baselines.mfpo import MFPO, MFPOConfig
+from coin_sumo.methods.registry import make_method
+
+torch.set_num_threads(1)
+
+
+def make(seed: int = 0, **kw) -> MFPO:
+    return make_method("mfpo", device="cpu", seed=seed, **{**common.FAST_PPO, **kw})
+
+
+@pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
+def test_trains_on_each_scenario(scenario, tmp_path):
+    check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
+
+
+def test_save_load_gives_identical_actions():
+    check_save_load_same_actions(make)
+
+
+def test_same_seed_gives_identical_first_updates():
+    check_same_seed_same_updates(make)
+
+
+def test_learns_the_straight_road(tmp_path):
+    before, after = untrained_and_trained_success(
+        lambda s: make_method("mfpo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
+        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
+    assert before <= 20.0
+    assert after >= 50.0 and after >= before + 40.0, (before, after)
+
+
+def test_mean_field_input_is_the_mean_over_exactly_the_agents_within_10m():
+    """Ego at 0 m, agents at 5 m and 15 m: the mean obs/action is the 5 m agent's alone."""
+    m = MFPO(91, 10, 2, MFPOConfig(hidden=8), device="cpu")
+    assert m.critic_in_dim == 184
+    f = placed_frame([0.0, 5.0, 15.0])
+    m.observe(f)
+    x = m.rollout.arrays()["crit_in"]
+    np.testing.assert_array_equal(x[0, :91], f.obs[0])
+    np.testing.assert_allclose(x[0, 91:182], f.obs[1])
+    np.testing.assert_allclose(x[0, 182:], f.actions[1])
+    # the 5 m agent has both others within 10 m (5 and 10 -> 10 is NOT within: strict), so only the ego
+    np.testing.assert_allclose(x[1, 91:182], f.obs[0])
+    # the 15 m agent: the 5 m agent is 10 m away (not within), the ego 15 m: nobody -> zeros
+    assert not x[2, 91:].any()
+    # two neighbours within 10 m: their mean
+    m2 = MFPO(91, 10, 2, MFPOConfig(hidden=8), device="cpu")
+    f2 = placed_frame([0.0, 5.0, -7.0, 10.5])
+    m2.observe(f2)
+    x2 = m2.rollout.arrays()["crit_in"]
+    np.testing.assert_allclose(x2[0, 91:182], (f2.obs[1] + f2.obs[2]) / 2, rtol=1e-6)
+    np.testing.assert_allclose(x2[0, 182:], (f2.actions[1] + f2.actions[2]) / 2, rtol=1e-6)
+
+
+def test_config_errors():
+    with pytest.raises(ValueError, match="radius"):
+        MFPO(91, 10, 2, MFPOConfig(radius=-1.0), device="cpu")
