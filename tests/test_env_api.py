@@ -154,3 +154,17 @@ def test_render_rgb_array(make):
     assert min(frame.shape[:2]) > 300
     agent_px = np.all(frame == (40, 90, 200), axis=2).sum()
     assert agent_px > 40 * 20  # 40 cars of roughly 4.5 m x 1.9 m at ~0.4 m per pixel
+
+
+def test_episode_outlives_a_moment_with_no_agent_alive(make):
+    """Everyone crashing before the horizon does not end the episode: wrecks clear, agents respawn."""
+    env = make("bottleneck", horizon=300)
+    env.reset(seed=0)
+    calls, seen = 0, set(env.agents)
+    while env.agents:
+        _, _, _, _, infos = env.step({a: np.array([1.0, 1.0]) for a in env.agents})  # full lock, full throttle
+        seen |= set(infos)
+        calls += 1
+    assert env.env_step >= 300  # respawning ran to the horizon
+    assert env.env_step > calls  # some steps passed with only wrecks on the road
+    assert env.episode_metrics()["num_finished"] == len(seen)

@@ -295,11 +295,23 @@ class CoinDrivingEnv(ParallelEnv):
 
         self.env_step += 1
         new_agents = self._respawn() if cfg.allow_respawn and self.env_step < cfg.horizon else []
-
-        obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)]) if new_agents else idx
-        obs_arr, state_arr = self._observe(obs_idx)
-        for i in leaving:
-            self._free(i)
+        if not self.agents and not new_agents and cfg.allow_respawn:
+            # nobody is left to act but the episode is not over: the world runs on (wrecks age and
+            # clear) until an agent respawns or the horizon ends respawning; the caller sees one step
+            obs_arr, state_arr = self._observe(idx)
+            for i in leaving:
+                self._free(i)
+            while not new_agents and self.env_step < cfg.horizon and np.any(self.kind == WRECK):
+                self._idle_step()
+                new_agents = self._respawn() if self.env_step < cfg.horizon else []
+            if new_agents:
+                new_obs, new_state = self._observe(np.array([self.slot_of[a] for a in new_agents], np.int64))
+                obs_arr, state_arr = np.concatenate([obs_arr, new_obs]), np.concatenate([state_arr, new_state])
+        else:
+            obs_idx = np.concatenate([idx, np.array([self.slot_of[a] for a in new_agents], np.int64)]) if new_agents else idx
+            obs_arr, state_arr = self._observe(obs_idx)
+            for i in leaving:
+                self._free(i)
         for row in ended_rows:
             del self.slot_of[acting[row]]
 
@@ -317,6 +329,17 @@ class CoinDrivingEnv(ParallelEnv):
             trunc[a] = False
             infos[a] = {"state": state_arr[len(acting) + k], "spawned": True}
         return obs, rew, term, trunc, infos
+
+    def _idle_step(self) -> None:
+        """One env step with no agent alive: wrecks age (and clear), SUMO steps."""
+        for i in np.flatnonzero(self.kind == WRECK):
+            self.wreck_timer[i] -= 1
+            if self.wreck_timer[i] <= 0:
+                self._free(i)
+        present = np.flatnonzero(self.kind == WRECK)
+        self.sim.move([self.name[i] for i in present], self.x[present], self.y[present], self.h[present],
+                      self.v[present])
+        self.env_step += 1
 
     def _free(self, i: int) -> None:
         self.sim.remove(self.name[i])
