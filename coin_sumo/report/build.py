@@ -1,0 +1,257 @@
+"""``coin-bench report``: everything the report writes, from a results store (and optionally a reference CSV).
+
+Order: read the store (unfinished jobs listed, the report goes on with the finished ones), summary.csv,
+stats.csv/.tex, table1.tex, ablation/appendix tables, figures, index.html. Reference rows are typeset
+beside the run's rows and never enter the statistics.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from coin_sumo import stats
+from coin_sumo.report import figures as figs
+from coin_sumo.report.data import (METRIC_KEYS, ReportError, StoreData, display_name, load_store,
+                                   read_reference)
+from coin_sumo.report.tables import (RUN, Block, Row, fmt_num, frame_to_latex, html_table, latex_document,
+                                     latex_table, rules_caption, tex_escape)
+
+#: the paper's ablation table (Table 2) and its appendix comparisons (A.1-A.3): (file, title, methods)
+COMPARISONS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("ablation", "COIN's ablation study", ("coin-no-gat", "coin-no-vae", "coin-no-vae-gat", "coin")),
+    ("appendix_local", "COIN's local interaction module: CVAE vs attention", ("coin", "coin-attn-local")),
+    ("appendix_graph", "COIN's graph: fully connected vs 40 m radius", ("coin", "coin-sparse-graph")),
+    ("appendix_encoder", "COIN's graph encoder: GAT, GCN, GraphSAGE", ("coin", "coin-gcn", "coin-sage")),
+)
+
+
+@dataclass
+class Report:
+    out: Path
+    files: list[Path] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    figures: list[figs.FigureFile] = field(default_factory=list)
+    tables: dict[str, str] = field(default_factory=dict)  #: name -> HTML of the table
+    stats: pd.DataFrame | None = None
+    summary: pd.DataFrame | None = None
+
+
+def parse_against(value: str, methods: Sequence[str], reference: str) -> list[str]:
+    """``--against``: "all" = every other method of the run, else a comma list."""
+    if value.strip() == "all":
+        return [m for m in methods if m != reference]
+    return [m.strip() for m in value.split(",") if m.strip()]
+
+
+def scenario_title(data: StoreData, scenario: str) -> str:
+    n = data.initial_agents(scenario)
+    return f"{scenario.capitalize()} environment" + (f" with {n} initialized agents" if n else "")
+
+
+def build_report(store: str | Path, out: str | Path | None = None, reference_csv: str | Path | None = None,
+                 reference_label: str = "paper", method: str = "coin", against: str = "copo,traco",
+                 alpha: float = stats.DEFAULT_ALPHA, seed: int = 0, n_resamples: int = 10_000,
+                 with_figures: bool = True, tsne_pairs: int = 1500,
+                 say: Callable[[str], None] = print) -> Report:
+    data = load_store(store)
+    out = Path(out) if out else data.root / "report"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+    rep = Report(out)
+    ref = None
+    if reference_csv is not None:
+        ref = read_reference(reference_csv, known_methods=None)
+        unknown = sorted(set(ref["method"]) - set(data.methods) - set(_known_methods()))
+        if unknown:  # cannot happen after read_reference, kept as a guard for plugin-only names
+            raise ReportError(f"reference file {reference_csv}: unknown method(s) {', '.join(unknown)}")
+        other = sorted(set(ref["scenario"]) - set(data.scenarios))
+        if other:
+            rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
+
+    # ---- which jobs are missing --------------------------------------------------------------------
+    for j in data.unfinished():
+        rep.warnings.append(f"job {j.id} is {j.state}" + (f": {j.error}" if j.error else "") +
+                            " (left out; its rows are marked *)")
+    rep.warnings += data.warnings
+    if data.episodes.empty:
+        rep.warnings.append("no finished jobs: tables and figures are empty")
+    incomplete = data.incomplete_cells()
+
+    # ---- summary.csv --------------------------------------------------------------------------------
+    metrics = [m for m in METRIC_KEYS if data.episodes.empty or m in data.episodes.columns]
+    summary = (stats.summarise(data.episodes, metrics, n_resamples=n_resamples, seed=seed)
+               if not data.episodes.empty else pd.DataFrame(columns=["method", "scenario", "metric", "mean", "std"]))
+    summary.insert(0, "source", RUN)
+    rep.summary = summary
+    _write(rep, "summary.csv", summary.to_csv(index=False, float_format="%.6g"))
+    typeset = summary[["source", "method", "scenario", "metric", "mean", "std"]]
+    if ref is not None:
+        typeset = pd.concat([typeset, ref.assign(source=reference_label)[typeset.columns]], ignore_index=True)
+
+    # ---- stats ------------------------------------------------------------------------------------
+    baselines = parse_against(against, data.methods, method)
+    for b in baselines:
+        if b not in data.methods:
+            rep.warnings.append(f"--against {b}: not a method of this run (its tests are listed as not made)")
+    if method not in data.methods:
+        rep.warnings.append(f"--method {method}: not a method of this run; no tests made")
+    tests = stats.paired_tests(data.episodes if not data.episodes.empty else _empty_episodes(), method, baselines,
+                               data.scenarios, stats.TEST_METRICS, alpha)
+    rep.stats = tests
+    _write(rep, "stats.csv", tests.to_csv(index=False, float_format="%.6g"))
+    _write(rep, "stats.tex", latex_document(stats_latex(tests, method, alpha), "stats.tex"))
+    rep.tables["stats"] = stats_html(tests, method, alpha)
+
+    # ---- Table 1 and the comparison tables --------------------------------------------------------
+    def blocks_for(methods: Sequence[str], ref_methods: Sequence[str]) -> list[Block]:
+        blocks = []
+        for s in data.scenarios:
+            rows = [Row(m, flag="*" if (m, s) in incomplete else "") for m in methods if m in data.methods]
+            if ref is not None:
+                have = ref[ref["scenario"] == s]["method"].unique()
+                rows += [Row(m, reference_label) for m in _order(have) if m in ref_methods]
+            if rows:
+                blocks.append(Block(s, scenario_title(data, s), rows))
+        return blocks
+
+    notes = table_notes(data, incomplete, ref is not None, reference_label, reference_csv)
+    comparison_methods = {m for _, _, ms in COMPARISONS for m in ms} - {"coin"}
+    main_methods = [m for m in data.methods if m not in comparison_methods] or data.methods
+    b1 = blocks_for(main_methods, [m for m in _known_methods() + list(data.methods) if m not in comparison_methods])
+    caption = ("Comparative results of the methods in each traffic environment (coin-bench run "
+               f"{tex_escape(data.root.name)}). " + rules_caption("Reference rows are ranked among themselves."
+                                                                  if ref is not None else ""))
+    _write(rep, "table1.tex", latex_document(latex_table(typeset, b1, caption, "tab:coin-bench-table1",
+                                                         notes=notes), "table1.tex"))
+    rep.tables["table1"] = html_table(typeset, b1)
+    for name, title, members in COMPARISONS:
+        present = [m for m in members if m in data.methods]
+        if len(present) < 2 or not any(m != "coin" for m in present):
+            continue
+        bl = blocks_for(present, members)
+        _write(rep, f"{name}.tex", latex_document(latex_table(typeset, bl, f"{title}. " + rules_caption(),
+                                                              f"tab:coin-bench-{name}", notes=notes), f"{name}.tex"))
+        rep.tables[name] = html_table(typeset, bl)
+
+    # ---- figures ------------------------------------------------------------------------------------
+    if with_figures and not data.episodes.empty:
+        fig_dir = out / "figures"
+        made = [figs.training_curves(data, fig_dir),
+                figs.radar(summary[summary["source"] == RUN], data.scenarios, main_methods, fig_dir, data.methods),
+                figs.generalisation(data, fig_dir)]
+        for s in data.scenarios:
+            try:
+                made.append(figs.trajectories(data, s, fig_dir))
+            except FileNotFoundError as exc:
+                rep.warnings.append(f"no trajectory plot for {s}: {exc}")
+        from coin_sumo.report.latents import tsne_figure
+
+        tsne_method = method if method in data.methods else "coin"
+        try:
+            res = tsne_figure(data, fig_dir, tsne_method, per_scenario=tsne_pairs, seed=seed)
+        except ImportError as exc:
+            res = None
+            rep.warnings.append(f"no t-SNE figure: {exc} (pip install scikit-learn)")
+        if res is None:
+            rep.warnings.append(f"no t-SNE figure: no latents.npz in the finished {tsne_method} jobs")
+        else:
+            made.append(res[0])
+            _write(rep, "latent_clusters.csv", res[1].to_csv(index=False, float_format="%.4g"))
+            rep.tables["latent_clusters"] = res[1][["scenario", "cluster", "pairs", "description"]].to_html(
+                index=False, classes="plain")
+        for f in made:
+            if f is not None:
+                rep.figures.append(f)
+                rep.files += [f.png, f.pdf]
+        if not rep.figures:
+            rep.warnings.append("no figures: nothing to draw")
+
+    from coin_sumo.report.html import write_index
+
+    rep.files.append(write_index(rep, data, method, baselines, alpha, ref is not None, reference_label))
+    for w in rep.warnings:
+        say(f"warning: {w}")
+    return rep
+
+
+def _known_methods() -> list[str]:
+    try:
+        from coin_sumo.methods.registry import registered_names
+
+        return registered_names()
+    except ImportError:
+        return []
+
+
+def _order(methods) -> list[str]:
+    from coin_sumo.report.data import method_order
+
+    return method_order(list(methods))
+
+
+def _empty_episodes() -> pd.DataFrame:
+    return pd.DataFrame(columns=["method", "scenario", "train_seed", "test_seed", *METRIC_KEYS])
+
+
+def _write(rep: Report, name: str, text: str) -> None:
+    path = rep.out / name
+    tmp = path.with_name(f".{name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    rep.files.append(path)
+
+
+def table_notes(data: StoreData, incomplete: dict, has_ref: bool, label: str, ref_file) -> list[str]:
+    notes = []
+    if incomplete:
+        parts = [f"{tex_escape(display_name(m))} in {s}: {d} of {n} jobs" for (m, s), (d, n) in incomplete.items()]
+        notes.append("* Not every job finished; the row uses the finished ones (" + "; ".join(parts) + ").")
+    if has_ref:
+        notes.append(f"$^\\dagger$ Published numbers ({tex_escape(label)}, from {tex_escape(Path(ref_file).name)}), "
+                     "not produced by this run, shown for reference and excluded from the statistics.")
+    return notes
+
+
+def _decision(v) -> str:
+    return "" if v == "" or v is None or (isinstance(v, float) and math.isnan(v)) else ("reject" if v else "keep")
+
+
+def stats_latex(tests: pd.DataFrame, method: str, alpha: float) -> str:
+    m = int(tests["m"].iloc[0]) if len(tests) else 0
+    rows = []
+    for _, t in tests.iterrows():
+        ci = f"[{fmt_num(t.ci_low, 2)}, {fmt_num(t.ci_high, 2)}]"
+        rows.append({"Scenario": t.scenario, "Metric": tex_escape(t.metric), "Baseline": tex_escape(display_name(t.baseline)),
+                     "Pairs": int(t.n_pairs), "Mean diff.": fmt_num(t.mean_diff, 2), "95\\% CI": ci,
+                     "$t$": fmt_num(t.t, 2), "df": fmt_num(t.df, 0), "$p$": fmt_num(t.p, 4),
+                     "Bonferroni": _decision(t.bonferroni_reject), "Holm": _decision(t.holm_reject),
+                     "Note": tex_escape(t.note + (f"; missing {t.missing_in_reference or ''}"
+                                                  f"{t.missing_in_baseline or ''}" if (t.missing_in_reference or
+                                                                                      t.missing_in_baseline) else ""))})
+    df = pd.DataFrame(rows, columns=["Scenario", "Metric", "Baseline", "Pairs", "Mean diff.", "95\\% CI", "$t$",
+                                     "df", "$p$", "Bonferroni", "Holm", "Note"])
+    thr = f"{alpha / m:.3g}" if m else "--"
+    caption = (f"Paired t-tests (scipy ttest\\_rel, two-sided) of {tex_escape(display_name(method))} against each "
+               "baseline, test episodes paired by (train seed, test seed); mean difference = "
+               f"{tex_escape(display_name(method))} $-$ baseline. Family of $m={m}$ tests made; Bonferroni threshold "
+               f"$\\alpha/m = {alpha:g}/{m} = {thr}$ (statsmodels multipletests method='bonferroni'), Holm's step-down "
+               "procedure at the same $\\alpha$ (method='holm'). 'reject' = the difference is significant.")
+    return frame_to_latex(df, caption, "tab:coin-bench-stats", "lllrrlrrrlll")
+
+
+def stats_html(tests: pd.DataFrame, method: str, alpha: float) -> str:
+    if tests.empty:
+        return "<p>No tests.</p>"
+    cols = ["scenario", "metric", "baseline", "n_pairs", "mean_diff", "ci_low", "ci_high", "t", "df", "p",
+            "bonferroni_alpha", "bonferroni_reject", "holm_p_adj", "holm_reject", "missing_in_reference",
+            "missing_in_baseline", "note"]
+    return tests[cols].to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="–", classes="plain")
+
+
+__all__ = ["COMPARISONS", "Report", "build_report", "parse_against", "stats_html", "stats_latex"]
