@@ -95,7 +95,7 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
     try:
         for seed in test_seeds:
             ep = run_episode(method, env, int(seed), record_trajectories)
-            initial = num_agents if num_agents is not None else getattr(env, "n_init", None)
+            initial = num_agents if num_agents is not None else getattr(env, "num_agents_initial", None)
             row = {"method": method.name, "scenario": scenario, "initial_agents": initial, **ep["row"]}
             rows.append(row)
             if record_trajectories:
