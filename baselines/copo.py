@@ -180,8 +180,8 @@ class CoPO(PPOCore):
             perm = torch.randperm(n, generator=self.gen, device=self.device)
             for s in range(0, n, mb):
                 gv.append(self.meta_step(batch, perm[s:s + mb], old_policy, adv_glob)["grad_value"])
-        return {"lcf_mean": float(self.lcf_mean), "lcf_std": float(self.lcf_std),
-                "lcf_deg": float(self.lcf_mean) * 90.0, "grad_value": float(np.mean(gv)) if gv else 0.0}
+        mu, sigma = self.lcf_mean.item(), self.lcf_std.item()
+        return {"lcf_mean": mu, "lcf_std": sigma, "lcf_deg": mu * 90.0, "grad_value": float(np.mean(gv)) if gv else 0.0}
 
     # ---- persistence -----------------------------------------------------------------------
     def extra_state(self) -> dict[str, Any]:

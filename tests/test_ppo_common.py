@@ -223,8 +223,19 @@ def test_bad_input_gives_clear_errors(name):
 # ---- settings the per-method test files share ---------------------------------------------------
 #: small-but-real budgets for the smoke checks (updates happen within 200 env steps)
 FAST_PPO = dict(hidden=64, batch_size=64, minibatch_size=256, num_epochs=2)
-#: the "straight" learning task: PPO settings for a small budget (smaller rollouts and no KL penalty /
-#: value clip, so that 25+ updates happen); CoPO's 1M-step defaults would barely move in this budget
-LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-0.5,
-                 kl_coeff=0.0, vf_clip=0.0)
-LEARN_PPO_STEPS = 6000
+#: the "straight" learning task: PPO settings for a small budget: short rollouts (40 updates), no KL
+#: penalty or value clip, a smaller initial std (steering is sensitive: 0.05 of lock leaves the road
+#: in 3 s at full throttle) and a shorter horizon (gamma 0.95, lambda 0.9). CoPO's 1M-step defaults
+#: would barely move in this budget. With these, seed 0 reached 83-100% (ippo, cppo) here.
+LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
+                 kl_coeff=0.0, vf_clip=0.0, gamma=0.95, lam=0.9)
+LEARN_PPO_STEPS = 8000
+
+
+def test_ppo_perf_reports_env_steps_per_second_per_method_and_scenario():
+    from coin_sumo.methods.ppo_perf import format_ppo_perf, ppo_training_steps_per_second
+
+    res = ppo_training_steps_per_second(["ippo", "copo"], ["straight"], steps=40, batch_size=20, hidden=8,
+                                        env_overrides={"max_agent_steps": 30})
+    assert set(res) == {"ippo", "copo"} and all(np.isfinite(r["straight"]) and r["straight"] > 0 for r in res.values())
+    assert "copo" in format_ppo_perf(res)

@@ -1,0 +1,237 @@
+"""CoPO: SB3-style checks and its mechanics: per-agent LCFs, neighbour reward within 40 m, the advantage
+mix, the global value with gamma 1, IPPO's gradient at phi = 0, and the direction of the meta-gradient."""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import test_ppo_common as common
+import torch
+from method_harness import (LEARN_ENV, check_same_seed_same_updates, check_save_load_same_actions,
+                            check_trains_on_scenario, feed_random_frames, untrained_and_trained_success)
+from test_cppo import placed_frame
+
+from baselines.copo import CoPO, CoPOConfig, neighbour_rewards
+from baselines.ippo import IPPO, IPPOConfig
+from baselines.ppo_common import PPOBatch, gae, standardise
+from coin_sumo.methods.registry import make_method
+
+torch.set_num_threads(1)
+
+
+def make(seed: int = 0, **kw) -> CoPO:
+    return make_method("copo", device="cpu", seed=seed, **{**common.FAST_PPO, **kw})
+
+
+@pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
+def test_trains_on_each_scenario(scenario, tmp_path):
+    res = check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
+    assert "lcf_mean" in res["last_stats"] and -1 < res["last_stats"]["lcf_mean"] < 1
+
+
+def test_save_load_gives_identical_actions():
+    check_save_load_same_actions(make)
+
+
+def test_same_seed_gives_identical_first_updates():
+    check_same_seed_same_updates(make)
+
+
+def test_learns_the_straight_road(tmp_path):
+    before, after = untrained_and_trained_success(
+        lambda s: make_method("copo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
+        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
+    assert before <= 20.0
+    assert after >= 50.0 and after >= before + 40.0, (before, after)
+
+
+def test_defaults_are_copos():
+    cfg = CoPOConfig()
+    assert (cfg.radius, cfg.initial_lcf_mean, cfg.initial_lcf_std, cfg.lcf_lr, cfg.lcf_num_iters) == \
+        (40.0, 0.0, 0.1, 1e-4, 5)
+    m = CoPO(91, 10, 2, cfg, device="cpu")
+    assert float(m.lcf_mean) == 0.0 and float(m.lcf_std) == pytest.approx(0.1)
+    assert m.policy_in_dim == 92 and set(m.values) == {"ind", "nei", "glob"}
+    assert m.head_gamma("glob") == 1.0 and m.head_gamma("nei") == m.head_gamma("ind") == 0.99
+
+
+def test_each_new_agent_draws_an_lcf_keeps_it_for_life_and_the_policy_sees_it():
+    m = CoPO(91, 10, 2, CoPOConfig(hidden=8, initial_lcf_mean=0.5, initial_lcf_std=0.1), device="cpu", seed=0)
+    obs = np.full((3, 91), 0.5, np.float32)
+    m.act(obs, ["a", "b", "c"])
+    lcf = dict(m.lcf_map)
+    assert len(set(lcf.values())) == 3  # one draw per agent
+    x = m.policy_inputs(obs, ["c", "a", "b"], False)
+    np.testing.assert_allclose(x[:, -1], [(lcf[k] + 1) / 2 for k in "cab"], rtol=1e-6)  # (LCF + 1) / 2 appended
+    np.testing.assert_array_equal(x[:, :91], obs)
+    m.act(obs, ["a", "b", "d"])
+    assert all(m.lcf_map[k] == lcf[k] for k in "abc") and "d" in m.lcf_map  # kept; the newcomer draws its own
+    # a frame in which "a" ends: its samples carry its LCF, then it is forgotten
+    f = placed_frame([0.0, 1.0])
+    f.ids = ["a", "b"]
+    f.terminated = np.array([True, False])
+    f.truncated = np.array([False, False])
+    m.observe(f)
+    np.testing.assert_array_equal(m.rollout.arrays()["x_lcf"], np.float32([lcf["a"], lcf["b"]]))
+    assert "a" not in m.lcf_map and m.lcf_map["b"] == lcf["b"]
+    # deterministic acting (the test protocol) uses LCF = mu and draws nothing
+    xd = m.policy_inputs(obs, ["z1", "z2", "z3"], True)
+    np.testing.assert_allclose(xd[:, -1], (0.5 + 1) / 2, rtol=1e-6)
+    assert "z1" not in m.lcf_map
+
+
+def test_lcfs_are_drawn_from_the_normal_clipped_to_minus1_1():
+    m = CoPO(91, 10, 2, CoPOConfig(hidden=8, initial_lcf_mean=0.3, initial_lcf_std=0.1), device="cpu", seed=0)
+    d = m.lcfs([f"a{i}" for i in range(4000)])
+    assert abs(d.mean() - 0.3) < 0.01 and abs(d.std() - 0.1) < 0.01
+    wide = CoPO(91, 10, 2, CoPOConfig(hidden=8, initial_lcf_std=2.0), device="cpu", seed=0)
+    d = wide.lcfs([f"a{i}" for i in range(4000)])
+    assert d.min() == -1.0 and d.max() == 1.0 and (np.abs(d) == 1.0).mean() > 0.3
+
+
+def test_neighbour_reward_is_the_mean_over_exactly_the_others_within_40m():
+    pos = np.zeros((5, 10), np.float32)
+    pos[:, :2] = [[0, 0], [30, 0], [0, 39.9], [40.5, 0], [500, 500]]
+    r = np.array([1.0, 2.0, 4.0, 100.0, 7.0], np.float32)
+    # 0: 1 (30 m) and 2 (39.9 m), not 3 (40.5 m); 1: 0 (30) and 3 (10.5), not 2 (49.9); 2: only 0;
+    # 3: only 1 (0 is 40.5 m away); 4: nobody -> 0
+    np.testing.assert_allclose(neighbour_rewards(r, pos, 40.0), [3.0, 50.5, 1.0, 2.0, 0.0])
+    # through the method: the frame's positions after the step decide, the rewards are per head
+    m = CoPO(91, 10, 2, CoPOConfig(hidden=8), device="cpu")
+    f = placed_frame([0.0] * 5)
+    f.next_states = pos
+    f.rewards = r
+    f.global_reward = float(r.mean())
+    m.observe(f)
+    arr = m.rollout.arrays()
+    np.testing.assert_allclose(arr["r_nei"], [3.0, 50.5, 1.0, 2.0, 0.0])
+    np.testing.assert_array_equal(arr["r_ind"], r)
+    np.testing.assert_allclose(arr["r_glob"], np.full(5, r.mean()))
+
+
+def test_global_head_uses_gamma_1_and_the_policy_advantage_mixes_by_each_samples_lcf():
+    m = CoPO(91, 10, 2, CoPOConfig(hidden=8, gamma=0.9, lam=0.8), device="cpu", seed=0)
+    feed_random_frames(m, 12, n_agents=4, seed=3)
+    arr = m.rollout.arrays()
+    m.rollout.close()
+    arr = m.rollout.arrays()
+    b = m.prepare_batch()
+    bv = np.zeros(len(b), np.float32)
+    boot = torch.as_tensor(np.stack(m.rollout.boot_input))
+    with torch.no_grad():
+        bv[arr["boot_index"]] = m.values["glob"](boot).numpy()
+    a_g, _ = gae(arr["r_glob"], b.values["glob"].numpy(), arr["terminated"], arr["next_index"], bv, 1.0, 0.8)
+    np.testing.assert_allclose(b.adv["glob"].numpy(), a_g, rtol=1e-5, atol=1e-5)
+    a_g09, _ = gae(arr["r_glob"], b.values["glob"].numpy(), arr["terminated"], arr["next_index"], bv, 0.9, 0.8)
+    assert not np.allclose(a_g, a_g09)
+    phi = b.extras["lcf"] * math.pi / 2
+    raw = torch.cos(phi) * b.adv["ind"] + torch.sin(phi) * b.adv["nei"]
+    torch.testing.assert_close(b.pol_adv, standardise(raw))
+    assert m._raw_adv_mean == pytest.approx(float(raw.mean()), abs=1e-6)
+
+
+def copy_into(dst: torch.nn.Module, src: torch.nn.Module) -> None:
+    """Copy src's weights into dst whose first layer has one more input (the LCF), given weight 0."""
+    with torch.no_grad():
+        for pd, ps in zip(dst.parameters(), src.parameters(), strict=True):
+            if pd.shape != ps.shape:
+                pd.zero_()
+                pd[:, :ps.shape[1]] = ps
+            else:
+                pd.copy_(ps)
+
+
+def test_with_phi_zero_the_policy_gradient_equals_ippos():
+    cfg = dict(hidden=16, gamma=0.95, lam=0.9)
+    ippo = IPPO(91, 10, 2, IPPOConfig(**cfg), device="cpu", seed=0)
+    copo = CoPO(91, 10, 2, CoPOConfig(**cfg), device="cpu", seed=1)
+    with torch.no_grad():
+        copo.lcf_params[1] = -30.0  # sigma = e^-20: every LCF is 0 (to 1e-8), phi = 0
+    copy_into(copo.policy, ippo.policy)
+    copy_into(copo.values["ind"], ippo.values["ind"])
+    feed_random_frames(ippo, 30, seed=7)
+    feed_random_frames(copo, 30, seed=7)
+    bi, bc = ippo.prepare_batch(), copo.prepare_batch()
+    assert np.abs(bc.extras["lcf"].numpy()).max() < 1e-7
+    torch.testing.assert_close(bc.logp_old, bi.logp_old)
+    torch.testing.assert_close(bc.adv["ind"], bi.adv["ind"])
+    torch.testing.assert_close(bc.pol_adv, bi.pol_adv, atol=1e-6, rtol=1e-5)
+    idx = torch.arange(len(bi))
+    # move both policies off the behaviour policy the same way so the ratio (and the clip) matter
+    with torch.no_grad():
+        for p in ippo.policy.parameters():
+            p.add_(0.05 * torch.sign(p))
+    copy_into(copo.policy, ippo.policy)
+    names = [k for k, _ in ippo.policy.named_parameters()]
+    gi = dict(zip(names, torch.autograd.grad(ippo.policy_loss(bi, idx)[0], list(ippo.policy.parameters())), strict=True))
+    gc = dict(zip(names, torch.autograd.grad(copo.policy_loss(bc, idx)[0], list(copo.policy.parameters())), strict=True))
+    for k in names:  # every weight, the first layer without CoPO's extra LCF input column
+        torch.testing.assert_close(gc[k][:, :91] if k == "mean.0.weight" else gc[k], gi[k], atol=1e-6, rtol=1e-4)
+    assert max(float(g.abs().max()) for g in gi.values()) > 1e-3  # a real, non-trivial gradient
+    # and with phi = pi/2 (LCF 1) it is the neighbour advantage that drives it: not IPPO's any more
+    bc.pol_adv = standardise(copo.coordinated(bc.adv, torch.ones(len(bc))))
+    torch.testing.assert_close(bc.pol_adv, standardise(bc.adv["nei"]))
+    g1 = torch.autograd.grad(copo.policy_loss(bc, idx)[0], list(copo.policy.parameters()))
+    assert not torch.allclose(g1[-2], gc["mean.4.weight"], atol=1e-5)
+
+
+def constructed_batch(m: CoPO, global_sign: float) -> tuple[PPOBatch, torch.Tensor]:
+    """64 samples with the same observation; actions mu + sigma z with z in [1.5, 2.5] (both dims).
+
+    A_N is positive on average (the neighbours did well), A_i is zero-mean noise, and the global
+    advantage is +-z: with the + sign, making these actions more likely (what the neighbour-weighted
+    PPO step does) raises the global objective, i.e. the global advantage favours cooperation.
+    """
+    n = 64
+    g = torch.Generator().manual_seed(0)
+    pol_in = torch.full((n, 92), 0.5)
+    with torch.no_grad():
+        mu, log_std = m.policy(pol_in)
+        z = torch.linspace(1.5, 2.5, n)[:, None].expand(n, 2)
+        actions = mu + log_std.exp() * z
+        logp = m.policy.log_prob(pol_in, actions)
+    a_ind = standardise(torch.randn(n, generator=g))
+    a_nei = 1.0 + 0.1 * torch.randn(n, generator=g)
+    a_glob = global_sign * z[:, 0]
+    adv = {"ind": a_ind, "nei": a_nei, "glob": a_glob}
+    lcf = torch.zeros(n)
+    batch = PPOBatch(pol_in, actions, logp, mu, log_std.clone(), pol_in, {h: torch.zeros(n) for h in adv}, adv,
+                     {h: torch.zeros(n) for h in adv}, standardise(m.policy_advantage(adv, {"lcf": lcf})),
+                     {"lcf": lcf})
+    return batch, standardise(a_glob)
+
+
+@pytest.mark.parametrize("global_sign, direction", [(1.0, 1.0), (-1.0, -1.0)])
+def test_one_meta_step_moves_mu_towards_cooperation_when_the_global_advantage_favours_it(global_sign, direction):
+    m = CoPO(91, 10, 2, CoPOConfig(hidden=16), device="cpu", seed=0)
+    batch, a_glob = constructed_batch(m, global_sign)
+    old = copy.deepcopy(m.policy)
+    mu0, sigma0 = float(m.lcf_mean), float(m.lcf_std)
+    stats = m.meta_step(batch, torch.arange(len(batch)), old, a_glob)
+    assert np.sign(stats["grad_value"]) == -direction  # <grad of the global loss, grad of mean log pi_old>
+    assert np.sign(float(m.lcf_mean) - mu0) == direction
+    assert abs(float(m.lcf_mean) - mu0) == pytest.approx(1e-4, rel=0.05)  # one Adam step of lr 1e-4
+    assert float(m.lcf_std) != sigma0  # sigma is learned too (reparameterised draws)
+    assert all(p.grad is None for p in m.policy.parameters())  # the policy is not touched
+
+
+def test_update_runs_the_meta_gradient_and_broadcasts_the_new_distribution():
+    m = make(lcf_lr=1e-2)
+    feed_random_frames(m, 40, n_agents=6)
+    params0 = m.lcf_params.detach().clone()
+    stats = m.update()
+    assert not torch.equal(params0, m.lcf_params.detach())
+    assert stats["lcf_mean"] == pytest.approx(float(m.lcf_mean)) and stats["lcf_deg"] == pytest.approx(90 * stats["lcf_mean"])
+    d = m.lcfs([f"new{i}" for i in range(3000)])  # new agents draw from the updated distribution
+    assert abs(d.mean() - float(m.lcf_mean)) < 0.01
+
+
+def test_config_errors():
+    with pytest.raises(ValueError, match="initial_lcf_mean"):
+        CoPO(91, 10, 2, CoPOConfig(initial_lcf_mean=1.0), device="cpu")
+    with pytest.raises(ValueError, match="initial_lcf_std"):
+        CoPO(91, 10, 2, CoPOConfig(initial_lcf_std=0.0), device="cpu")
+    with pytest.raises(ValueError, match="radius"):
+        CoPO(91, 10, 2, CoPOConfig(radius=0.0), device="cpu")
