@@ -197,11 +197,18 @@ def iqm_ci(strata: Sequence[np.ndarray], confidence: float = 0.95, n_resamples: 
     if len(pooled) < 2 or np.all(pooled == pooled[0]):
         return point, point, point  # nothing to resample: a degenerate (zero-width) interval
 
-    def stat(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
-        return iqm(np.concatenate(samples, axis=axis), axis=axis)
+    # a one-episode stratum resamples to itself: scipy refuses such samples, so it is held fixed
+    fixed = np.concatenate([s for s in strata if len(s) == 1] or [np.zeros(0)])
+    varying = tuple(s for s in strata if len(s) > 1)
+    if not varying:
+        return point, point, point
 
-    res = sps.bootstrap(tuple(strata), stat, n_resamples=n_resamples, confidence_level=confidence,
-                        method="percentile", vectorized=True, rng=np.random.default_rng(seed))
+    def stat(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+        const = np.broadcast_to(fixed, samples[0].shape[:-1] + fixed.shape)
+        return iqm(np.concatenate([*samples, const], axis=-1), axis=-1)
+
+    res = sps.bootstrap(varying, stat, n_resamples=n_resamples, confidence_level=confidence,
+                        method="percentile", vectorized=True, axis=-1, rng=np.random.default_rng(seed))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 

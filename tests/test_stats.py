@@ -1,0 +1,146 @@
+"""coin_sumo.stats against independent computation: scipy's ttest_rel, statsmodels' multipletests, trim_mean."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+from statsmodels.stats.multitest import multipletests
+
+from coin_sumo import stats
+
+SCENARIOS = ("intersection", "roundabout", "bottleneck")
+SEEDS = [(k, j) for k in range(4) for j in range(5)]  # 20 paired episodes
+
+
+def constructed(effect: dict[str, float], noise: float = 0.5, seed: int = 0) -> tuple[pd.DataFrame, dict]:
+    """Episodes where every method shares each episode's difficulty (so pairing matters) plus its own effect.
+
+    Returns the frame (rows shuffled) and the raw arrays by (method, scenario, metric) in SEEDS order.
+    """
+    rng = np.random.default_rng(seed)
+    rows, raw = [], {}
+    for s in SCENARIOS:
+        difficulty = {m: rng.normal(50, 15, len(SEEDS)) for m in stats.TEST_METRICS}  # shared by all methods
+        for method, eff in effect.items():
+            vals = {m: difficulty[m] + eff + rng.normal(0, noise, len(SEEDS)) for m in stats.TEST_METRICS}
+            for m in stats.TEST_METRICS:
+                raw[(method, s, m)] = vals[m]
+            for i, (k, j) in enumerate(SEEDS):
+                rows.append({"method": method, "scenario": s, "train_seed": k, "test_seed": j,
+                             **{m: vals[m][i] for m in stats.TEST_METRICS}})
+    df = pd.DataFrame(rows).sample(frac=1.0, random_state=1).reset_index(drop=True)  # order must not matter
+    return df, raw
+
+
+def test_p_values_equal_scipy_ttest_rel_and_the_effect_is_found():
+    df, raw = constructed({"coin": 1.0, "copo": 0.0, "traco": 0.9})
+    res = stats.paired_tests(df, "coin", ["copo", "traco"], SCENARIOS)
+    assert len(res) == 18 and (res["m"] == 18).all()
+    for _, r in res.iterrows():
+        a, b = raw[("coin", r.scenario, r.metric)], raw[(r.baseline, r.scenario, r.metric)]
+        ref = sps.ttest_rel(a, b)
+        assert r.p == pytest.approx(ref.pvalue, rel=1e-12)
+        assert r.t == pytest.approx(ref.statistic, rel=1e-12)
+        assert r.df == len(SEEDS) - 1
+        assert r.mean_diff == pytest.approx(np.mean(a - b))
+        ci = ref.confidence_interval(0.95)
+        assert (r.ci_low, r.ci_high) == (pytest.approx(ci.low), pytest.approx(ci.high))
+        assert r.n_pairs == 20 and r.missing_in_reference == "" and r.missing_in_baseline == ""
+    # the known effect: coin - copo = 1.0 with noise 0.5 * sqrt(2) is found; coin - traco = 0.1 is not
+    assert res[res.baseline == "copo"]["bonferroni_reject"].all()
+    assert not res[res.baseline == "traco"]["bonferroni_reject"].any()
+
+
+def test_bonferroni_and_holm_decisions_equal_statsmodels():
+    df, _ = constructed({"coin": 1.0, "copo": 0.0, "traco": 0.6}, noise=0.6, seed=1)
+    alpha = 0.01
+    res = stats.paired_tests(df, "coin", ["copo", "traco"], SCENARIOS, alpha=alpha)
+    p = res["p"].to_numpy()
+    for method, col in (("bonferroni", "bonferroni"), ("holm", "holm")):
+        reject, adjusted, _, alpha_bonf = multipletests(p, alpha=alpha, method=method)
+        assert res[f"{col}_reject"].astype(bool).tolist() == reject.tolist()
+        np.testing.assert_allclose(res[f"{col}_p_adj"].to_numpy(float), adjusted)
+    assert res["bonferroni_alpha"].iloc[0] == pytest.approx(alpha / 18)
+    assert res["bonferroni_reject"].astype(bool).tolist() == (p <= alpha / 18).tolist()
+    # a mixed case: Holm rejects at least what Bonferroni rejects, and here strictly more
+    assert (res["holm_reject"].astype(bool) >= res["bonferroni_reject"].astype(bool)).all()
+    assert res["holm_reject"].astype(bool).sum() > res["bonferroni_reject"].astype(bool).sum()
+
+
+def test_shuffling_the_pairing_changes_the_result():
+    df, _ = constructed({"coin": 1.0, "copo": 0.0}, noise=0.5)
+    base = stats.paired_tests(df, "coin", ["copo"], ["intersection"], ["success_rate"]).iloc[0]
+    shuffled = df.copy()
+    sel = (shuffled["method"] == "copo") & (shuffled["scenario"] == "intersection")
+    perm = np.random.default_rng(0).permutation(sel.sum())
+    shuffled.loc[sel, "test_seed"] = shuffled.loc[sel, "test_seed"].to_numpy()[perm]
+    shuffled.loc[sel, "train_seed"] = shuffled.loc[sel, "train_seed"].to_numpy()[perm]
+    other = stats.paired_tests(shuffled, "coin", ["copo"], ["intersection"], ["success_rate"]).iloc[0]
+    assert other.mean_diff == pytest.approx(base.mean_diff)  # same values, other pairs
+    assert other.p != pytest.approx(base.p)
+    assert base.p < 1e-4 and other.p > 0.05  # the shared difficulty cancels only in the true pairs
+
+
+def test_m_counts_exactly_the_tests_made_and_missing_pairs_are_reported():
+    df, _ = constructed({"coin": 1.0, "copo": 0.0, "traco": 0.5})
+    # bottleneck: copo lost two episodes, traco identical to coin on efficiency (no test possible)
+    drop = (df.method == "copo") & (df.scenario == "bottleneck") & (df.train_seed == 1) & (df.test_seed.isin([2, 4]))
+    df = df[~drop].copy()
+    c = df[(df.method == "coin") & (df.scenario == "bottleneck")].set_index(["train_seed", "test_seed"])
+    t_rows = (df.method == "traco") & (df.scenario == "bottleneck")
+    keys = list(zip(df.loc[t_rows, "train_seed"], df.loc[t_rows, "test_seed"]))
+    df.loc[t_rows, "efficiency"] = [c.loc[k, "efficiency"] for k in keys]
+    res = stats.paired_tests(df, "coin", ["copo", "traco", "ippo"], SCENARIOS)
+    assert len(res) == 27
+    made = res["p"].notna()
+    # ippo absent: 9 tests not made; traco/bottleneck/efficiency all differences 0: 1 not made
+    assert made.sum() == 17 and (res["m"] == 17).all()
+    assert res.loc[~made, "bonferroni_reject"].eq("").all()
+    assert set(res.loc[~made, "note"]) == {"no finished episodes of ippo in intersection",
+                                            "no finished episodes of ippo in roundabout",
+                                            "no finished episodes of ippo in bottleneck",
+                                            "all paired differences are 0"}
+    lost = res[(res.baseline == "copo") & (res.scenario == "bottleneck")]
+    assert (lost["n_pairs"] == 18).all() and (lost["missing_in_baseline"] == "1/2 1/4").all()
+    assert (lost["df"] == 17).all()
+    p = res.loc[made, "p"].to_numpy()
+    np.testing.assert_array_equal(res.loc[made, "bonferroni_reject"].astype(bool),
+                                  multipletests(p, alpha=0.01, method="bonferroni")[0])
+
+
+def test_duplicate_pairs_are_refused():
+    df, _ = constructed({"coin": 1.0, "copo": 0.0})
+    df = pd.concat([df, df.iloc[[0]]])
+    with pytest.raises(ValueError, match="several episodes"):
+        stats.paired_tests(df, "coin", ["copo"], SCENARIOS)
+
+
+def test_iqm_and_its_stratified_bootstrap_ci():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=40)
+    assert stats.iqm(x) == pytest.approx(sps.trim_mean(x, 0.25))
+    strata = [x[:20], x[20:] + 3]
+    point, lo, hi = stats.iqm_ci(strata, n_resamples=2000, seed=5)
+    assert point == pytest.approx(sps.trim_mean(np.concatenate(strata), 0.25))
+    assert lo < point < hi
+    assert stats.iqm_ci(strata, n_resamples=2000, seed=5) == (point, lo, hi)  # seeded: reproducible
+    assert stats.iqm_ci(strata, n_resamples=2000, seed=6) != (point, lo, hi)
+    # stratified: each stratum keeps its size, so two constant strata give one IQM in every resample
+    point, lo, hi = stats.iqm_ci([np.zeros(4), np.full(4, 10.0)], n_resamples=500, seed=0)
+    assert point == lo == hi == 5.0
+    assert math.isnan(stats.iqm_ci([np.array([np.nan])])[0])
+
+
+def test_summarise_columns_and_nan_handling():
+    df = pd.DataFrame({"method": "coin", "scenario": "bottleneck", "train_seed": [0, 0, 1, 1],
+                       "test_seed": [0, 1, 0, 1], "success_rate": [10.0, 20.0, 30.0, 40.0],
+                       "avg_travel_steps": [100.0, np.nan, 120.0, 110.0]})
+    s = stats.summarise(df, ["success_rate", "avg_travel_steps"], n_resamples=500).set_index("metric")
+    assert s.loc["success_rate", "mean"] == 25.0
+    assert s.loc["success_rate", "std"] == pytest.approx(np.std([10, 20, 30, 40], ddof=1))
+    assert s.loc["avg_travel_steps", "n"] == 3 and s.loc["avg_travel_steps", "n_nan"] == 1
+    assert s.loc["avg_travel_steps", "mean"] == pytest.approx(110.0)
+    assert s.loc["success_rate", "n_strata"] == 2
