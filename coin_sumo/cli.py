@@ -29,14 +29,14 @@ def _cmd_perf(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"--only takes env and/or methods, not {', '.join(sorted(unknown))}")
     result: dict = {}
+    scenarios = args.scenarios.split(",") if args.scenarios else None
     if "env" in parts:
-        scenarios = args.scenarios.split(",") if args.scenarios else None
         rows = perf.env_perf(**({"scenarios": scenarios} if scenarios else {}), steps=args.steps, seed=args.seed)
         print("Environment throughput (agent-steps per second), beside raw libsumo doing the same moves:")
         print(perf.format_env_rows(rows))
         result["env"] = rows
     if "methods" in parts:
-        result["methods"] = perf.methods_perf(print_fn=print)
+        result["methods"] = perf.methods_perf(print_fn=print, **({"scenarios": scenarios} if args.scenarios else {}))
     if args.json:
         perf.write_json(result, Path(args.json))
         print(f"wrote {args.json}")

@@ -84,12 +84,31 @@ def write_json(data: dict[str, Any], path: Path) -> None:
     tmp.replace(path)
 
 
-def methods_perf(print_fn=print) -> dict[str, Any]:
-    """Update costs of the learning methods (COIN's whole update and its parts at batch 256, N = 40)."""
+def methods_perf(print_fn=print, train_steps: int = 200, ppo_steps: int = 1024,
+                 scenarios=BENCHMARK_SCENARIOS) -> dict[str, Any]:
+    """Method costs: COIN's whole update and its parts (batch 256, N = 40), one update of every
+    TD3-family method with its replay bytes per agent transition, and training env steps per second
+    of every method on each scenario (env + act + observe + updates, default configs)."""
+    import torch
+
     from coin_sumo.coin.perf import coin_update_timing, format_timing
+    from coin_sumo.methods.perf import format_update_times, td3_family_update_times, training_steps_per_second
+    from coin_sumo.methods.ppo_perf import format_ppo_perf, ppo_training_steps_per_second
 
     out: dict[str, Any] = {}
-    coin = coin_update_timing()
+    coin = coin_update_timing(threads=None)
     print_fn(format_timing(coin))
     out["coin_update"] = coin
+    torch.set_num_threads(1)
+    td3 = td3_family_update_times()
+    print_fn(format_update_times(td3))
+    out["td3_family_update"] = td3
+    steps = training_steps_per_second(scenarios=tuple(scenarios), steps=train_steps)
+    print_fn("TD3-family training env steps/s (env + act + observe + updates, paper configs):")
+    for name, row in steps.items():
+        print_fn(f"  {name:<18} " + ", ".join(f"{sc} {v:7.1f}" for sc, v in row.items()))
+    out["td3_family_training_env_steps_per_s"] = steps
+    ppo = ppo_training_steps_per_second(scenarios=tuple(scenarios), steps=ppo_steps)
+    print_fn(format_ppo_perf(ppo))
+    out["ppo_family_training_env_steps_per_s"] = ppo
     return out
