@@ -94,9 +94,9 @@ def test_joint_frame_check():
 
 # ---- plugins from files ------------------------------------------------------------------------
 def test_readme_template_is_the_example_file():
-    md = (ROOT / "docs" / "ADD_A_BASELINE.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", md, re.S)
-    assert blocks and blocks[-1] == TEMPLATE.read_text()
+    md = (ROOT / "README.md").read_text()
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", md, re.S) if "class MyDDPG(Method)" in b]
+    assert len(blocks) == 1 and blocks[0] == TEMPLATE.read_text()
 
 
 def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
@@ -104,8 +104,8 @@ def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
 
     from coin_sumo.train import read_log, train
 
-    md = (ROOT / "docs" / "ADD_A_BASELINE.md").read_text()
-    src = re.findall(r"```python\n(.*?)```", md, re.S)[-1]
+    md = (ROOT / "README.md").read_text()
+    src = [b for b in re.findall(r"```python\n(.*?)```", md, re.S) if "class MyDDPG(Method)" in b][0]
     path = tmp_path / "my_method.py"
     path.write_text(src)
     cls = load_plugin(path)
