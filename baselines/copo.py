@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from baselines.ppo_common import (GaussianPolicy, PPOBatch, PPOConfig, PPOCore, clipped_surrogate, gaussian_log_prob,
+from baselines.ppo_common import (GaussianPolicy, PPOBatch, PPOConfig, PPOCore, clipped_surrogate,
                                   neighbour_mask, neighbour_mean, standardise)
 from coin_sumo.methods.base import JointFrame
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import (LEARN_ENV, check_same_seed_same_updates, check_save_load_same_actions,
+from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
                             check_trains_on_scenario, feed_random_frames, untrained_and_trained_success)
 from test_cppo import placed_frame
 
@@ -42,7 +42,7 @@ def test_same_seed_gives_identical_first_updates():
 def test_learns_the_straight_road(tmp_path):
     before, after = untrained_and_trained_success(
         lambda s: make_method("copo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
+        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
     assert before <= 20.0
     assert after >= 50.0 and after >= before + 40.0, (before, after)
 
@@ -52,7 +52,7 @@ def test_defaults_are_copos():
     assert (cfg.radius, cfg.initial_lcf_mean, cfg.initial_lcf_std, cfg.lcf_lr, cfg.lcf_num_iters) == \
         (40.0, 0.0, 0.1, 1e-4, 5)
     m = CoPO(91, 10, 2, cfg, device="cpu")
-    assert float(m.lcf_mean) == 0.0 and float(m.lcf_std) == pytest.approx(0.1)
+    assert m.lcf_mean.item() == 0.0 and m.lcf_std.item() == pytest.approx(0.1)
     assert m.policy_in_dim == 92 and set(m.values) == {"ind", "nei", "glob"}
     assert m.head_gamma("glob") == 1.0 and m.head_gamma("nei") == m.head_gamma("ind") == 0.99
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import (LEARN_ENV, check_same_seed_same_updates, check_save_load_same_actions,
+from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
                             check_trains_on_scenario, untrained_and_trained_success)
 
 from baselines.cppo import CPPO, CPPOConfig
@@ -35,7 +35,7 @@ def test_same_seed_gives_identical_first_updates():
 def test_learns_the_straight_road(tmp_path):
     before, after = untrained_and_trained_success(
         lambda s: make_method("cppo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
+        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
     assert before <= 20.0
     assert after >= 50.0 and after >= before + 40.0, (before, after)
 
