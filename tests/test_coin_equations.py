@@ -22,7 +22,7 @@ from coin_sumo.coin.networks import CentralCritic, GraphHeads, LocalCVAE, radius
 torch.set_num_threads(1)
 
 OBS, ST, ACT = 91, 10, 2
-TINY = dict(hidden=16, local_hidden=8, gat_dim=8, gat_mlp_hidden=6, latent_dim=4, batch_size=16,
+TINY = dict(hidden=16, local_hidden=8, node_feat_dim=8, gat_dim=7, gat_mlp_hidden=6, latent_dim=4, batch_size=16,
             buffer_size=5000, warmup_transitions=0, learning_starts=16)
 
 
@@ -94,7 +94,7 @@ def reference_mean_head(head, obs, x, mask):
 @pytest.mark.parametrize("sparse", [False, True])
 def test_graph_heads_match_reference(graph, sparse):
     torch.manual_seed(0)
-    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, feat_dim=8, mlp_hidden=6, obs_hidden=16).double()
+    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, feat_dim=8, gat_dim=7, mlp_hidden=6, obs_hidden=16).double()
     obs, node_s, node_a, mask = (t.double() if t.is_floating_point() else t for t in random_graph(b=7, n=6))
     x = torch.cat([node_s, node_a], -1)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
@@ -130,7 +130,7 @@ def test_graph_heads_match_reference(graph, sparse):
 
 def test_gat_attention_rows_sum_to_one_over_present_agents_only():
     torch.manual_seed(1)
-    heads = GraphHeads(2, ST + ACT, OBS, graph="gat", feat_dim=8, mlp_hidden=6, obs_hidden=16)
+    heads = GraphHeads(2, ST + ACT, OBS, graph="gat", feat_dim=8, gat_dim=7, mlp_hidden=6, obs_hidden=16)
     obs, node_s, node_a, mask = random_graph(b=8, n=7, seed=3)
     for adj in (None, radius_adjacency(node_s[..., :2] * 3, mask, 2.0)):
         _, atts = heads(obs, torch.cat([node_s, node_a], -1), mask, adj, return_attention=True)
@@ -151,7 +151,7 @@ def test_gat_attention_rows_sum_to_one_over_present_agents_only():
 def test_padding_never_changes_a_result(local, graph, radius):
     torch.manual_seed(2)
     net = CentralCritic(OBS, ST, ACT, local=local, graph=graph, latent_dim=4, local_hidden=8, feat_dim=8,
-                        mlp_hidden=6, obs_hidden=16)
+                        gat_dim=7, mlp_hidden=6, obs_hidden=16)
     obs, node_s, node_a, mask = random_graph(b=6, n=5, seed=4)
 
     def run(s, a, m):
@@ -172,7 +172,7 @@ def test_padding_never_changes_a_result(local, graph, radius):
 
 def test_baseline_ignores_ego_action_and_latents_while_q_does_not():
     torch.manual_seed(3)
-    net = CentralCritic(OBS, ST, ACT, latent_dim=4, local_hidden=8, feat_dim=8, mlp_hidden=6, obs_hidden=16)
+    net = CentralCritic(OBS, ST, ACT, latent_dim=4, local_hidden=8, feat_dim=8, gat_dim=7, mlp_hidden=6, obs_hidden=16)
     obs, node_s, node_a, mask = random_graph(b=6, n=5, seed=5)
     base = net(obs, node_s, node_a, mask, want="qv")
     a2 = node_a.clone()

@@ -16,6 +16,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from method_harness import (  # noqa: E402
     FAST_TD3,
+    LEARN_ENV,
+    LEARN_STEPS,
+    LEARN_TD3,
     check_same_seed_same_updates,
     check_save_load_same_actions,
     check_trains_on_scenario,
@@ -30,7 +33,7 @@ from coin_sumo.methods.registry import get_method  # noqa: E402
 torch.set_num_threads(1)
 
 NAMES = list(VARIANTS)
-SMALL = dict(FAST_TD3, batch_size=16, hidden=32, local_hidden=16, gat_dim=16, gat_mlp_hidden=8, latent_dim=8)
+SMALL = dict(FAST_TD3, batch_size=16, hidden=32, local_hidden=16, node_feat_dim=16, gat_dim=16, gat_mlp_hidden=8, latent_dim=8)
 
 
 def factory(name: str, **over):
@@ -111,9 +114,27 @@ def test_stored_next_actions_follow_algorithm_1():
 
 
 def test_coin_learns_straight(tmp_path):
-    """Single agent, short straight road: the success rate after a short budget is well above untrained."""
-    make = factory("coin", hidden=64, batch_size=64, buffer_size=50_000, warmup_transitions=300,
-                   learning_starts=300, local_hidden=16, gat_dim=32, gat_mlp_hidden=16, latent_dim=20)
-    before, after = untrained_and_trained_success(make, 2000, [100, 101, 102], tmp_path,
-                                                  env_overrides=dict(horizon=150, max_agent_steps=150))
-    assert after >= before + 50.0, (before, after)
+    """Single agent on the 100 m straight road: the success rate after a short budget is well above untrained.
+
+    The harness's small-task TD3 settings (more exploration, faster learning rates than the paper's
+    1M-step defaults) with small COIN widths; reached 100% on all 6 test seeds (and 67% after 3000 steps)."""
+    make = factory("coin", **LEARN_TD3, local_hidden=16, node_feat_dim=32, gat_dim=32, gat_mlp_hidden=16, latent_dim=20)
+    before, after = untrained_and_trained_success(make, LEARN_STEPS, list(range(100, 106)), tmp_path,
+                                                  env_overrides=LEARN_ENV)
+    assert before <= 20.0
+    assert after >= 80.0 and after >= before + 60.0, (before, after)
+
+
+def test_update_timing_reports_every_part_and_replay_fits_budget():
+    """The perf entry point runs (tiny sizes here; timings are benchmarks, never asserted)."""
+    from coin_sumo.coin.perf import coin_update_timing, format_timing
+
+    res = coin_update_timing(batch_size=16, n_agents=4, threads=None, repeats=1, warmup=1,
+                             config=dict(hidden=32, local_hidden=8, node_feat_dim=16, gat_dim=8, gat_mlp_hidden=8))
+    for key in ("update_ms_critic_only", "update_ms_with_actor", "update_ms_mean_over_delay_cycle", "sample_ms",
+                "targets_ms", "local_critic_fwd_bwd_ms", "central_critic_fwd_bwd_ms", "critic_optimizer_step_ms",
+                "actor_step_ms", "soft_target_update_ms", "update_cpu_ms_with_actor"):
+        assert np.isfinite(res[key]) and res[key] >= 0, key
+    # DESIGN section 10: <= 1 GB per 1M agent transitions (the joint-frame replay + COIN's stored a')
+    assert res["replay_bytes_per_transition"] <= 1000
+    assert "COIN update" in format_timing(res)

@@ -7,14 +7,19 @@ Per sampled ego transition (o_i, s_i, s_-i, a_i, a_-i, r^I_i, r^G_i, d_i, o'_i, 
 - one centralised network producing Q^G_1, Q^G_2 and V^b (Algorithm 1): a CVAE local-interaction
   module gives z_ij for every (ego, agent) pair, twin GAT heads read x_j = [s_j, a_j, z_ij] over all
   present agents, the baseline V^b's GAT reads [s_j, a_j] with the ego's action zeroed and no latents;
-  Eqs. 9-11: y^G = r^G + gamma (1 - d) min_k Q^G_k,targ(o', a', s', s'_-i, a'_-i), where the others' a'_-i
-  are the target policy's smoothed actions on o'_-i (Eq. 11's text); V^b regresses on y^G too (Eq. 10);
-  the CVAE's negative ELBO (Eq. 3) is added to the same loss (trained jointly);
+  Eqs. 9-11: y^G = r^G + gamma (1 - d) min_k Q^G_k,targ(o', a', s', s'_-i, a'_-i); V^b regresses on y^G
+  too (Eq. 10); the CVAE's negative ELBO (Eq. 3) is added to the same loss (trained jointly). The
+  others' next actions a'_-i are, by default, mu(o'_j) + eps computed when the frame is observed and
+  kept per replay row (Algorithm 1, lines 13-15); ``others_next_actions="target_policy"`` uses the
+  smoothed target policy on o'_-i at update time instead (Eq. 11's text), at the price of an actor
+  pass per other agent per sample (about a quarter of the update-time budget at N = 40);
 - delayed actor (policy delay 5), Eq. 12: L = -(Q^I_1(o, mu(o)) + Q^G_1(o, mu(o), s, s_-i, a_-i) - V^b(o, s, s_-i, a_-i));
 - Polyak-averaged targets for the actor, the local critics and the centralised network.
 
-Choices the paper leaves open (documented in the config): widths of the CVAE and the node MLP's hidden
-layer, latents = posterior means (no sampling) in targets and in the actor loss, the decoder run on
+Choices the paper leaves open (documented in the config): widths of the CVAE, of the node MLP's hidden
+layer and of the GAT layers (W: 128 -> 64; sized for DESIGN section 10's update-time budget), a
+unit-variance Gaussian likelihood in the ELBO, latents = posterior means (no sampling) in targets and
+in the actor loss (sampled, reparameterised, in the critic loss), the decoder run on
 ``vae_pairs`` sampled pairs per ego (its KL term over all pairs), others that terminated at this step
 dropped from the next-step graph. The node input is x_j = [s_j, a_j, z_ij]: read literally, the
 paper's "x_j = [s_i, a_i, z_ij]" would give V^b (which drops a_i and z_ij) identical nodes, blind to
@@ -46,7 +51,8 @@ class COINConfig(TD3Config):
     graph_radius: float = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
     latent_dim: int = 20  #: size of z_ij (paper: 20)
     local_hidden: int = 32  #: hidden width of the CVAE encoder/decoder layers (not given in the paper; sized for the update-time budget)
-    gat_dim: int = 128  #: node feature width of the GAT (paper: MLP to 128)
+    node_feat_dim: int = 128  #: width of h^(0) = MLP(x_j), the GAT's node features (paper: 128)
+    gat_dim: int = 64  #: width of W h in both GAT layers (not given in the paper; sized for the update-time budget)
     gat_mlp_hidden: int = 32  #: hidden width of the 2-layer node MLP x_j (32-d) -> 32 -> 128 (not given in the paper; sized for the update-time budget)
     vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
     kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
@@ -67,7 +73,8 @@ class COINCritic(nn.Module):
         self.local_q = TwinQ(obs_dim, act_dim, cfg.hidden)
         self.central = CentralCritic(obs_dim, state_dim, act_dim, local=cfg.local, graph=cfg.graph,
                                      latent_dim=cfg.latent_dim, local_hidden=cfg.local_hidden,
-                                     feat_dim=cfg.gat_dim, mlp_hidden=cfg.gat_mlp_hidden, obs_hidden=cfg.hidden)
+                                     feat_dim=cfg.node_feat_dim, gat_dim=cfg.gat_dim, mlp_hidden=cfg.gat_mlp_hidden,
+                                     obs_hidden=cfg.hidden)
 
 
 @contextmanager

@@ -222,15 +222,15 @@ class EgoReadout(torch.autograd.Function):
 class GraphHead(nn.Module):
     """One value head over node inputs x_j (Q^G_k, or V^b).
 
-    h^(0)_j = W2 LeakyReLU(W1 x_j) (2-layer MLP to ``feat_dim``=128); two graph layers (GAT:
+    h^(0)_j = W2 LeakyReLU(W1 x_j) (2-layer MLP to ``feat_dim``=128); two graph layers of width ``gat_dim`` (GAT:
     e_ij = LeakyReLU(a_src.Wh_i + a_dst.Wh_j), alpha_ij = softmax_j e_ij, h'_i = ReLU(sum_j alpha_ij Wh_j));
     the ego's h^(2)_i is concatenated with a 2-layer MLP of o_i and a linear head gives the value.
     ``graph`` = "gcn" (symmetric-normalised adjacency with self loops), "sage" (W_self h_i + W_nei
     mean of the neighbours) or "mean" (no graph: masked mean of h^(0)) swap the graph layers.
     """
 
-    def __init__(self, node_dim: int, obs_dim: int, graph: str = "gat", feat_dim: int = 128,
-                 mlp_hidden: int = 64, obs_hidden: int = 256, negative_slope: float = 0.2) -> None:
+    def __init__(self, node_dim: int, obs_dim: int, graph: str = "gat", feat_dim: int = 128, gat_dim: int = 64,
+                 mlp_hidden: int = 32, obs_hidden: int = 256, negative_slope: float = 0.2) -> None:
         super().__init__()
         if graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
@@ -238,20 +238,20 @@ class GraphHead(nn.Module):
         self.w1 = nn.Linear(node_dim, mlp_hidden)
         self.w2 = nn.Linear(mlp_hidden, feat_dim)
         if graph in ("gat", "gcn"):
-            self.g1 = nn.Linear(feat_dim, feat_dim, bias=False)  # layer-1 W
-            self.g2 = nn.Linear(feat_dim, feat_dim, bias=False)  # layer-2 W
+            self.g1 = nn.Linear(feat_dim, gat_dim, bias=False)  # layer-1 W
+            self.g2 = nn.Linear(gat_dim, gat_dim, bias=False)  # layer-2 W
         if graph == "gat":
-            b = 1.0 / math.sqrt(feat_dim)
-            self.att1 = nn.Parameter(torch.empty(feat_dim, 2).uniform_(-b, b))  # columns a_src, a_dst (layer 1)
-            self.att2 = nn.Parameter(torch.empty(feat_dim, 2).uniform_(-b, b))  # layer 2
+            b = 1.0 / math.sqrt(gat_dim)
+            self.att1 = nn.Parameter(torch.empty(gat_dim, 2).uniform_(-b, b))  # columns a_src, a_dst (layer 1)
+            self.att2 = nn.Parameter(torch.empty(gat_dim, 2).uniform_(-b, b))  # layer 2
         if graph == "sage":
-            self.s1_self = nn.Linear(feat_dim, feat_dim)
-            self.s1_nei = nn.Linear(feat_dim, feat_dim, bias=False)
-            self.s2_self = nn.Linear(feat_dim, feat_dim)
-            self.s2_nei = nn.Linear(feat_dim, feat_dim, bias=False)
+            self.s1_self = nn.Linear(feat_dim, gat_dim)
+            self.s1_nei = nn.Linear(feat_dim, gat_dim, bias=False)
+            self.s2_self = nn.Linear(gat_dim, gat_dim)
+            self.s2_nei = nn.Linear(gat_dim, gat_dim, bias=False)
         self.obs_mlp = nn.Sequential(nn.Linear(obs_dim, obs_hidden), nn.ReLU(), nn.Linear(obs_hidden, obs_hidden),
                                      nn.ReLU())
-        self.out = nn.Linear(feat_dim + obs_hidden, 1)
+        self.out = nn.Linear((feat_dim if graph == "mean" else gat_dim) + obs_hidden, 1)
 
     def node_hidden(self, x: torch.Tensor) -> torch.Tensor:
         """u_j = LeakyReLU(W1 x_j): [P, node_dim] -> [P, mlp_hidden] (the MLP's hidden layer)."""
@@ -348,7 +348,7 @@ class CentralCritic(nn.Module):
     """
 
     def __init__(self, obs_dim: int, state_dim: int, act_dim: int, local: str = "cvae", graph: str = "gat",
-                 latent_dim: int = 20, local_hidden: int = 64, feat_dim: int = 128, mlp_hidden: int = 64,
+                 latent_dim: int = 20, local_hidden: int = 32, feat_dim: int = 128, gat_dim: int = 64, mlp_hidden: int = 32,
                  obs_hidden: int = 256) -> None:
         super().__init__()
         if local not in LOCALS:
@@ -359,7 +359,7 @@ class CentralCritic(nn.Module):
         elif local == "attn":
             self.attn = LocalAttention(obs_dim, state_dim, act_dim, latent_dim, local_hidden)
         node_dim = state_dim + act_dim
-        kw = dict(graph=graph, feat_dim=feat_dim, mlp_hidden=mlp_hidden, obs_hidden=obs_hidden)
+        kw = dict(graph=graph, feat_dim=feat_dim, gat_dim=gat_dim, mlp_hidden=mlp_hidden, obs_hidden=obs_hidden)
         self.q = GraphHeads(2, node_dim + self.latent_dim, obs_dim, **kw)
         self.v = GraphHeads(1, node_dim, obs_dim, **kw)
 

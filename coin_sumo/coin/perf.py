@@ -12,10 +12,12 @@ each (plausible world-frame states; the networks' cost does not depend on the va
   the soft target updates.
 
 Medians of ``repeats`` runs after ``warmup`` runs; ``min`` shows the least-contended run (the
-machine is shared, so contention inflates medians). Never used for timed assertions in tests.
+machine is shared, so contention inflates medians; the process CPU time and the load average are
+reported beside them). Never used for timed assertions in tests.
 """
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -93,20 +95,26 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
 
     # ---- whole updates, as TD3Core.update runs them ----
     d = m.config.policy_delay
-    critic_steps, actor_steps = [], []
+    critic_steps, actor_steps, critic_cpu, actor_cpu = [], [], [], []
     for i in range(warmup * d + repeats * d):
         _sync(dev)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m.update()
         _sync(dev)
-        dt = (time.perf_counter() - t0) * 1e3
+        dt, dc = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
         if i >= warmup * d:
-            (actor_steps if m.n_updates % d == 0 else critic_steps).append(dt)
+            due = m.n_updates % d == 0
+            (actor_steps if due else critic_steps).append(dt)
+            (actor_cpu if due else critic_cpu).append(dc)
     out["update_ms_critic_only"] = float(np.median(critic_steps))
     out["update_ms_with_actor"] = float(np.median(actor_steps))
     out["update_ms_mean_over_delay_cycle"] = float(((d - 1) * np.median(critic_steps) + np.median(actor_steps)) / d)
     out["update_ms_with_actor_min"] = float(np.min(actor_steps))
     out["update_ms_critic_only_min"] = float(np.min(critic_steps))
+    # process CPU time (all threads): insensitive to time slices lost to other processes on a shared machine
+    out["update_cpu_ms_critic_only"] = float(np.median(critic_cpu))
+    out["update_cpu_ms_with_actor"] = float(np.median(actor_cpu))
+    out["load_average_1min"] = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
 
     # ---- parts ----
     sample = lambda: m.replay.sample(batch_size, dev, others=True, others_next_obs=True)  # noqa: E731
@@ -150,7 +158,9 @@ def format_timing(res: dict[str, Any]) -> str:
     """Human-readable lines for ``coin-bench perf``."""
     keys = [k for k in res if k.endswith("_ms") or (k.startswith("update_ms") and not k.endswith("_min"))]
     head = (f"COIN update ({res['method']}, batch {res['batch_size']}, N={res['n_agents']}, "
-            f"{res['threads']} threads, {res['device']}); replay {res['replay_bytes_per_transition']:.0f} B/transition")
+            f"{res['threads']} threads, {res['device']}, load average {res['load_average_1min']:.1f}); "
+            f"replay {res['replay_bytes_per_transition']:.0f} B/transition; process CPU time per update: "
+            f"{res['update_cpu_ms_critic_only']:.0f} ms critic-only, {res['update_cpu_ms_with_actor']:.0f} ms with actor")
     return "\n".join([head] + [f"  {k:<36s} {res[k]:8.1f} ms  (min {res.get(k + '_min', float('nan')):.1f})"
                                for k in keys])
 
