@@ -208,12 +208,12 @@ def test_one_meta_step_moves_mu_towards_cooperation_when_the_global_advantage_fa
     m = CoPO(91, 10, 2, CoPOConfig(hidden=16), device="cpu", seed=0)
     batch, a_glob = constructed_batch(m, global_sign)
     old = copy.deepcopy(m.policy)
-    mu0, sigma0 = float(m.lcf_mean), float(m.lcf_std)
+    mu0, sigma0 = m.lcf_mean.item(), m.lcf_std.item()
     stats = m.meta_step(batch, torch.arange(len(batch)), old, a_glob)
     assert np.sign(stats["grad_value"]) == -direction  # <grad of the global loss, grad of mean log pi_old>
-    assert np.sign(float(m.lcf_mean) - mu0) == direction
-    assert abs(float(m.lcf_mean) - mu0) == pytest.approx(1e-4, rel=0.05)  # one Adam step of lr 1e-4
-    assert float(m.lcf_std) != sigma0  # sigma is learned too (reparameterised draws)
+    assert np.sign(m.lcf_mean.item() - mu0) == direction
+    assert abs(m.lcf_mean.item() - mu0) == pytest.approx(1e-4, rel=0.05)  # one Adam step of lr 1e-4
+    assert m.lcf_std.item() != sigma0  # sigma is learned too (reparameterised draws)
     assert all(p.grad is None for p in m.policy.parameters())  # the policy is not touched
 
 
@@ -223,9 +223,9 @@ def test_update_runs_the_meta_gradient_and_broadcasts_the_new_distribution():
     params0 = m.lcf_params.detach().clone()
     stats = m.update()
     assert not torch.equal(params0, m.lcf_params.detach())
-    assert stats["lcf_mean"] == pytest.approx(float(m.lcf_mean)) and stats["lcf_deg"] == pytest.approx(90 * stats["lcf_mean"])
+    assert stats["lcf_mean"] == pytest.approx(m.lcf_mean.item()) and stats["lcf_deg"] == pytest.approx(90 * stats["lcf_mean"])
     d = m.lcfs([f"new{i}" for i in range(3000)])  # new agents draw from the updated distribution
-    assert abs(d.mean() - float(m.lcf_mean)) < 0.01
+    assert abs(d.mean() - m.lcf_mean.item()) < 0.01
 
 
 def test_config_errors():
