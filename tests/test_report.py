@@ -3,6 +3,7 @@ and every output (figures included) from a real tiny run."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import struct
@@ -154,7 +155,11 @@ def test_bad_reference_csv_is_one_clear_error(tmp_path, text, message):
 # ---- a real tiny store ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
+    """A real tiny run (itd3 and coin on the bottleneck, ~1 min of CPU); COIN_BENCH_TEST_STORE=path reuses one."""
     out = tmp_path_factory.mktemp("report") / "store"
+    if os.environ.get("COIN_BENCH_TEST_STORE"):
+        shutil.copytree(os.environ["COIN_BENCH_TEST_STORE"], out, ignore=shutil.ignore_patterns("report"))
+        return out
     res = cli("run", "--methods", "itd3,coin", "--scenarios", "bottleneck", *TINY, "--out", str(out), "--workers", "2")
     assert res.returncode == 0, res.stderr
     return out

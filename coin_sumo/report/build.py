@@ -66,10 +66,7 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
     rep = Report(out)
     ref = None
     if reference_csv is not None:
-        ref = read_reference(reference_csv, known_methods=None)
-        unknown = sorted(set(ref["method"]) - set(data.methods) - set(_known_methods()))
-        if unknown:  # cannot happen after read_reference, kept as a guard for plugin-only names
-            raise ReportError(f"reference file {reference_csv}: unknown method(s) {', '.join(unknown)}")
+        ref = read_reference(reference_csv, known_methods=set(data.methods))  # plugins of the run count too
         other = sorted(set(ref["scenario"]) - set(data.scenarios))
         if other:
             rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
@@ -181,12 +178,9 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
 
 
 def _known_methods() -> list[str]:
-    try:
-        from coin_sumo.methods.registry import registered_names
+    from coin_sumo.report.data import known_method_names
 
-        return registered_names()
-    except ImportError:
-        return []
+    return known_method_names()
 
 
 def _order(methods) -> list[str]:

@@ -40,6 +40,14 @@ class ReportError(RuntimeError):
     """The report cannot be made from this input (the message is one line)."""
 
 
+def known_method_names() -> list[str]:
+    """Registered method names from the package entry points (read without importing torch), plus the paper's."""
+    import importlib.metadata
+
+    names = {ep.name for ep in importlib.metadata.entry_points(group="coin_sumo.methods")}
+    return sorted(names | set(ORDER))
+
+
 def display_name(method: str) -> str:
     return DISPLAY.get(method, method)
 
@@ -79,7 +87,11 @@ class StoreData:
 
     @property
     def scenarios(self) -> list[str]:
-        return list(self.config.get("scenarios", []))
+        """The run's scenarios in the paper's order (intersection, roundabout, bottleneck), others after."""
+        from coin_sumo.scenarios import ALL_SCENARIOS
+
+        given = list(self.config.get("scenarios", []))
+        return [s for s in ALL_SCENARIOS if s in given] + [s for s in given if s not in ALL_SCENARIOS]
 
     def done(self, method: str | None = None, scenario: str | None = None) -> list[Job]:
         return [j for j in self.jobs if j.state == "done" and (method is None or j.method == method)
@@ -195,14 +207,7 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
     missing = [c for c in need if c not in ref.columns]
     if missing:
         raise ReportError(f"reference file {path} lacks column(s) {', '.join(missing)} (needs {', '.join(need)})")
-    if known_methods is None:
-        known_methods = set(ORDER)
-        try:
-            from coin_sumo.methods.registry import registered_names
-
-            known_methods |= set(registered_names())
-        except ImportError:
-            pass
+    known_methods = set(known_methods or ()) | set(known_method_names())
     for col, known, what in (("method", known_methods, "method"), ("metric", set(METRIC_KEYS), "metric"),
                              ("scenario", set(ALL_SCENARIOS), "scenario")):
         bad = [(i, v) for i, v in enumerate(ref[col].astype(str), start=2) if v not in known]

@@ -190,7 +190,7 @@ def tsne_figure(data: Any, out: Path, method: str = "coin", per_scenario: int = 
     xy, _ = embed(pooled, seed, clusters)
     for i, s in enumerate(scen):
         sel = owner == i
-        axes[0].scatter(xy[sel, 0], xy[sel, 1], s=3, color=PALETTE[i], label=s)
+        axes[0].scatter(xy[sel, 0], xy[sel, 1], s=3, color=PALETTE[i], label=s, rasterized=True)
     axes[0].set_title("(a) all scenarios", fontsize=9)
     axes[0].legend(fontsize=7, markerscale=3)
     rows = []
@@ -198,7 +198,7 @@ def tsne_figure(data: Any, out: Path, method: str = "coin", per_scenario: int = 
         xy, labels = embed(lat[s]["z"], seed, clusters)
         for c in range(int(labels.max()) + 1):
             sel = labels == c
-            axes[p].scatter(xy[sel, 0], xy[sel, 1], s=3, color=PALETTE[c], label=f"C{c + 1}")
+            axes[p].scatter(xy[sel, 0], xy[sel, 1], s=3, color=PALETTE[c], label=f"C{c + 1}", rasterized=True)
         axes[p].set_title(f"({chr(ord('a') + p)}) {s}: {len(labels)} pairs, {int(labels.max()) + 1} clusters",
                           fontsize=9)
         axes[p].legend(fontsize=6, markerscale=3, loc="best")
