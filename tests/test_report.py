@@ -211,7 +211,7 @@ def test_figures_are_images_of_the_expected_size(report):
 
     from coin_sumo.report.figures import DPI
 
-    expected = {"training_curves": (4.2, 6.0), "radar": (3.6, 4.2), "generalisation": (4.2, 3.4),
+    expected = {"training_curves": (6.0, 6.0), "radar": (3.6, 4.2), "generalisation": (4.2, 3.4),
                 "trajectories_bottleneck": (7.2, 3.8), "tsne_latents": (7.6, 4.2)}
     for name, (w, h) in expected.items():
         png = out / "figures" / f"{name}.png"

@@ -70,7 +70,7 @@ def training_curves(data: StoreData, out: Path, metrics: tuple[str, ...] = ("suc
         return None
     scen = [s for s in data.scenarios if (logs["scenario"] == s).any()]
     colors = method_colors(data.methods)
-    fig = Figure(figsize=(4.2 * len(scen), 3.0 * len(metrics)))
+    fig = Figure(figsize=(max(4.6 * len(scen), 6.0), 3.0 * len(metrics)))
     axes = fig.subplots(len(metrics), len(scen), squeeze=False)
     for c, s in enumerate(scen):
         for r, metric in enumerate(metrics):
@@ -87,17 +87,22 @@ def training_curves(data: StoreData, out: Path, metrics: tuple[str, ...] = ("suc
                 grid = np.linspace(min(x[0] for x, _ in series), end, points) if end > 0 else np.array([0.0])
                 ys = np.stack([np.interp(grid, x, np.nan_to_num(y, nan=0.0)) for x, y in series])
                 mu, sd = ys.mean(0), ys.std(0)
+                if max(len(x) for x, _ in series) < 4:  # a short run: show the logged episodes themselves
+                    xs = series[0][0]
+                    pts = np.mean([np.interp(xs, x, np.nan_to_num(y, nan=0.0)) for x, y in series], axis=0)
+                    ax.plot(xs, pts, color=colors[m], label=display_name(m), lw=1.5, marker="o", ms=4)
+                    continue
                 ax.plot(grid, mu, color=colors[m], label=display_name(m), lw=1.5)
                 if len(series) > 1:
                     ax.fill_between(grid, mu - sd, mu + sd, color=colors[m], alpha=0.2, lw=0)
             ax.set_title(f"{_scenario_title(s)}" if r == 0 else "")
             ax.set_xlabel("env steps")
+            ax.set_xlim(left=0)
             ax.set_ylabel({"success_rate": "success rate (%)", "mean_return": "mean return"}.get(metric, metric))
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"Training curves (moving average over {window} episodes; mean $\\pm$ std over train seeds)",
-                 fontsize=10)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.88, bottom=0.12, hspace=0.45, wspace=0.3)
+    fig.suptitle(f"Training: moving average over {window} episodes, mean $\\pm$ std over train seeds", fontsize=9)
+    fig.subplots_adjust(left=0.14, right=0.97, top=0.9, bottom=0.1, hspace=0.45, wspace=0.35)
     return _save(fig, out, "training_curves",
                  f"Training curves: per-episode success rate and mean return, moving average over {window} "
                  "episodes, mean and std over train seeds.")

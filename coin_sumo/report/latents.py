@@ -2,8 +2,8 @@
 
 ``collect_latents`` runs after a job's test episodes (``coin_sumo.bench.jobs.run_job``) for a method whose
 ``latents(frame)`` returns something (COIN and its CVAE/attention variants): ONE deterministic test
-episode (the job's first test seed), z_ij of every ordered pair (i != j) on every ``stride``-th step, then
-a seeded subsample of ``max_pairs`` pairs written to ``latents.npz`` with the pair features the report uses
+episode (the job's first test seed), z_ij of up to ``per_step`` ordered pairs (i != j) on every ``stride``-th
+step, then a seeded subsample of ``max_pairs`` pairs written to ``latents.npz`` with the pair features the report uses
 to describe each cluster (distance, the other agent's bearing in the ego frame, heading difference, closing
 speed, spawn roads). Cost: one extra test episode plus a no-grad CVAE pass per sampled step.
 """
@@ -39,7 +39,7 @@ def pair_features(states: np.ndarray, i: np.ndarray, j: np.ndarray) -> dict[str,
 
 def collect_latents(method: Any, scenario: str, env_seed: int, out_path: str | Path,
                     env_overrides: dict[str, Any] | None = None, max_pairs: int = 1500, stride: int = 2,
-                    seed: int = 0, meta: dict[str, Any] | None = None) -> Path | None:
+                    per_step: int = 64, seed: int = 0, meta: dict[str, Any] | None = None) -> Path | None:
     """Run one deterministic test episode, write ``latents.npz`` (z, pair features, spawn roads); None if no latents.
 
     Spawn road of an agent = the edge of the network lane nearest to its first position (sumolib), so
@@ -54,6 +54,7 @@ def collect_latents(method: Any, scenario: str, env_seed: int, out_path: str | P
     ids_i: list[str] = []
     ids_j: list[str] = []
     first_pos: dict[str, tuple[float, float]] = {}
+    rng = np.random.default_rng(seed)
     try:
         obs_d, info_d = env.reset(seed=int(env_seed))
         t = 0
@@ -72,6 +73,9 @@ def collect_latents(method: Any, scenario: str, env_seed: int, out_path: str | P
                     return None
                 z = np.asarray(lat["z"], np.float32)  # [N, N, d], row = ego i, column = other j
                 ii, jj = np.nonzero(~np.eye(len(ids), dtype=bool))
+                if len(ii) > per_step:  # bounded memory on long, dense episodes; spread over the episode
+                    pick = np.sort(rng.choice(len(ii), per_step, replace=False))
+                    ii, jj = ii[pick], jj[pick]
                 zs.append(z[ii, jj])
                 f = pair_features(states, ii, jj)
                 f["step"] = np.full(len(ii), t)
@@ -85,7 +89,7 @@ def collect_latents(method: Any, scenario: str, env_seed: int, out_path: str | P
     if not zs:
         return None
     z_all = np.concatenate(zs)
-    keep = np.sort(np.random.default_rng(seed).permutation(len(z_all))[:max_pairs])
+    keep = np.sort(rng.permutation(len(z_all))[:max_pairs])
     roads = _spawn_roads(scenario, first_pos)
     out = {"z": z_all[keep], **{k: np.concatenate([f[k] for f in feats])[keep] for k in FEATURES},
            "agent_i": np.asarray(ids_i)[keep], "agent_j": np.asarray(ids_j)[keep],
