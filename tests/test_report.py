@@ -205,6 +205,16 @@ def test_report_writes_every_output(report):
     assert html.count("data:image/png;base64,") >= 5 and "src='figures/" not in html
 
 
+@needs_pdflatex
+def test_every_written_tex_file_compiles(report, tmp_path):
+    out, _ = report
+    for tex in sorted(out.glob("*.tex")):
+        shutil.copy(tex, tmp_path / tex.name)
+        res = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", tex.name], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, (tex.name, res.stdout[-1500:])
+
+
 def test_figures_are_images_of_the_expected_size(report):
     out, _ = report
     from matplotlib.image import imread
