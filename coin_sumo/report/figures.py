@@ -144,7 +144,11 @@ def radar(summary: pd.DataFrame, scenarios: list[str], methods: list[str], out: 
         ax.set_yticks([0.25, 0.5, 0.75, 1.0])
         ax.set_yticklabels([], fontsize=6)
         ax.set_title(_scenario_title(s), fontsize=10, pad=14)
-    handles, labels = fig.axes[0].get_legend_handles_labels()
+    seen: dict[str, object] = {}
+    for ax in fig.axes:  # every method of any scenario, once
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    handles, labels = list(seen.values()), list(seen)
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=7, frameon=False)
     fig.subplots_adjust(left=0.1, right=0.9, top=0.82, bottom=0.16, wspace=0.6)
     return _save(fig, out, "radar", "Radar: success rate, safety and efficiency per scenario, min-max normalised "
