@@ -51,6 +51,17 @@ def _scenario_title(s: str) -> str:
     return s.capitalize()
 
 
+def figure_legend(fig: Figure) -> None:
+    """One legend under the panels with every labelled line of any panel, once (a method may miss a scenario)."""
+    seen: dict[str, object] = {}
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=min(len(seen), 7), fontsize=7,
+                   frameon=False)
+
+
 # ---- training curves ------------------------------------------------------------------------------
 def smooth(y: np.ndarray, window: int) -> np.ndarray:
     """Trailing moving average over ``window`` episodes (shorter at the start), NaNs ignored."""
@@ -100,9 +111,9 @@ def training_curves(data: StoreData, out: Path, metrics: tuple[str, ...] = ("suc
             ax.set_xlim(left=0)
             ax.set_ylabel({"success_rate": "success rate (%)", "mean_return": "mean return"}.get(metric, metric))
             ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7, loc="best")
+    figure_legend(fig)
     fig.suptitle(f"Training: moving average over {window} episodes, mean $\\pm$ std over train seeds", fontsize=9)
-    fig.subplots_adjust(left=0.14, right=0.97, top=0.9, bottom=0.1, hspace=0.45, wspace=0.35)
+    fig.subplots_adjust(left=0.14, right=0.97, top=0.9, bottom=0.14, hspace=0.45, wspace=0.35)
     return _save(fig, out, "training_curves",
                  f"Training curves: per-episode success rate and mean return, moving average over {window} "
                  "episodes, mean and std over train seeds.")
@@ -144,12 +155,7 @@ def radar(summary: pd.DataFrame, scenarios: list[str], methods: list[str], out: 
         ax.set_yticks([0.25, 0.5, 0.75, 1.0])
         ax.set_yticklabels([], fontsize=6)
         ax.set_title(_scenario_title(s), fontsize=10, pad=14)
-    seen: dict[str, object] = {}
-    for ax in fig.axes:  # every method of any scenario, once
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            seen.setdefault(lab, h)
-    handles, labels = list(seen.values()), list(seen)
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=7, frameon=False)
+    figure_legend(fig)
     fig.subplots_adjust(left=0.1, right=0.9, top=0.82, bottom=0.16, wspace=0.6)
     return _save(fig, out, "radar", "Radar: success rate, safety and efficiency per scenario, min-max normalised "
                                     "over the run's methods (1 = best of the run; all-equal values sit at 0.5).")
@@ -177,9 +183,10 @@ def generalisation(data: StoreData, out: Path) -> FigureFile | None:
         ax.set_title(_scenario_title(s))
         ax.set_xlabel("initial agents")
         ax.set_ylabel("success rate (%)")
+        ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.88, bottom=0.16, wspace=0.3)
+    figure_legend(fig)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.88, bottom=0.26, wspace=0.3)
     return _save(fig, out, "generalisation", "Generalisation: success rate (mean, std over episodes) of the "
                                              "trained policies at other initial agent counts.")
 
