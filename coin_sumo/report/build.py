@@ -57,10 +57,20 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
                  alpha: float = stats.DEFAULT_ALPHA, seed: int = 0, n_resamples: int = 10_000,
                  with_figures: bool = True, tsne_pairs: int = 1500,
                  say: Callable[[str], None] = print) -> Report:
+    """Write the report of ``store`` into ``out`` (default STORE/report); warnings go to ``say``.
+
+    Raises ReportError (one line) for input it cannot use: not a store, a bad reference CSV, an
+    unwritable output folder. Outputs of an earlier report that this one does not rewrite are removed,
+    so the folder never mixes two reports.
+    """
     data = load_store(store)
     out = Path(out) if out else data.root / "report"
     try:
         out.mkdir(parents=True, exist_ok=True)
+        stale = [out / f"{name}.tex" for name, _, _ in COMPARISONS] + [out / "latent_clusters.csv"]
+        stale += list((out / "figures").glob("*.png")) + list((out / "figures").glob("*.pdf"))
+        for path in stale:
+            path.unlink(missing_ok=True)
     except OSError as exc:
         raise ReportError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
     rep = Report(out)
