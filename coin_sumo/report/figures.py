@@ -110,6 +110,8 @@ def training_curves(data: StoreData, out: Path, metrics: tuple[str, ...] = ("suc
             ax.set_xlabel("env steps")
             ax.set_xlim(left=0)
             ax.set_ylabel({"success_rate": "success rate (%)", "mean_return": "mean return"}.get(metric, metric))
+            if metric.endswith("_rate"):
+                ax.set_ylim(-3, 103)
             ax.grid(alpha=0.3)
     figure_legend(fig)
     fig.suptitle(f"Training: moving average over {window} episodes, mean $\\pm$ std over train seeds", fontsize=9)
