@@ -81,9 +81,8 @@ def test_table_marks_the_right_cells_for_every_direction():
 def test_reference_rows_are_marked_as_such_and_ranked_among_themselves():
     run = summary_frame({("coin", "success_rate"): 10.0, ("itd3", "success_rate"): 20.0})
     ref = summary_frame({("coin", "success_rate"): 88.78, ("itd3", "success_rate"): 72.66}, source="paper")
-    tex = latex_table(pd.concat([run, ref]), [Block("intersection", "I", [Row("coin"), Row("itd3"), Row("coin", "paper"),
-                                                                          Row("itd3", "paper")])],
-                      "cap", "tab:x", metrics=["success_rate"])
+    rows = [Row("coin"), Row("itd3"), Row("coin", "paper"), Row("itd3", "paper")]
+    tex = latex_table(pd.concat([run, ref]), [Block("intersection", "I", rows)], "cap", "tab:x", metrics=["success_rate"])
     assert row_cells(tex, "ITD3") == ["\\textbf{20.00 (1.00)}"]  # the run's best, despite the paper's 88.78
     assert row_cells(tex, "COIN") == ["\\underline{10.00 (1.00)}"]
     assert row_cells(tex, "COIN (paper)$^{\\dagger}$") == ["\\textbf{88.78 (1.00)}"]

@@ -14,12 +14,14 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("store", help="results store folder written by coin-bench run (results/<name>)")
     p.add_argument("--out", help="report folder (default STORE/report)")
     p.add_argument("--reference", metavar="FILE",
-                   help="CSV of published numbers (method, scenario, metric, mean, std), e.g. data/coin_paper_table1.csv; "
+                   help="CSV of published numbers (method, scenario, metric, mean, std), "
+                        "e.g. data/coin_paper_table1.csv; "
                         "typeset beside the run's rows, marked, excluded from the statistics")
     p.add_argument("--reference-label", default="paper", help="how reference rows are labelled (default: paper)")
     p.add_argument("--method", default="coin", help="the method tested against the baselines (default coin)")
     p.add_argument("--against", default="copo,traco",
-                   help="comma list of baselines, or 'all' for every other method (default copo,traco: the paper's 18 tests)")
+                   help="comma list of baselines, or 'all' for every other method "
+                        "(default copo,traco: the paper's 18 tests)")
     p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level (default 0.01)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap, the t-SNE and k-means (default 0)")
     p.add_argument("--bootstrap-resamples", type=int, default=10_000, help="bootstrap resamples (default 10000)")

@@ -226,18 +226,27 @@ def _decision(v) -> str:
     return "" if v == "" or v is None or (isinstance(v, float) and math.isnan(v)) else ("reject" if v else "keep")
 
 
+def test_note(t) -> str:
+    """Why a test was not made, and which pairs (train seed/test seed) either side lacks."""
+    parts = [t.note] if t.note else []
+    if t.missing_in_baseline:
+        parts.append(f"{t.baseline} lacks {t.missing_in_baseline}")
+    if t.missing_in_reference:
+        parts.append(f"{t.reference} lacks {t.missing_in_reference}")
+    return "; ".join(parts)
+
+
 def stats_latex(tests: pd.DataFrame, method: str, alpha: float) -> str:
     m = int(tests["m"].iloc[0]) if len(tests) else 0
     rows = []
     for _, t in tests.iterrows():
         ci = f"[{fmt_num(t.ci_low, 2)}, {fmt_num(t.ci_high, 2)}]"
-        rows.append({"Scenario": t.scenario, "Metric": tex_escape(t.metric), "Baseline": tex_escape(display_name(t.baseline)),
+        rows.append({"Scenario": t.scenario, "Metric": tex_escape(t.metric),
+                     "Baseline": tex_escape(display_name(t.baseline)),
                      "Pairs": int(t.n_pairs), "Mean diff.": fmt_num(t.mean_diff, 2), "95\\% CI": ci,
                      "$t$": fmt_num(t.t, 2), "df": fmt_num(t.df, 0), "$p$": fmt_num(t.p, 4),
                      "Bonferroni": _decision(t.bonferroni_reject), "Holm": _decision(t.holm_reject),
-                     "Note": tex_escape(t.note + (f"; missing {t.missing_in_reference or ''}"
-                                                  f"{t.missing_in_baseline or ''}" if (t.missing_in_reference or
-                                                                                      t.missing_in_baseline) else ""))})
+                     "Note": tex_escape(test_note(t))})
     df = pd.DataFrame(rows, columns=["Scenario", "Metric", "Baseline", "Pairs", "Mean diff.", "95\\% CI", "$t$",
                                      "df", "$p$", "Bonferroni", "Holm", "Note"])
     thr = f"{alpha / m:.3g}" if m else "--"

@@ -46,8 +46,8 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
     parts.append(rep.tables.get("table1", ""))
     for name in ("ablation", "appendix_local", "appendix_graph", "appendix_encoder"):
         if name in rep.tables:
-            parts.append(f"<h2>{name.replace('_', ' ').capitalize()}</h2><p>LaTeX: <a href='{name}.tex'>{name}.tex</a></p>"
-                         + rep.tables[name])
+            parts.append(f"<h2>{name.replace('_', ' ').capitalize()}</h2>"
+                         f"<p>LaTeX: <a href='{name}.tex'>{name}.tex</a></p>" + rep.tables[name])
     m = int(rep.stats["m"].iloc[0]) if rep.stats is not None and len(rep.stats) else 0
     parts.append(f"<h2>Paired t-tests</h2><p>{html.escape(display_name(method))} vs "
                  f"{', '.join(html.escape(display_name(b)) for b in baselines)} on success rate, safety and "
@@ -55,7 +55,8 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
                  f"&minus; baseline with its 95% CI. m = {m} tests made; Bonferroni threshold &alpha;/m = "
                  f"{alpha:g}/{m}" + (f" = {alpha / m:.3g}" if m else "") + "; Holm at &alpha; = "
                  f"{alpha:g} (statsmodels multipletests, method='bonferroni' / 'holm'). Missing pairs are listed as "
-                 "train seed/test seed. Files: <a href='stats.csv'>stats.csv</a>, <a href='stats.tex'>stats.tex</a>.</p>")
+                 "train seed/test seed. Files: <a href='stats.csv'>stats.csv</a>, "
+                 "<a href='stats.tex'>stats.tex</a>.</p>")
     parts.append(rep.tables.get("stats", ""))
     parts.append("<h2>Summary</h2><p>Per method, scenario and metric: mean, std, IQM with a 95% stratified "
                  "bootstrap CI (strata = train seeds): <a href='summary.csv'>summary.csv</a>.</p>")
