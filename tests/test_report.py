@@ -292,3 +292,23 @@ def test_bad_reference_file_via_cli_is_one_line(store, tmp_path):
     bad.write_text("method,scenario,metric,mean,std\ncoin,bottleneck,speed,1,2\n")
     res = cli("report", str(store), "--reference", str(bad), "--out", str(tmp_path / "r"), "--no-figures")
     assert res.returncode == 2 and "unknown metric 'speed'" in res.stderr and res.stderr.strip().count("\n") == 0
+
+
+def test_ablation_table_when_coin_variants_are_present(store, tmp_path):
+    """A store whose run has COIN and a variant gets ablation.tex (built here by relabelling the COIN job)."""
+    copy = tmp_path / "store"
+    shutil.copytree(store, copy, ignore=shutil.ignore_patterns("checkpoint.pt", "report"))
+    run = json.loads((copy / "run.json").read_text())
+    run["methods"] = ["itd3", "coin", "coin-no-vae"]
+    (copy / "run.json").write_text(json.dumps(run))
+    src, dst = copy / "jobs" / "coin__bottleneck__seed0", copy / "jobs" / "coin-no-vae__bottleneck__seed0"
+    shutil.copytree(src, dst)
+    ep = pd.read_csv(dst / "test_episodes.csv").assign(method="coin-no-vae")
+    ep["success_rate"] = 50.0  # a different value, so the marks have something to rank
+    ep.to_csv(dst / "test_episodes.csv", index=False)
+    res = cli("report", str(copy), "--no-figures", "--bootstrap-resamples", "200")
+    assert res.returncode == 0, res.stderr
+    tex = (copy / "report" / "ablation.tex").read_text()
+    assert "COIN w/o VAE & \\textbf{50.00 (0.00)}" in tex
+    assert "COIN w/o VAE" not in (copy / "report" / "table1.tex").read_text()  # variants stay out of Table 1
+    assert not (copy / "report" / "appendix_graph.tex").exists()
