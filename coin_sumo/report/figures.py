@@ -38,7 +38,7 @@ def _save(fig: Figure, out: Path, name: str, caption: str) -> FigureFile:
     out.mkdir(parents=True, exist_ok=True)
     png, pdf = out / f"{name}.png", out / f"{name}.pdf"
     fig.savefig(png, dpi=DPI)
-    fig.savefig(pdf)
+    fig.savefig(pdf, metadata={"CreationDate": None})  # reproducible bytes: no timestamp
     w, h = fig.get_size_inches()
     return FigureFile(name, png, pdf, (int(round(w * DPI)), int(round(h * DPI))), caption)
 
