@@ -1,4 +1,4 @@
-"""``coin-bench report``: tables, statistics and figures from a results store (see docs/REPORT.md)."""
+"""``coin-bench report``: tables, statistics and figures from a results store (the README section "The report")."""
 from __future__ import annotations
 
 import argparse
