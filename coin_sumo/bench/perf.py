@@ -42,8 +42,12 @@ def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) ->
         def random_policy(env, obs):  # batched, so the figure is the env's cost, not the sampler's
             return dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)) * (0.1, 1.0)))
 
+        def still_policy(env, obs):  # nobody moves or ends: exactly `agents` live agents every step
+            return dict(zip(env.agents, np.zeros((len(env.agents), 2))))
+
         driver = ScriptedDriver()
         _run(env, 50, seed, random_policy)  # warm-up: numba compilation, caches
+        t_still, _, ag_still = _run(env, steps, seed, still_policy)
         t_rand, n, ag_rand = _run(env, steps, seed, random_policy)
         rng = np.random.default_rng(seed)
         env.sim.trace = []
@@ -58,6 +62,7 @@ def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) ->
             "mean_live_agents": ag_rand / n,
             "random_agent_steps_per_s": ag_rand / t_rand,
             "scripted_agent_steps_per_s": ag_script / t_script,
+            "all_live_agent_steps_per_s": ag_still / t_still,
             "env_ms_per_step": 1e3 * t_rand / n,
             "raw_libsumo_ms_per_step": 1e3 * t_raw / raw_steps,
             "env_over_raw_libsumo": t_rand / t_raw * raw_steps / n,
@@ -67,11 +72,13 @@ def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) ->
 
 def format_env_rows(rows: list[dict[str, Any]]) -> str:
     head = (f"{'scenario':<13}{'agents':>7}{'live':>7}{'random ag-st/s':>16}{'scripted ag-st/s':>18}"
+            f"{'all-live ag-st/s':>18}"
             f"{'env ms/step':>13}{'raw ms/step':>13}{'env/raw':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['scenario']:<13}{r['agents']:>7}{r['mean_live_agents']:>7.1f}"
                      f"{r['random_agent_steps_per_s']:>16,.0f}{r['scripted_agent_steps_per_s']:>18,.0f}"
+                     f"{r['all_live_agent_steps_per_s']:>18,.0f}"
                      f"{r['env_ms_per_step']:>13.3f}{r['raw_libsumo_ms_per_step']:>13.3f}"
                      f"{r['env_over_raw_libsumo']:>9.2f}")
     return "\n".join(lines)
