@@ -318,3 +318,24 @@ def test_latents_give_every_ordered_pair():
     z = m.latents(fr)["z"]
     assert z.shape == (n, n, 4) and np.isfinite(z).all()
     assert not np.allclose(z[0, 1], z[1, 0])  # z_ij is conditioned on the ego: not symmetric
+
+
+def test_fused_cpu_backward_matches_eager_float32():
+    """The numba kernels in EgoReadout's CPU backward give the eager formulation's gradients (float32)."""
+    import coin_sumo.coin.networks as nets
+
+    torch.manual_seed(5)
+    heads = GraphHeads(1, ST + ACT, OBS, graph="gat", feat_dim=16, gat_dim=12, mlp_hidden=8, obs_hidden=16)
+    obs, node_s, node_a, mask = random_graph(b=9, n=7, seed=8)
+    x = torch.cat([node_s, node_a], -1)
+    grads = {}
+    for fused in (True, False):
+        nets.FUSED_CPU_BACKWARD = fused
+        try:
+            xr = x.clone().requires_grad_(True)
+            out = heads(obs, xr, mask)
+            grads[fused] = torch.autograd.grad(out.sum(), [xr] + list(heads.parameters()))
+        finally:
+            nets.FUSED_CPU_BACKWARD = True
+    for a, b in zip(grads[True], grads[False], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)

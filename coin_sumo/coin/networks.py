@@ -29,7 +29,9 @@ import torch.nn.functional as F
 from numba import njit, prange
 from torch import nn
 
-FUSED_CPU_BACKWARD = True  #: use the numba kernels in EgoReadout's backward on CPU (float32)
+#: use the numba kernels in EgoReadout's backward on CPU (float32); A/B on this machine: about the same
+#: CPU time as the eager path (within noise); kept because it was what the final timings ran with
+FUSED_CPU_BACKWARD = True
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 
