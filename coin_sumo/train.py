@@ -355,7 +355,9 @@ def cli_train(args: Any) -> int:
     from coin_sumo.methods.registry import load_plugin, make_method
 
     if args.torch_threads and args.torch_threads > 0:
-        torch.set_num_threads(args.torch_threads)
+        from coin_sumo.threads import set_threads
+
+        set_threads(args.torch_threads)
     for path in args.plugin:
         load_plugin(path)
     method = make_method(args.method, device=args.device, seed=args.seed, **_parse_kv(args.set))

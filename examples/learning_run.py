@@ -11,10 +11,9 @@ import argparse
 import json
 from pathlib import Path
 
-import torch
-
 from coin_sumo.evaluate import evaluate, write_evaluation
 from coin_sumo.methods.registry import make_method
+from coin_sumo.threads import set_threads
 from coin_sumo.train import read_log, train
 
 
@@ -28,7 +27,7 @@ def main() -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     method = make_method(args.method, device="cpu", seed=args.seed)
     res = train(method, args.scenario, 10**9, args.seed, args.out, checkpoint_every=20_000,
                 max_wall_s=args.minutes * 60)

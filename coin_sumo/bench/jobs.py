@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from coin_sumo.bench.store import atomic_write_json, atomic_write_text
+from coin_sumo.threads import set_threads
 
 
 def paired_env_seed(train_seed: int, test_seed: int) -> int:
@@ -76,12 +77,10 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
     import json
 
-    import torch
-
     from coin_sumo.evaluate import evaluate
     from coin_sumo.train import train
 
-    torch.set_num_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
+    set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
     out = Path(spec["job_dir"])
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
