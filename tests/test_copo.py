@@ -1,4 +1,4 @@
-"""CoPO: SB3-style checks and its mechanics: per-agent LCFs, neighbour reward within 40 m, the advantage
+"""CoPO's mechanics (its SB3-style checks are in test_ppo_family.py): per-agent LCFs, neighbour reward within 40 m, the advantage
 mix, the global value with gamma 1, IPPO's gradient at phi = 0, and the direction of the meta-gradient."""
 from __future__ import annotations
 
@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
-                            check_trains_on_scenario, feed_random_frames, untrained_and_trained_success)
+from method_harness import feed_random_frames
 from test_cppo import placed_frame
 
 from baselines.copo import CoPO, CoPOConfig, neighbour_rewards
@@ -23,28 +22,6 @@ torch.set_num_threads(1)
 
 def make(seed: int = 0, **kw) -> CoPO:
     return make_method("copo", device="cpu", seed=seed, **{**common.FAST_PPO, **kw})
-
-
-@pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
-def test_trains_on_each_scenario(scenario, tmp_path):
-    res = check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
-    assert "lcf_mean" in res["last_stats"] and -1 < res["last_stats"]["lcf_mean"] < 1
-
-
-def test_save_load_gives_identical_actions():
-    check_save_load_same_actions(make)
-
-
-def test_same_seed_gives_identical_first_updates():
-    check_same_seed_same_updates(make)
-
-
-def test_learns_the_straight_road(tmp_path):
-    before, after = untrained_and_trained_success(
-        lambda s: make_method("copo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
-    assert before <= 20.0
-    assert after >= 50.0 and after >= before + 40.0, (before, after)
 
 
 def test_defaults_are_copos():

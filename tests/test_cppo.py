@@ -1,12 +1,10 @@
-"""CPPO: SB3-style checks and the centralised critic's input (4 nearest neighbours within 40 m, zero-padded, masked)."""
+"""CPPO: the centralised critic's input (4 nearest neighbours within 40 m, zero-padded, masked)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
-                            check_trains_on_scenario, untrained_and_trained_success)
 
 from baselines.cppo import CPPO, CPPOConfig
 from coin_sumo.methods.base import JointFrame
@@ -17,27 +15,6 @@ torch.set_num_threads(1)
 
 def make(seed: int = 0, **kw) -> CPPO:
     return make_method("cppo", device="cpu", seed=seed, **{**common.FAST_PPO, **kw})
-
-
-@pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
-def test_trains_on_each_scenario(scenario, tmp_path):
-    check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
-
-
-def test_save_load_gives_identical_actions():
-    check_save_load_same_actions(make)
-
-
-def test_same_seed_gives_identical_first_updates():
-    check_same_seed_same_updates(make)
-
-
-def test_learns_the_straight_road(tmp_path):
-    before, after = untrained_and_trained_success(
-        lambda s: make_method("cppo", device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
-    assert before <= 20.0
-    assert after >= 50.0 and after >= before + 40.0, (before, after)
 
 
 def placed_frame(xs: list[float]) -> JointFrame:

@@ -1,0 +1,50 @@
+"""SB3-style checks of the four PPO methods: each runs on every scenario, save/load gives identical
+actions, the same seed gives identical first updates, and it learns the straight road."""
+from __future__ import annotations
+
+import pytest
+import test_ppo_common as common
+import torch
+from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
+                            check_trains_on_scenario, untrained_and_trained_success)
+
+from coin_sumo.methods.registry import make_method
+
+torch.set_num_threads(1)
+
+PPO_FAMILY = ["ippo", "cppo", "mfpo", "copo"]
+
+
+def factory(name: str):
+    def make(seed: int = 0, **kw):
+        return make_method(name, device="cpu", seed=seed, **{**common.FAST_PPO, **kw})
+
+    return make
+
+
+@pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
+@pytest.mark.parametrize("name", PPO_FAMILY)
+def test_trains_on_each_scenario(name, scenario, tmp_path):
+    res = check_trains_on_scenario(factory(name), scenario, steps=200, tmp=tmp_path)
+    if name == "copo":
+        assert "lcf_mean" in res["last_stats"] and -1 < res["last_stats"]["lcf_mean"] < 1
+
+
+@pytest.mark.parametrize("name", PPO_FAMILY)
+def test_save_load_gives_identical_actions(name):
+    check_save_load_same_actions(factory(name))
+
+
+@pytest.mark.parametrize("name", PPO_FAMILY)
+def test_same_seed_gives_identical_first_updates(name):
+    check_same_seed_same_updates(factory(name))
+
+
+@pytest.mark.parametrize("name", PPO_FAMILY)
+def test_learns_the_straight_road(name, tmp_path):
+    """A single agent on the 100 m straight road: success rate well above the untrained policy's."""
+    before, after = untrained_and_trained_success(
+        lambda s: make_method(name, device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
+        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
+    assert before <= 20.0
+    assert after >= 50.0 and after >= before + 40.0, (before, after)
