@@ -153,7 +153,6 @@ class CoinDrivingEnv(ParallelEnv):
         self.env_step = 0
         self.next_id = 0
         self.finished: dict[str, tuple[str, int]] = {}  # agent -> (outcome, steps)
-        self.spawn_log: list[tuple[int, str, int, float, float, float]] = []
 
         n_per_lane = [len(sl.slot_xy) for sl in self.geo.spawn_lanes]
         all_slots = [(li, k) for li, n in enumerate(n_per_lane) for k in range(n)]
@@ -205,7 +204,6 @@ class CoinDrivingEnv(ParallelEnv):
         self.slot_of[name] = i
         self.agents.append(name)
         self.sim.add(name, f"r{route}")
-        self.spawn_log.append((self.env_step, name, route, px, py, hd))
         return name
 
     # -- step ----------------------------------------------------------------------------------

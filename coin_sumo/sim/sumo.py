@@ -125,17 +125,6 @@ class SumoSimulation:
     def id_list(self) -> list[str]:
         return list(libsumo.vehicle.getIDList())
 
-    def pending_list(self) -> list[str]:
-        """Vehicles added but not yet inserted (they enter at the next step's moveToXY)."""
-        return list(libsumo.simulation.getPendingVehicles())
-
-    def collisions(self) -> list[tuple[str, str]]:
-        """SUMO's own collision reports of the last step (a second signal only)."""
-        return [(c.collider, c.victim) for c in libsumo.simulation.getCollisions()]
-
-    def time(self) -> float:
-        return libsumo.simulation.getTime()
-
 
 def replay_raw(net_file: Path, routes: dict[str, tuple[str, ...]], trace: list, seed: int = 0) -> tuple[float, int]:
     """Replay a recorded trace with bare libsumo calls; return (seconds, steps).
