@@ -194,13 +194,8 @@ class CoinDrivingEnv(ParallelEnv):
         self.steer[i] = 0.0
         self.last_action[i] = 0.0
         self.route[i] = route
-        self.hint[i] = self.geo.route_start[route]
         self.steps[i] = 0
-        s, _, vidx, _, _ = kernels.project_on_routes(
-            np.array([px]), np.array([py]), np.array([route]), np.array([self.hint[i]]), self.geo.pts, self.geo.cum,
-            self.geo.route_start, self.geo.route_end, 0, 400)
-        self.s[i] = s[0]
-        self.hint[i] = vidx[0]
+        self._locate_on_route(i)
         self.slot_of[name] = i
         self.agents.append(name)
         self.sim.add(name, f"r{route}")
@@ -390,9 +385,14 @@ class CoinDrivingEnv(ParallelEnv):
         """Put an alive agent at a pose (constructed test situations, scripted starts)."""
         i = self.slot_of[agent]
         self.x[i], self.y[i], self.h[i], self.prev_h[i], self.v[i] = x, y, heading, heading, speed
+        self._locate_on_route(i)
+
+    def _locate_on_route(self, i: int) -> None:
+        """Progress and projection hint of slot i from a search over its whole route (spawns, placements)."""
+        g, r = self.geo, self.route[i]
         s, _, vidx, _, _ = kernels.project_on_routes(
-            np.array([x]), np.array([y]), np.array([self.route[i]]), np.array([self.geo.route_start[self.route[i]]]),
-            self.geo.pts, self.geo.cum, self.geo.route_start, self.geo.route_end, 0, 100000)
+            self.x[i:i + 1], self.y[i:i + 1], self.route[i:i + 1], g.route_start[r:r + 1], g.pts, g.cum,
+            g.route_start, g.route_end, 0, int(g.route_end[r] - g.route_start[r]))
         self.s[i], self.hint[i] = s[0], vidx[0]
 
     @property
