@@ -320,22 +320,47 @@ def test_latents_give_every_ordered_pair():
     assert not np.allclose(z[0, 1], z[1, 0])  # z_ij is conditioned on the ego: not symmetric
 
 
-def test_fused_cpu_backward_matches_eager_float32():
-    """The numba kernels in EgoReadout's CPU backward give the eager formulation's gradients (float32)."""
+@pytest.mark.parametrize("sparse", [False, True])
+def test_fused_cpu_kernels_match_eager_float32(sparse):
+    """The numba kernels (layer-1 attention forward/backward, EgoReadout's backward) give the eager
+    formulation's values and gradients (float32), with padding and with a radius graph."""
     import coin_sumo.coin.networks as nets
 
     torch.manual_seed(5)
     heads = GraphHeads(1, ST + ACT, OBS, graph="gat", feat_dim=16, gat_dim=12, mlp_hidden=8, obs_hidden=16)
     obs, node_s, node_a, mask = random_graph(b=9, n=7, seed=8)
+    adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
     x = torch.cat([node_s, node_a], -1)
-    grads = {}
+    res = {}
     for fused in (True, False):
-        nets.FUSED_CPU_BACKWARD = fused
+        nets.FUSED_CPU_BACKWARD = nets.FUSED_CPU_ATTENTION = fused
         try:
             xr = x.clone().requires_grad_(True)
-            out = heads(obs, xr, mask)
-            grads[fused] = torch.autograd.grad(out.sum(), [xr] + list(heads.parameters()))
+            out, atts = heads(obs, xr, mask, adj, return_attention=True)
+            res[fused] = (out, atts[0][0]) + torch.autograd.grad(out.sum(), [xr] + list(heads.parameters()))
         finally:
-            nets.FUSED_CPU_BACKWARD = True
-    for a, b in zip(grads[True], grads[False], strict=True):
+            nets.FUSED_CPU_BACKWARD = nets.FUSED_CPU_ATTENTION = True
+    for a, b in zip(res[True], res[False], strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_fused_attention_survives_underflow_and_matches_softmax():
+    """Scores spread far beyond float32's exp range (a masked node with a huge score sets the bound)
+    still give the exact masked softmax: rows sum to 1, masked entries are exactly 0."""
+    from coin_sumo.coin.networks import gat_attention, masked_softmax
+
+    g = torch.Generator().manual_seed(3)
+    s = torch.randn(4, 6, 2, generator=g) * 3
+    s[:, 5, 1] = 500.0  # destination score of a node nobody may attend to
+    allowed = torch.ones(4, 6, 6, dtype=torch.bool)
+    allowed[:, :, 5] = False
+    allowed[:, 5, 5] = True  # its own self loop
+    s.requires_grad_(True)
+    got = gat_attention(s, allowed, 0.2)
+    ref = masked_softmax(F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], 0.2), allowed)
+    torch.testing.assert_close(got, ref)
+    assert torch.all(got[~allowed] == 0)
+    w = torch.randn(got.shape, generator=g)
+    g_got, = torch.autograd.grad((got * w).sum(), s)
+    g_ref, = torch.autograd.grad((ref * w).sum(), s)
+    torch.testing.assert_close(g_got, g_ref, rtol=1e-4, atol=1e-5)

@@ -111,9 +111,6 @@ class COIN(TD3Core):
         self.sample_others_next_obs = cfg.others_next_actions == "target_policy"
         #: per replay row: a' = clip(mu(o') + eps) computed at observe time (Algorithm 1, line 14)
         self.next_actions = np.zeros((self.replay.capacity, act_dim), np.float32)
-        # the critic has many small tensors: the multi-tensor Adam is several times faster on CPU too
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
 
     def build(self) -> None:
         self.actor = Actor(self.obs_dim, self.act_dim, self.config.hidden)

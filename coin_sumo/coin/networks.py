@@ -32,6 +32,9 @@ from torch import nn
 #: use the numba kernels in EgoReadout's backward on CPU (float32); A/B on this machine: about the same
 #: CPU time as the eager path (within noise); kept because it was what the final timings ran with
 FUSED_CPU_BACKWARD = True
+#: compute layer-1 GAT attention (scores -> LeakyReLU -> masked softmax, and back) with the numba kernels on CPU
+#: float32; A/B at batch 256, N = 40, 1 thread: see ``gat_attention``
+FUSED_CPU_ATTENTION = True
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 
@@ -139,24 +142,131 @@ class LocalAttention(nn.Module):
 @njit(parallel=True, fastmath=True, cache=True)
 def _row_dot(h1: np.ndarray, g: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """out[p] = h1[p] . g[p // n]: one read of h1 (CPU backward of EgoReadout)."""
-    for p in prange(h1.shape[0]):
-        b = p // n
-        acc = 0.0
-        for f in range(h1.shape[1]):
-            acc += h1[p, f] * g[b, f]
-        out[p] = acc
+    for b in prange(g.shape[0]):
+        gb = g[b]
+        for p in range(b * n, (b + 1) * n):
+            acc = np.float32(0.0)
+            for f in range(h1.shape[1]):
+                acc += h1[p, f] * gb[f]
+            out[p] = acc
 
 
 @njit(parallel=True, fastmath=True, cache=True)
 def _readout_grad(h1: np.ndarray, alpha: np.ndarray, d_x: np.ndarray, g: np.ndarray, w_dst: np.ndarray,
                   w_src: np.ndarray, d_src: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover
     """out = ReLU'(h1) * (alpha_j g_b + d_x_j w_dst [+ d_src_b w_src on the ego row]), in one pass."""
-    for p in prange(h1.shape[0]):
-        b = p // n
-        a, dx = alpha[p], d_x[p]
-        ds = d_src[b] if p % n == 0 else 0.0
-        for f in range(h1.shape[1]):
-            out[p, f] = (a * g[b, f] + dx * w_dst[f] + ds * w_src[f]) if h1[p, f] > 0 else 0.0
+    zero = np.float32(0.0)
+    for b in prange(g.shape[0]):
+        gb = g[b]
+        for p in range(b * n, (b + 1) * n):
+            a, dx = alpha[p], d_x[p]
+            ds = d_src[b] if p == b * n else zero
+            for f in range(h1.shape[1]):
+                v = a * gb[f] + dx * w_dst[f] + ds * w_src[f]
+                out[p, f] = v if h1[p, f] > zero else zero
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def _gat_alpha(s: np.ndarray, allowed: np.ndarray, slope: float, out: np.ndarray) -> None:  # pragma: no cover
+    """out[b, i, j] = softmax_j over allowed j of LeakyReLU(s[b, i, 0] + s[b, j, 1]) (exactly 0 elsewhere).
+
+    Only O(B n) exponentials: with D = max_j s_j,dst and t = s_i,src + D, m_i = LeakyReLU(t) bounds the
+    row, and exp(LeakyReLU(x_ij) - m_i) = max(exp(t - m_i) exp(s_j,dst - D), exp(slope t - m_i) exp(slope (s_j,dst - D)))
+    (exp is monotonic, LeakyReLU(x) = max(x, slope x)); every factor is <= 1, so nothing overflows.
+    A row whose allowed entries all underflow (scores ~90 below the bound) is redone with its exact max.
+    """
+    bsz, n = allowed.shape[0], allowed.shape[1]
+    sl = np.float32(slope)
+    for b in prange(bsz):
+        dst = s[b, :, 1].copy()
+        top = dst.max()
+        e_pos = np.exp(dst - top)
+        e_neg = np.exp(sl * (dst - top))
+        for i in range(n):
+            src = s[b, i, 0]
+            t = src + top
+            m = t if t > 0 else sl * t
+            f_pos = np.float32(np.exp(t - m))
+            f_neg = np.float32(np.exp(sl * t - m))
+            tot = np.float32(0.0)
+            for j in range(n):
+                v = max(f_pos * e_pos[j], f_neg * e_neg[j]) * allowed[b, i, j]
+                out[b, i, j] = v
+                tot += v
+            if not tot > 1e-30:  # underflow: the exact row maximum instead of the bound
+                row_max = -np.inf
+                for j in range(n):
+                    if allowed[b, i, j]:
+                        x = src + dst[j]
+                        row_max = max(row_max, max(x, sl * x))
+                tot = np.float32(0.0)
+                for j in range(n):
+                    x = src + dst[j]
+                    v = np.float32(np.exp(max(x, sl * x) - row_max)) if allowed[b, i, j] else np.float32(0.0)
+                    out[b, i, j] = v
+                    tot += v
+            inv = np.float32(1.0) / tot
+            for j in range(n):
+                out[b, i, j] *= inv
+
+
+@njit(parallel=True, fastmath=True, cache=True)
+def _gat_alpha_grad(s: np.ndarray, alpha: np.ndarray, d_alpha: np.ndarray, slope: float,
+                    d_s: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Softmax and LeakyReLU backward of :func:`_gat_alpha`: d_s[b, i, 0] (source) and d_s[b, j, 1] (destination)."""
+    bsz, n = alpha.shape[0], alpha.shape[1]
+    sl = np.float32(slope)
+    for b in prange(bsz):
+        dst = s[b, :, 1].copy()
+        d_dst = np.zeros(n, np.float32)
+        for i in range(n):
+            src = s[b, i, 0]
+            dot = np.float32(0.0)
+            for j in range(n):
+                dot += alpha[b, i, j] * d_alpha[b, i, j]
+            acc = np.float32(0.0)
+            for j in range(n):
+                d_e = alpha[b, i, j] * (d_alpha[b, i, j] - dot)  # 0 where not allowed (alpha = 0)
+                d_x = d_e if src + dst[j] > 0 else sl * d_e
+                acc += d_x
+                d_dst[j] += d_x
+            d_s[b, i, 0] = acc
+        for j in range(n):
+            d_s[b, j, 1] = d_dst[j]
+
+
+class GATAttention(torch.autograd.Function):
+    """Layer-1 GAT weights alpha_ij = softmax_j LeakyReLU(s_i,src + s_j,dst) over ``allowed`` as one node.
+
+    Eager torch runs this as five [B, n, n] passes forward (add, LeakyReLU, masked fill, softmax, ...)
+    and as many backward, each slow on rows of only n = 40; the numba kernels make one pass each way.
+    CPU float32 only (:func:`gat_attention` falls back to the eager form elsewhere).
+    """
+
+    @staticmethod
+    def forward(ctx, s, allowed, slope):
+        s = s.detach().contiguous()
+        allowed = allowed.contiguous()
+        alpha = torch.empty(allowed.shape, dtype=s.dtype)
+        _gat_alpha(s.numpy(), allowed.numpy(), slope, alpha.numpy())
+        ctx.save_for_backward(s, alpha)
+        ctx.slope = slope
+        return alpha
+
+    @staticmethod
+    def backward(ctx, g_alpha):
+        s, alpha = ctx.saved_tensors
+        d_s = torch.empty_like(s)
+        _gat_alpha_grad(s.numpy(), alpha.numpy(), g_alpha.contiguous().numpy(), ctx.slope, d_s.numpy())
+        return d_s, None, None
+
+
+def gat_attention(s: torch.Tensor, allowed: torch.Tensor, slope: float) -> torch.Tensor:
+    """alpha [B, n, n] from additive scores ``s`` [B, n, 2] (source, destination) over ``allowed`` [B, n, n]."""
+    if FUSED_CPU_ATTENTION and s.device.type == "cpu" and s.dtype == torch.float32:
+        return GATAttention.apply(s, allowed, slope)
+    e = F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], slope)  # [B, n(i), n(j)]
+    return masked_softmax(e, allowed)
 
 
 class EgoReadout(torch.autograd.Function):
@@ -274,8 +384,7 @@ class GraphHead(nn.Module):
             # scores a.(Wf u + bf) without building Wh: two [B, n] vectors, additive form
             # (F.linear with a contiguous [2, D] weight: the skinny product is ~4x faster than u @ [D, 2] on CPU)
             s = F.linear(u2, self.att1.t() @ wf, bf @ self.att1).reshape(b, n, 2)
-            e = F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], self.slope)  # [B, n(i), n(j)]
-            alpha1 = masked_softmax(e, allowed)
+            alpha1 = gat_attention(s, allowed, self.slope)  # [B, n(i), n(j)]
             agg = torch.bmm(alpha1, u).reshape(b * n, hm)  # aggregate the narrow hidden, then transform
             # layer-1 output h1 = ReLU(Wf agg + bf) and the ego-row layer 2, with a hand-written backward
             agg2, alpha2 = EgoReadout.apply(agg, wf, bf, self.att2.t() @ self.g2.weight, allowed_ego, self.slope, b, n)

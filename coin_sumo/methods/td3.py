@@ -80,8 +80,10 @@ class TD3Core(Method):
         self.critic.to(self.device)
         self.actor_target = freeze(copy.deepcopy(self.actor))
         self.critic_target = freeze(copy.deepcopy(self.critic))
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, foreach=True)
+        # fused Adam (one kernel over all parameters): COIN's critic has 68 tensors, and its step measured
+        # 1.5 ms fused vs 4.1 ms multi-tensor (foreach) and more per-tensor on this CPU (1 thread)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
                                   np.float16 if cfg.obs_float16 else np.float32, seed=self.seed)
         self.np_rng = np.random.default_rng(self.seed + 1)  # exploration / warm-up actions
