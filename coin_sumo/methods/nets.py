@@ -97,8 +97,7 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """Polyak averaging theta_targ <- tau * theta + (1 - tau) * theta_targ (fused over all tensors)."""
     tp = [p for p in target.parameters()]
     sp = [p for p in source.parameters()]
-    torch._foreach_mul_(tp, 1.0 - tau)
-    torch._foreach_add_(tp, sp, alpha=tau)
+    torch._foreach_lerp_(tp, sp, tau)  # theta_targ + tau (theta - theta_targ): one pass over the tensors
 
 
 @torch.no_grad()
