@@ -117,7 +117,8 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
     out["load_average_1min"] = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
 
     # ---- parts ----
-    sample = lambda: m.replay.sample(batch_size, dev, others=True, others_next_obs=True)  # noqa: E731
+    sample = lambda: m.replay.sample(batch_size, dev, others=True,  # noqa: E731
+                                     others_next_obs=m.sample_others_next_obs)  # as update() samples
     batch = sample()
 
     def local_fb() -> None:
