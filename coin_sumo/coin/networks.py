@@ -33,7 +33,7 @@ from torch import nn
 #: CPU time as the eager path (within noise); kept because it was what the final timings ran with
 FUSED_CPU_BACKWARD = True
 #: compute layer-1 GAT attention (scores -> LeakyReLU -> masked softmax, and back) with the numba kernels on CPU
-#: float32; A/B at batch 256, N = 40, 1 thread: see ``gat_attention``
+#: float32 (A/B at batch 256, N = 40, 1 thread: see :class:`GATAttention`)
 FUSED_CPU_ATTENTION = True
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
@@ -240,7 +240,8 @@ class GATAttention(torch.autograd.Function):
 
     Eager torch runs this as five [B, n, n] passes forward (add, LeakyReLU, masked fill, softmax, ...)
     and as many backward, each slow on rows of only n = 40; the numba kernels make one pass each way.
-    CPU float32 only (:func:`gat_attention` falls back to the eager form elsewhere).
+    Measured at B = 256, n = 40, 1 thread: forward + backward 1.9 ms (eager 5.3 ms); the whole COIN
+    update 119 ms (eager 132 ms). CPU float32 only (:func:`gat_attention` falls back to the eager form elsewhere).
     """
 
     @staticmethod
