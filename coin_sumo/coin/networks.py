@@ -81,10 +81,17 @@ class LocalCVAE(nn.Module):
         self.dec_mid = nn.Linear(hidden, hidden)
         self.dec_out = nn.Linear(hidden, self.y_dim)
 
-    def encode(self, ego: torch.Tensor, node: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """ego [B, ego_dim] = [o_i, s_i, a_i]; node [B, n, node_dim] = [s_j, a_j] -> mu, logvar [B, n, latent]."""
+    def encode(self, ego: torch.Tensor, node: torch.Tensor, need_logvar: bool = True
+               ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """ego [B, ego_dim] = [o_i, s_i, a_i]; node [B, n, node_dim] = [s_j, a_j] -> mu, logvar [B, n, latent].
+
+        ``need_logvar=False`` (posterior means only: targets, the actor step) computes just the mu half
+        of the output layer and returns logvar None."""
         h = F.relu(self.enc_ego(ego)[:, None, :] + self.enc_node(node))
         h = F.relu(self.enc_mid(h))
+        if not need_logvar:
+            k = self.latent_dim
+            return F.linear(h, self.enc_out.weight[:k], self.enc_out.bias[:k]), None
         mu, logvar = self.enc_out(h).chunk(2, dim=-1)
         return mu, logvar.clamp(-10.0, 4.0)
 
@@ -485,7 +492,7 @@ class CentralCritic(nn.Module):
         node = torch.cat([node_s, node_a], dim=-1)
         out["ego"], out["node"] = ego, node
         if self.local == "cvae":
-            mu, logvar = self.cvae.encode(ego, node)
+            mu, logvar = self.cvae.encode(ego, node, need_logvar=sample)  # no sampling: the means alone
             if sample:
                 eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
                 z = mu + eps * torch.exp(0.5 * logvar)
