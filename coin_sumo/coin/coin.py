@@ -139,6 +139,10 @@ class COIN(TD3Core):
         noise = self.np_rng.normal(0.0, self.config.exploration_noise, a.shape) if self.config.exploration_noise > 0 else 0.0
         self.next_actions[rows] = np.clip(a + noise, -1.0, 1.0)
 
+    def replay_bytes_per_agent_transition(self) -> float:
+        """The joint-frame replay plus the stored next actions a'_j (8 B per row)."""
+        return super().replay_bytes_per_agent_transition() + self.next_actions.nbytes / self.replay.capacity
+
     def _others_next_actions(self, batch: ReplayBatch) -> torch.Tensor:
         """a'_-i for y^G: stored mu(o'_j) + eps (Algorithm 1), or the smoothed target policy on o'_-i (Eq. 11 text)."""
         m = batch.others_mask

@@ -409,11 +409,17 @@ class GraphHead(nn.Module):
             h2 = F.relu(self.g2(agg2))
             att = (norm, norm[:, 0, :])
         elif self.graph == "sage":
-            h0 = self.w2(u2)
             nei = allowed & ~torch.eye(n, dtype=torch.bool, device=u.device)  # neighbours exclude self
             mean_op = nei.to(u.dtype) / nei.sum(-1, keepdim=True).clamp_min(1).to(u.dtype)  # no neighbours -> 0
-            m1 = torch.bmm(mean_op, h0.reshape(b, n, -1)).reshape(b * n, -1)
-            h1 = F.relu(self.s1_self(h0) + self.s1_nei(m1)).reshape(b, n, -1)
+            # h1 = ReLU(S h0_i + N mean_j h0_j + b_S) with h0 = W2 u + b2, fused as for the GAT: the mean is
+            # taken over the narrow u, and (S W2, N W2) act on [u_i, mean_j u_j] as one matrix; the W2 bias
+            # enters the neighbour term only where there are neighbours (mean_op's row sums are 1 or 0)
+            agg = torch.bmm(mean_op, u).reshape(b * n, hm)
+            w_cat = torch.cat([self.s1_self.weight @ self.w2.weight, self.s1_nei.weight @ self.w2.weight], dim=1)
+            has_nei = mean_op.sum(-1).reshape(b * n, 1)
+            bias = self.s1_self.weight @ self.w2.bias + self.s1_self.bias
+            pre = torch.addmm(bias, torch.cat([u2, agg], dim=1), w_cat.t()) + has_nei * (self.s1_nei.weight @ self.w2.bias)
+            h1 = F.relu(pre).reshape(b, n, -1)
             m2 = torch.bmm(mean_op[:, 0:1, :], h1).squeeze(1)
             h2 = F.relu(self.s2_self(h1[:, 0]) + self.s2_nei(m2))
             att = (mean_op, mean_op[:, 0, :])

@@ -91,7 +91,7 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
     fill_replay(m, n_agents, frames, seed)
     out: dict[str, Any] = {"method": method, "batch_size": batch_size, "n_agents": n_agents,
                            "threads": torch.get_num_threads(), "device": str(dev),
-                           "replay_bytes_per_transition": m.replay.bytes_per_agent_transition() + m.next_actions.nbytes / m.replay.capacity}
+                           "replay_bytes_per_transition": m.replay_bytes_per_agent_transition()}
 
     # ---- whole updates, as TD3Core.update runs them ----
     d = m.config.policy_delay

@@ -106,9 +106,8 @@ def td3_family_update_times(methods: list[str] | None = None, batch_size: int = 
             for f in frames:
                 m.observe(f)
             row = time_updates(m, repeats)
-            replay = getattr(m, "replay", None)
-            if replay is not None and hasattr(replay, "bytes_per_agent_transition"):
-                b = float(replay.bytes_per_agent_transition())
+            if hasattr(m, "replay_bytes_per_agent_transition"):
+                b = float(m.replay_bytes_per_agent_transition())
                 row["replay_bytes_per_agent_transition"] = b
                 row["replay_bytes_per_1m_transitions_gb"] = b * 1e6 / 1e9
             res["methods"][name] = row

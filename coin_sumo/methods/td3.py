@@ -130,6 +130,10 @@ class TD3Core(Method):
         self.replay.add(frame)
         self.transitions_seen += len(frame)
 
+    def replay_bytes_per_agent_transition(self) -> float:
+        """Replay storage per agent transition, including any per-row arrays a subclass keeps beside it."""
+        return self.replay.bytes_per_agent_transition()
+
     def update_due(self, env_steps: int) -> bool:
         cfg = self.config
         return len(self.replay) >= max(cfg.learning_starts, cfg.batch_size, 1) and env_steps % cfg.update_every == 0
