@@ -81,7 +81,7 @@ class TD3Core(Method):
         self.actor_target = freeze(copy.deepcopy(self.actor))
         self.critic_target = freeze(copy.deepcopy(self.critic))
         # fused Adam (one kernel over all parameters): COIN's critic has 68 tensors, and its step measured
-        # 1.5 ms fused vs 4.1 ms multi-tensor (foreach) and more per-tensor on this CPU (1 thread)
+        # 1.5 ms fused vs 4.1 ms multi-tensor (foreach) on this CPU (1 thread)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
