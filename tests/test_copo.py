@@ -195,14 +195,21 @@ def test_one_meta_step_moves_mu_towards_cooperation_when_the_global_advantage_fa
 
 
 def test_update_runs_the_meta_gradient_and_broadcasts_the_new_distribution():
+    """After an update, agents already alive keep their LCF; agents new from then on draw from the updated N(mu, sigma)."""
     m = make(lcf_lr=1e-2)
     feed_random_frames(m, 40, n_agents=6)
+    alive = [f"old{i}" for i in range(5)]
+    before = m.lcfs(alive).copy()
     params0 = m.lcf_params.detach().clone()
     stats = m.update()
-    assert not torch.equal(params0, m.lcf_params.detach())
-    assert stats["lcf_mean"] == pytest.approx(m.lcf_mean.item()) and stats["lcf_deg"] == pytest.approx(90 * stats["lcf_mean"])
+    p = m.lcf_params.detach()
+    assert not torch.equal(params0, p)
+    mu, sigma = math.tanh(float(p[0])), math.exp(float(p[1]))  # mu = tanh(param 0), sigma = exp(param 1), by hand
+    assert stats["lcf_mean"] == pytest.approx(mu, abs=1e-6) and stats["lcf_std"] == pytest.approx(sigma, rel=1e-6)
+    assert abs(mu - math.tanh(float(params0[0]))) > 0.02  # moved far enough that the check below tells them apart
+    np.testing.assert_array_equal(m.lcfs(alive), before)  # kept for life
     d = m.lcfs([f"new{i}" for i in range(3000)])  # new agents draw from the updated distribution
-    assert abs(d.mean() - m.lcf_mean.item()) < 0.01
+    assert abs(d.mean() - mu) < 0.006 and abs(d.std() - sigma) < 0.006
 
 
 def test_config_errors():

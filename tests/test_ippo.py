@@ -1,8 +1,6 @@
 """IPPO: its CoPO defaults and networks (the SB3-style checks are in test_ppo_family.py)."""
 from __future__ import annotations
 
-import dataclasses
-
 import test_ppo_common as common
 import torch
 
@@ -22,11 +20,7 @@ def test_defaults_are_copos_and_the_networks_are_2x256_tanh():
     assert (cfg.lr, cfg.batch_size, cfg.minibatch_size, cfg.num_epochs, cfg.clip, cfg.lam, cfg.gamma, cfg.hidden) == \
         (3e-4, 1024, 512, 5, 0.3, 0.95, 0.99, 256)
     assert (cfg.vf_clip, cfg.kl_coeff, cfg.kl_target, cfg.entropy_coeff) == (10.0, 0.2, 0.01, 0.0)
-    doc = {f.name: f for f in dataclasses.fields(cfg)}
-    assert "batch_size" in doc
-    from coin_sumo.methods.base import config_docs
-
-    assert "env steps" in config_docs(IPPOConfig)["batch_size"]  # says exactly what it counts
+    # batch_size counts env steps, not agent transitions: test_update_is_due_every_batch_size_env_steps below
     m = get_method("ippo")(91, 10, 2, cfg, device="cpu")
     assert m.on_policy and isinstance(m.policy, GaussianPolicy) and set(m.values) == {"ind"}
     assert isinstance(m.values["ind"], ValueNet)

@@ -3,7 +3,6 @@ and every output (figures included) from a real tiny run."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import struct
@@ -24,8 +23,9 @@ TINY = ["--profile", "smoke", "--set", "protocol.train_env_steps=120", "--set", 
         "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0, 1]", "--set", "train_env.horizon=30",
         "--set", "test_env.horizon=40", "--set", "sweep.test_seeds=[0]", "--set", "sweep.bottleneck=[8]",
         "--set", "method_config.learning_starts=64", "--set", "method_config.warmup_transitions=64"]
-needs_pdflatex = pytest.mark.skipif(shutil.which("pdflatex") is None,
-                                    reason="pdflatex not installed (CI installs texlive-latex-base/-recommended)")
+APT = "apt-get install texlive-latex-base texlive-latex-recommended poppler-utils"
+needs_pdflatex = pytest.mark.skipif(shutil.which("pdflatex") is None, reason=f"pdflatex not installed ({APT})")
+needs_pdftotext = pytest.mark.skipif(shutil.which("pdftotext") is None, reason=f"pdftotext not installed ({APT})")
 
 
 def cli(*args, timeout=900):
@@ -99,21 +99,43 @@ def _paper_table() -> str:
                                       notes=["* a note"]), "table1.tex")
 
 
+def _pdflatex(cwd: Path, name: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", name], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def _paper_with_input(preamble: str) -> str:
+    return (f"\\documentclass{{article}}{preamble}\n\\begin{{document}}\nText before.\n"
+            "\\input{table1}\nText after, Table~\\ref{tab:t1}.\n\\end{document}\n")
+
+
 @needs_pdflatex
 def test_latex_compiles_standalone_and_as_input(tmp_path):
     (tmp_path / "table1.tex").write_text(_paper_table())
-    run = lambda name: subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", name],  # noqa: E731
-                                      cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    res = run("table1.tex")
+    res = _pdflatex(tmp_path, "table1.tex")
     assert res.returncode == 0, res.stdout[-2000:]
     assert (tmp_path / "table1.pdf").stat().st_size > 1000
     for preamble in ("", "\\usepackage{booktabs}\\usepackage{graphicx}"):  # bare article and a typical one
-        (tmp_path / "paper.tex").write_text(f"\\documentclass{{article}}{preamble}\n\\begin{{document}}\nText before.\n"
-                                            "\\input{table1}\nText after, Table~\\ref{tab:t1}.\n\\end{document}\n")
-        res = run("paper.tex")
+        (tmp_path / "paper.tex").write_text(_paper_with_input(preamble))
+        res = _pdflatex(tmp_path, "paper.tex")
         assert res.returncode == 0, res.stdout[-2000:]
-        assert "Text after" in subprocess.run(["pdftotext", "paper.pdf", "-"], cwd=tmp_path, capture_output=True,
-                                              text=True).stdout if shutil.which("pdftotext") else True
+        assert (tmp_path / "paper.pdf").stat().st_size > 1000
+
+
+@needs_pdflatex
+@needs_pdftotext
+def test_input_table_is_typeset_with_its_caption_label_and_cells(tmp_path):
+    """The \\input table is in the document: caption (with its escaped & and %), cells, and a label \\ref resolves."""
+    (tmp_path / "table1.tex").write_text(_paper_table())
+    (tmp_path / "paper.tex").write_text(_paper_with_input(""))
+    for _ in range(2):  # the second pass resolves \\ref
+        res = _pdflatex(tmp_path, "paper.tex")
+        assert res.returncode == 0, res.stdout[-2000:]
+    text = " ".join(subprocess.run(["pdftotext", "paper.pdf", "-"], cwd=tmp_path, capture_output=True, text=True,
+                                   check=True).stdout.split())
+    assert "Text before." in text and "Text after, Table 1." in text
+    assert "Table 1: The paper\u2019s Table 1 & 100% (captions are LaTeX)" in text
+    assert "88.78 (10.09)" in text and "Roundabout" in text  # COIN's intersection success rate, the paper's CSV
 
 
 def test_paper_csv_marks_follow_the_rules_not_the_printed_bold():
@@ -154,11 +176,8 @@ def test_bad_reference_csv_is_one_clear_error(tmp_path, text, message):
 # ---- a real tiny store ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    """A real tiny run (itd3 and coin on the bottleneck, ~1 min of CPU); COIN_BENCH_TEST_STORE=path reuses one."""
+    """A real tiny run (itd3 and coin on the bottleneck, ~1 min of CPU), made by this test session."""
     out = tmp_path_factory.mktemp("report") / "store"
-    if os.environ.get("COIN_BENCH_TEST_STORE"):
-        shutil.copytree(os.environ["COIN_BENCH_TEST_STORE"], out, ignore=shutil.ignore_patterns("report"))
-        return out
     res = cli("run", "--methods", "itd3,coin", "--scenarios", "bottleneck", *TINY, "--out", str(out), "--workers", "2")
     assert res.returncode == 0, res.stderr
     return out
