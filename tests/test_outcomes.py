@@ -1,4 +1,4 @@
-"""Constructed situations: collisions, off-road, wrecks, lidar, success, timeout (DESIGN.md section 4)."""
+"""Constructed situations: collisions, off-road, wrecks, lidar, success, timeout."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""The vehicle model against hand calculation of MetaDrive's car (DESIGN.md section 3)."""
+"""The vehicle model against hand calculation and MetaDrive's measured car (throttle, brake, coasting, full-lock radii)."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from coin_sumo.env.vehicle import LENGTH, MAX_SPEED, step_vehicles
+from coin_sumo.env.vehicle import LENGTH, MAX_SPEED, WHEELBASE, step_vehicles
 
 KMH = 1 / 3.6
 
@@ -64,17 +64,43 @@ def test_coasting_loses_about_1_3_kmh_per_second():
     assert (80 * KMH - trace[-1, 3]) / KMH == pytest.approx(1.3, abs=0.3)
 
 
-@pytest.mark.parametrize("kmh, radius", [(9, 4.6), (17, 6.5), (25, 11.5), (35, 20.0)])
-def test_full_lock_radius_grows_with_speed(kmh, radius):
-    """Circle at constant speed with full lock: the radius is the measured MetaDrive one (+-15%)."""
+def _circle_fit(xy: np.ndarray) -> tuple[float, float]:
+    """Least-squares circle through the points (Kasa fit): radius and the largest residual (m)."""
+    x, y = xy[:, 0], xy[:, 1]
+    (cx, cy, c), *_ = np.linalg.lstsq(np.c_[2 * x, 2 * y, np.ones(len(x))], x * x + y * y, rcond=None)
+    r = math.sqrt(c + cx * cx + cy * cy)
+    return r, float(np.abs(np.hypot(x - cx, y - cy) - r).max())
+
+
+def _full_lock_radius(kmh: float) -> float:
+    """Drive full lock at a held speed for more than one lap; fit a circle to the driven positions."""
     v = kmh * KMH
-    steps = int(2 * math.pi * radius * 1.5 / v / 0.1)
-    trace = _drive_one([1.0, 0.0], v0=v, steps=steps, hold_speed=True)
-    centre = trace[:, :2].mean(axis=0)
-    r = np.linalg.norm(trace[:, :2] - centre, axis=1).mean()
-    assert r == pytest.approx(radius, rel=0.15)
-    if kmh == 9:
-        assert 4.0 <= r <= 5.0
+    trace = _drive_one([1.0, 0.0], v0=v, steps=int(2 * math.pi * 100 / v / 0.1), hold_speed=True)
+    xy = trace[:, :2]
+    assert np.ptp(np.unwrap(trace[:, 2])) > 2 * math.pi  # at least one whole lap
+    r, resid = _circle_fit(xy)
+    assert resid < 0.01 * r  # it is a circle
+    return r
+
+
+#: MetaDrive's car, full steering held (reference measurements of the source benchmark): radius (m) by speed
+METADRIVE_RADIUS = {9: 4.6, 17: 6.5, 25: 11.5, 35: 20.0}
+
+
+@pytest.mark.parametrize("kmh, radius", list(METADRIVE_RADIUS.items()))
+def test_full_lock_radius_from_a_driven_circle_matches_metadrive(kmh, radius):
+    assert _full_lock_radius(kmh) == pytest.approx(radius, rel=0.05)
+
+
+def test_full_lock_radius_grows_with_speed():
+    """Strictly growing with speed (the grip limit), from the bicycle's kinematic radius at walking pace."""
+    speeds = [3, 9, 17, 25, 35, 50, 70]
+    radii = [_full_lock_radius(k) for k in speeds]
+    assert all(a < b for a, b in zip(radii, radii[1:])), radii
+    kinematic = WHEELBASE / math.tan(math.radians(40.0))  # 2.94 m: steering 40 deg, no grip limit
+    assert kinematic < radii[0] < METADRIVE_RADIUS[9]
+    # above 35 km/h a constant lateral acceleration: r grows with v^2
+    assert radii[-1] / radii[-3] == pytest.approx((70 / 35) ** 2, rel=0.05)
 
 
 def test_zero_action_from_rest_stays_at_rest(make):
