@@ -38,6 +38,28 @@ class CheckpointMismatchError(ValueError):
     """A checkpoint was written by another method or on another scenario."""
 
 
+class CheckpointLoadError(ValueError):
+    """A checkpoint file that does not load (truncated, random bytes, not a coin-bench checkpoint)."""
+
+
+def _torch_load(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """torch.load(weights_only=True), its failures turned into one CheckpointLoadError line.
+
+    torch's own message advises retrying with weights_only=False, which would run arbitrary code
+    from the file: that advice is never passed on.
+    """
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointLoadError(f"checkpoint {path} does not exist") from None
+    except Exception as exc:  # noqa: BLE001 - unpickling, zip and tensor errors all mean "does not load"
+        raise CheckpointLoadError(f"checkpoint {path} does not load ({type(exc).__name__}): "
+                                  "truncated, corrupt or not a coin-bench checkpoint") from None
+    if not isinstance(ckpt, dict) or not {"method", "method_state"} <= set(ckpt):
+        raise CheckpointLoadError(f"checkpoint {path} is not a coin-bench checkpoint (no method / method_state)")
+    return ckpt
+
+
 def episode_seed(train_seed: int, episode: int) -> int:
     """The reset seed of training episode ``episode``: a deterministic hash of (train seed, episode)."""
     return int(np.random.SeedSequence([int(train_seed), int(episode), 0xC011]).generate_state(1)[0])
@@ -115,11 +137,17 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     """Write via a temporary file and os.replace, so a crash never leaves a half-written checkpoint."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:  # a full disk: no temporary file left behind, the path named
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise OSError(f"cannot write {path}: {exc}") from None
 
 
 def save_checkpoint(path: Path, method: Method, scenario: str, env_steps: int, episode: int,
@@ -136,7 +164,7 @@ def save_checkpoint(path: Path, method: Method, scenario: str, env_steps: int, e
 def load_checkpoint(path: str | Path, method: Method | None = None, scenario: str | None = None,
                     map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load a checkpoint (weights_only=True); refuse one from another method or scenario; load it into ``method``."""
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    ckpt = _torch_load(path, map_location)
     if method is not None and ckpt.get("method") != method.name:
         raise CheckpointMismatchError(
             f"checkpoint {path} was written by method '{ckpt.get('method')}', not '{method.name}'; "
@@ -158,7 +186,7 @@ def load_trained(path: str | Path, device: str = "auto") -> Method:
     from coin_sumo.methods.base import config_from_dict
     from coin_sumo.methods.registry import get_method
 
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt = _torch_load(path)
     cls = get_method(ckpt["method"])
     config = config_from_dict(cls.Config, ckpt.get("config") or {})
     from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM
@@ -181,14 +209,19 @@ def _truncate_log(log_path: Path, keep_before_episode: int) -> None:
     """On resume: drop rows of episodes the checkpoint does not include (they will be re-run)."""
     if not log_path.exists():
         return
-    with open(log_path, newline="") as fh:
+    with open(log_path, newline="", errors="replace") as fh:
         rows = list(csv.DictReader(fh))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore")
     w.writeheader()
-    for r in rows:
-        if int(r["episode"]) < keep_before_episode:
-            w.writerow(r)
+    for r in rows:  # a row cut short (a kill or a full disk mid-append) is dropped, not kept
+        if None in r or any(r.get(c) is None for c in LOG_COLUMNS):
+            continue
+        try:
+            if int(r["episode"]) < keep_before_episode:
+                w.writerow(r)
+        except ValueError:
+            continue
     tmp = log_path.with_suffix(".csv.tmp")
     tmp.write_text(buf.getvalue())
     os.replace(tmp, log_path)
@@ -236,9 +269,22 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
 
+    if int(total_env_steps) < 1:
+        raise ValueError(f"total_env_steps must be at least 1, got {total_env_steps}")
     env_steps, episode = 0, 0
+    ckpt = None
     if resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path, method, scenario)
+        try:
+            ckpt = load_checkpoint(ckpt_path, method, scenario)
+        except CheckpointLoadError as exc:  # move it aside and train from scratch: rerunning would fail alike
+            aside = ckpt_path.with_name(ckpt_path.name + ".corrupt")
+            os.replace(ckpt_path, aside)
+            import sys
+
+            print(f"coin-bench: warning: {exc}; moved to {aside}, training this job from scratch",
+                  file=sys.stderr, flush=True)
+            ckpt = None  # nothing was loaded into the method: it is still freshly built
+    if ckpt is not None:
         env_steps, episode = int(ckpt["env_steps"]), int(ckpt["episode"])
         _set_rng_state(ckpt["rng"])
         _truncate_log(log_path, episode)
@@ -315,7 +361,7 @@ def _parse_kv(items: list[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for it in items or []:
         if "=" not in it:
-            raise SystemExit(f"expected KEY=VALUE, got {it!r}")
+            raise ValueError(f"expected KEY=VALUE, got {it!r}")
         k, v = it.split("=", 1)
         try:
             out[k] = int(v)
@@ -354,6 +400,23 @@ def cli_train(args: Any) -> int:
     from coin_sumo.evaluate import evaluate, write_evaluation
     from coin_sumo.methods.registry import load_plugin, make_method
 
+    from coin_sumo.bench.config import MAX_SEED, check_device
+    from coin_sumo.bench.run import _int_list
+    from coin_sumo.env.env import check_env_args
+    from coin_sumo.scenarios import get_scenario
+
+    # every argument is checked before anything is built, trained or written
+    if args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps} (a checkpoint of an untrained policy is no use)")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed {args.seed} is out of range (accepted: 0..{MAX_SEED})")
+    get_scenario(args.scenario)
+    check_device(args.device)
+    seeds = _int_list(args.test_seeds, "--test-seeds") if args.test_seeds.strip() else []
+    env_over = _parse_kv(args.env)
+    check_env_args(args.scenario, args.num_agents, env_over)
     if args.torch_threads and args.torch_threads > 0:
         from coin_sumo.threads import set_threads
 
@@ -361,7 +424,6 @@ def cli_train(args: Any) -> int:
     for path in args.plugin:
         load_plugin(path)
     method = make_method(args.method, device=args.device, seed=args.seed, **_parse_kv(args.set))
-    env_over = _parse_kv(args.env)
 
     def show(row: dict[str, Any]) -> None:
         print(f"episode {row['episode']:>4}  steps {row['env_steps']:>8}  return {row['mean_return']:8.2f}  "
@@ -370,8 +432,7 @@ def cli_train(args: Any) -> int:
     res = train(method, args.scenario, args.steps, args.seed, args.out, num_agents=args.num_agents,
                 env_overrides=env_over, checkpoint_every=args.checkpoint_every, progress=show)
     print(json.dumps({k: v for k, v in res.items() if k != "last_stats"}))
-    if args.test_seeds:
-        seeds = [int(s) for s in args.test_seeds.split(",") if s.strip()]
+    if seeds:
         ev = evaluate(method, args.scenario, seeds, num_agents=args.num_agents, env_overrides=env_over,
                       record_trajectories=not args.no_trajectories)
         write_evaluation(ev, args.out)

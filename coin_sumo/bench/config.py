@@ -13,8 +13,9 @@ from typing import Any
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 PROFILES = ("smoke", "quick", "paper")
+MAX_SEED = 2**31 - 1  #: seeds are 0..MAX_SEED (SUMO takes 31-bit seeds)
 
-#: the sections and keys a profile may hold, with their types (method_config is free-form)
+#: the sections and keys a profile may hold, with their types (method_config is checked against the methods)
 SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "protocol": {"train_env_steps": int, "train_seeds": list, "test_seeds": list, "checkpoint_every": int},
     "train_env": {"horizon": int, "max_agent_steps": int},
@@ -22,10 +23,24 @@ SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "sweep": {"enabled": bool, "test_seeds": list, "intersection": list, "roundabout": list, "bottleneck": list},
     "method_config": {},
 }
+#: integer keys that must be at least 1
+POSITIVE = {("protocol", "train_env_steps"), ("protocol", "checkpoint_every"), ("train_env", "horizon"),
+            ("train_env", "max_agent_steps"), ("test_env", "horizon"), ("test_env", "max_agent_steps")}
+#: seed lists: non-empty (the sweep's only when it is enabled), no duplicates, each in 0..MAX_SEED
+SEED_LISTS = {("protocol", "train_seeds"), ("protocol", "test_seeds"), ("sweep", "test_seeds")}
+SWEEP_SCENARIOS = ("intersection", "roundabout", "bottleneck")
 
 
 class ConfigError(ValueError):
     """A profile or override that cannot be used (the message says which and why)."""
+
+
+def nearest(name: str, valid: list[str] | tuple[str, ...] | set[str]) -> str:
+    """' (did you mean X?)' for the closest valid name, or '' when none is close: a typo names its fix."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), sorted(valid), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]}?)" if close else ""
 
 
 def load_profile(name_or_path: str) -> dict[str, Any]:
@@ -33,37 +48,148 @@ def load_profile(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if name_or_path in PROFILES:
         path = PROFILE_DIR / f"{name_or_path}.toml"
-    elif not path.suffix == ".toml" or not path.exists():
-        raise ConfigError(f"unknown profile {name_or_path!r}: use one of {', '.join(PROFILES)} or a .toml file path")
+    elif not path.suffix == ".toml" or not path.is_file():
+        raise ConfigError(f"unknown profile {name_or_path!r}: use one of {', '.join(PROFILES)} or a .toml file path"
+                          + nearest(name_or_path, PROFILES))
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"malformed profile {path}: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read profile {path}: {getattr(exc, 'strerror', None) or exc}") from None
     validate(data, str(path))
     return data
 
 
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def check_int_list(values: list[Any], name: str, lo: int, hi: int, allow_empty: bool = False) -> None:
+    """A list of distinct integers in lo..hi (duplicates would run or count the same episode twice)."""
+    if not values and not allow_empty:
+        raise ConfigError(f"{name} is empty: give at least one value")
+    for x in values:
+        if not _is_int(x):
+            raise ConfigError(f"{name} must be a list of integers, got {values!r}")
+        if not lo <= x <= hi:
+            raise ConfigError(f"{name}: {x} is out of range (accepted: {lo}..{hi})")
+    dup = sorted({x for x in values if values.count(x) > 1})
+    if dup:
+        raise ConfigError(f"{name} holds {dup[0]} more than once ({values!r}): give each value once")
+
+
 def validate(data: dict[str, Any], where: str) -> None:
+    """Sections, keys, types, signs and ranges of a profile; ConfigError naming the first bad field."""
     for section, value in data.items():
         if section not in SCHEMA:
-            raise ConfigError(f"{where}: unknown section [{section}] (valid: {', '.join(SCHEMA)})")
+            raise ConfigError(f"{where}: unknown section [{section}] (valid: {', '.join(SCHEMA)})"
+                              + nearest(section, SCHEMA))
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: [{section}] must be a table")
         if section == "method_config":
-            continue
+            continue  # checked against the chosen methods' Config dataclasses: check_method_config
         for key, v in value.items():
             if key not in SCHEMA[section]:
-                raise ConfigError(f"{where}: unknown key {section}.{key} (valid: {', '.join(SCHEMA[section])})")
+                raise ConfigError(f"{where}: unknown key {section}.{key} (valid: {', '.join(SCHEMA[section])})"
+                                  + nearest(key, SCHEMA[section]))
             typ = SCHEMA[section][key]
             if not isinstance(v, typ) or (typ is int and isinstance(v, bool)):
                 raise ConfigError(f"{where}: {section}.{key} must be {typ.__name__}, got {v!r}")
-            if typ is list and not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
-                raise ConfigError(f"{where}: {section}.{key} must be a list of integers, got {v!r}")
+            if (section, key) in POSITIVE and v < 1:
+                raise ConfigError(f"{where}: {section}.{key} must be at least 1, got {v!r}")
+            if (section, key) in SEED_LISTS:
+                enabled = section != "sweep" or data["sweep"].get("enabled", False)
+                check_int_list(v, f"{where}: {section}.{key}", 0, MAX_SEED, allow_empty=not enabled)
+            elif typ is list:  # the sweep's agent counts; their upper bound is checked per scenario at plan time
+                check_int_list(v, f"{where}: {section}.{key}", 1, 10**6, allow_empty=True)
     for key in ("train_env_steps", "train_seeds", "test_seeds"):
         if key not in data.get("protocol", {}):
             raise ConfigError(f"{where}: missing protocol.{key}")
-    if data["protocol"]["train_env_steps"] <= 0:
-        raise ConfigError(f"{where}: protocol.train_env_steps must be positive")
+    sweep = data.get("sweep", {})
+    if sweep.get("enabled") and not sweep.get("test_seeds"):
+        raise ConfigError(f"{where}: sweep.enabled is true but sweep.test_seeds is missing or empty")
+
+
+def scenario_capacity(scenario: str) -> int:
+    """The most initial agents `scenario` can hold: its spawn slots (from the network geometry)."""
+    from coin_sumo.scenarios import get_scenario
+    from coin_sumo.sim.geometry import load_geometry
+
+    return sum(len(sl.slot_xy) for sl in load_geometry(get_scenario(scenario)).spawn_lanes)
+
+
+def check_sweep_capacity(resolved: dict[str, Any]) -> None:
+    """Each planned scenario's sweep counts against its spawn slots, before any job is trained."""
+    sweep = resolved.get("sweep", {})
+    if not sweep.get("enabled"):
+        return
+    for scenario in resolved["scenarios"]:
+        counts = sweep.get(scenario, [])
+        if counts:
+            cap = scenario_capacity(scenario)
+            bad = [c for c in counts if not 1 <= c <= cap]
+            if bad:
+                raise ConfigError(f"sweep.{scenario}: {bad[0]} initial agents is out of range "
+                                  f"(accepted: 1..{cap}, the scenario's spawn slots)")
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    """Whether `value` may replace a config field whose default is `default` (int for float is fine)."""
+    if default is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return _is_int(value)
+    if isinstance(default, float):
+        return _is_int(value) or isinstance(value, float)
+    if isinstance(default, (list, tuple)):
+        return isinstance(value, (list, tuple))
+    return isinstance(value, type(default))
+
+
+def check_method_config(values: dict[str, Any], classes: dict[str, type]) -> None:
+    """Every method_config key must be a field of at least one chosen method's Config (read at run time,
+    so new fields pass and typos do not), with a value of the field's type that the Config accepts."""
+    import dataclasses
+
+    fields: dict[str, list[tuple[str, type, Any]]] = {}
+    all_names: set[str] = set()
+    for name, cls in classes.items():
+        for f in dataclasses.fields(cls.Config):
+            all_names.add(f.name)
+            fields.setdefault(f.name, []).append((name, cls, getattr(cls.Config(), f.name)))
+    for key, value in values.items():
+        if key not in fields:
+            raise ConfigError(f"unknown key method_config.{key}: no chosen method ({', '.join(classes)}) has it"
+                              + nearest(key, all_names))
+        for name, cls, default in fields[key]:
+            if not _type_ok(value, default):
+                raise ConfigError(f"method_config.{key} must be {type(default).__name__} (as in {name}), got {value!r}")
+    for name, cls in classes.items():  # the Config's own checks (__post_init__), on the fields it has
+        own = {k: v for k, v in values.items() if any(n == name for n, _, _ in fields[k])}
+        try:
+            cls.Config(**own)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"method_config is not valid for {name}: {str(exc).strip().splitlines()[0]}") from None
+
+
+def check_device(device: str) -> None:
+    """Refuse a CUDA device on a machine (or torch build) without one, before any job runs."""
+    if device == "cuda" or str(device).startswith("cuda:"):
+        import torch
+
+        if not torch.cuda.is_available():
+            build = "a CPU-only torch build" if torch.version.cuda is None else "no visible CUDA device"
+            raise ConfigError(f"--device {device}: CUDA is not available here ({build}); use --device cpu or auto")
+        if ":" in device:
+            idx = device.split(":", 1)[1]
+            n = torch.cuda.device_count()
+            if not idx.isdigit() or int(idx) >= n:
+                raise ConfigError(f"--device {device}: no such CUDA device (accepted: cuda:0..cuda:{n - 1})")
+    elif device not in ("auto", "cpu"):
+        raise ConfigError(f"--device {device!r}: use auto, cpu or cuda")
 
 
 def _parse_value(text: str) -> Any:

@@ -6,7 +6,6 @@ Both executors yield the same events, `(job spec, result dict)`, as jobs finish;
 from __future__ import annotations
 
 import ctypes
-import json
 import multiprocessing as mp
 import os
 import signal
@@ -25,16 +24,18 @@ def _die_with_parent() -> None:
         pass
 
 
-def _child(spec: dict[str, Any]) -> None:
+def _child(spec: dict[str, Any], conn: Any) -> None:
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     from coin_sumo.bench.jobs import run_job_captured
 
     result = run_job_captured(spec)
-    if result["state"] != "done":
-        Path(spec["job_dir"], "failure.json").write_text(json.dumps(result))
-        os._exit(1)
-    os._exit(0)
+    try:  # through a pipe, not a file: a job that failed on a full disk still says why
+        conn.send(result)
+        conn.close()
+    except OSError:
+        pass
+    os._exit(0 if result["state"] == "done" else 1)
 
 
 class LocalExecutor:
@@ -44,10 +45,10 @@ class LocalExecutor:
 
     def __init__(self, workers: int = 1):
         if workers < 1:
-            raise ValueError("--workers must be at least 1")
+            raise ValueError(f"--workers must be at least 1, got {workers}")
         self.workers = workers
         self.ctx = mp.get_context("spawn")
-        self.running: dict[str, tuple[Any, dict[str, Any]]] = {}
+        self.running: dict[str, tuple[Any, dict[str, Any], Any]] = {}
 
     def run(self, jobs: list[dict[str, Any]], on_start=None, on_tick=None
             ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
@@ -55,38 +56,45 @@ class LocalExecutor:
         while queue or self.running:
             while queue and len(self.running) < self.workers:
                 spec = queue.popleft()
-                failure = Path(spec["job_dir"], "failure.json")
-                if failure.exists():
-                    failure.unlink()
-                proc = self.ctx.Process(target=_child, args=(spec,), name=f"coin-bench:{spec['id']}")
+                if spec["id"] in self.running:  # never two workers in one job folder
+                    raise RuntimeError(f"job {spec['id']} is already running")
+                recv, send = self.ctx.Pipe(duplex=False)
+                proc = self.ctx.Process(target=_child, args=(spec, send), name=f"coin-bench:{spec['id']}")
                 proc.start()
-                self.running[spec["id"]] = (proc, spec)
+                send.close()
+                self.running[spec["id"]] = (proc, spec, recv)
                 if on_start is not None:
                     on_start(spec)
             time.sleep(0.05)
             if on_tick is not None:
                 on_tick()
             for jid in list(self.running):
-                proc, spec = self.running[jid]
-                if proc.is_alive():
+                proc, spec, recv = self.running[jid]
+                result = None
+                if recv.poll():  # read before join: a child blocked on a full pipe never exits
+                    try:
+                        result = recv.recv()
+                    except (EOFError, OSError):
+                        result = None
+                if proc.is_alive() and result is None:
                     continue
                 proc.join()
+                recv.close()
                 del self.running[jid]
-                yield spec, self._result(spec, proc.exitcode)
+                yield spec, self._result(spec, proc.exitcode, result)
 
     @staticmethod
-    def _result(spec: dict[str, Any], exitcode: int | None) -> dict[str, Any]:
-        out = Path(spec["job_dir"])
-        if exitcode == 0 and (out / "result.json").exists():
-            return json.loads((out / "result.json").read_text())
-        if (out / "failure.json").exists():
-            return json.loads((out / "failure.json").read_text())
+    def _result(spec: dict[str, Any], exitcode: int | None, sent: dict[str, Any] | None) -> dict[str, Any]:
+        if isinstance(sent, dict) and sent.get("state") in ("done", "failed"):
+            if sent["state"] == "done" and not (Path(spec["job_dir"]) / "result.json").exists():
+                return {"state": "failed", "error": "the job reported done but wrote no result.json"}
+            return sent
         return {"state": "failed", "error": f"worker process died (exit code {exitcode})"}
 
     def stop(self) -> None:
-        for proc, _ in self.running.values():
+        for proc, _, _ in self.running.values():
             proc.terminate()
-        for proc, _ in self.running.values():
+        for proc, _, _ in self.running.values():
             proc.join(timeout=10)
             if proc.is_alive():
                 proc.kill()

@@ -15,7 +15,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from coin_sumo.bench.store import atomic_write_json, atomic_write_text
+from coin_sumo.bench.store import atomic_write_json, atomic_write_text, oserror_line
 from coin_sumo.threads import set_threads
 
 
@@ -47,6 +47,10 @@ def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
                     "plugins": list(resolved.get("plugins", [])), "device": resolved.get("device", "auto"),
                     "job_dir": str(root / "jobs" / jid),
                 })
+    ids = [j["id"] for j in jobs]
+    if len(set(ids)) != len(ids):  # two workers in one job folder would write every row twice
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise ValueError(f"job {dup} is planned twice: every method, scenario and train seed must be given once")
     return jobs
 
 
@@ -75,14 +79,43 @@ def _csv_text(rows: list[dict[str, Any]]) -> str:
 
 def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
+    set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
+    out = Path(spec["job_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    with JobLock(out):
+        return _run_job(spec, out)
+
+
+class JobLock:
+    """An exclusive lock on a job folder: a second writer of the same job fails at once instead of
+    appending its rows to the first one's files."""
+
+    def __init__(self, job_dir: Path):
+        self.path = Path(job_dir) / ".job.lock"
+        self.fh = None
+
+    def __enter__(self) -> JobLock:
+        import fcntl
+
+        self.fh = open(self.path, "w")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.close()
+            raise RuntimeError(f"another process is writing job folder {self.path.parent}") from None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.fh is not None:
+            self.fh.close()
+
+
+def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     import json
 
     from coin_sumo.evaluate import evaluate
     from coin_sumo.train import train
 
-    set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
-    out = Path(spec["job_dir"])
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     method, used_config = build_method(spec)
     atomic_write_json(out / "config.json", {**spec, "method_config_used": used_config,
@@ -143,8 +176,14 @@ def run_job_captured(spec: dict[str, Any]) -> dict[str, Any]:
     except BaseException as exc:  # noqa: BLE001 - everything a job can throw is reported the same way
         if isinstance(exc, KeyboardInterrupt):
             raise
-        line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
-        out = Path(spec["job_dir"])
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "error.txt", traceback.format_exc())
+        if isinstance(exc, OSError) and exc.strerror:  # a full disk, a lost folder: the path and the reason
+            line = f"{type(exc).__name__}: {oserror_line(exc)}"
+        else:
+            line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+        try:  # the traceback for whoever debugs it; on a full disk this may fail too, and that is fine
+            out = Path(spec["job_dir"])
+            out.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(out / "error.txt", traceback.format_exc())
+        except OSError:
+            pass
         return {"state": "failed", "error": line}

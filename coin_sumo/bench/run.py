@@ -16,7 +16,7 @@ from typing import Any
 
 from coin_sumo.bench import config as cfgmod
 from coin_sumo.bench.jobs import plan_jobs
-from coin_sumo.bench.store import ResultsStore
+from coin_sumo.bench.store import ResultsStore, StoreError, oserror_line
 
 TABLE1_METHODS = ("coin", "ippo", "itd3", "cppo", "mfpo", "copo", "traco")
 ABLATIONS = ("coin", "coin-no-gat", "coin-no-vae", "coin-no-vae-gat", "coin-attn-local", "coin-sparse-graph",
@@ -33,6 +33,9 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     from coin_sumo.methods.registry import get_method, load_plugin
     from coin_sumo.scenarios import BENCHMARK_SCENARIOS, get_scenario
 
+    for p in args.plugin or []:
+        if not Path(p).is_file():
+            raise RunError(f"--plugin {p}: no such file")
     plugins = [str(Path(p).resolve()) for p in (args.plugin or [])]
     plugin_names = [load_plugin(p).name for p in plugins]
     methods: list[str] = []
@@ -40,39 +43,70 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         methods += TABLE1_METHODS
     if args.ablations:
         methods += ABLATIONS
-    if args.methods:
-        methods += [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.methods is not None:
+        methods += _name_list(args.methods, "--methods")
     if not methods:
         methods = list(plugin_names)
     if not methods:
         raise RunError("choose methods: --all-methods, --ablations or --methods a,b,...")
-    methods = list(dict.fromkeys(methods))
-    for m in methods:
-        get_method(m)  # an unknown name lists the registered ones
-    scenarios = [s.strip() for s in args.scenarios.split(",")] if args.scenarios else list(BENCHMARK_SCENARIOS)
+    methods = list(dict.fromkeys(methods))  # --all-methods and --ablations share coin
+    classes = {m: get_method(m) for m in methods}  # an unknown name lists the registered ones
+    scenarios = _name_list(args.scenarios, "--scenarios") if args.scenarios is not None else list(BENCHMARK_SCENARIOS)
     for s in scenarios:
         get_scenario(s)
+    if args.workers < 1:
+        raise RunError(f"--workers must be at least 1, got {args.workers}")
+    if args.executor == "local":  # a Ray cluster's GPUs are checked once it is reached (execute)
+        cfgmod.check_device(args.device)
     profile = cfgmod.load_profile(args.profile)
-    if args.train_seeds:
+    if args.train_seeds is not None:
         profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds")
-    if args.test_seeds:
+    if args.test_seeds is not None:
         profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds")
     profile = cfgmod.apply_overrides(profile, args.set or [])
     resolved = {"profile": args.profile, "methods": methods, "scenarios": scenarios, "device": args.device,
                 "plugins": plugins}
     for section in cfgmod.SCHEMA:
         resolved[section] = profile.get(section, {})
+    cfgmod.check_method_config(resolved["method_config"], classes)
+    cfgmod.check_sweep_capacity(resolved)
     return resolved
 
 
+def _name_list(text: str, flag: str) -> list[str]:
+    """A comma list of names: empty entries and the list being empty are refused, and so are repeats."""
+    names = [x.strip() for x in text.split(",")]
+    if not any(names):
+        raise RunError(f"{flag} is empty: give at least one name")
+    if "" in names:
+        raise RunError(f"{flag} {text!r} has an empty entry")
+    dup = [n for i, n in enumerate(names) if n in names[:i]]
+    if dup:
+        raise RunError(f"{flag} names {dup[0]} twice ({text!r}): give each once")
+    return names
+
+
 def _int_list(text: str, flag: str) -> list[int]:
+    """0,1,2 or a range 0-7; empty lists, empty ranges (3-1), repeats and negative seeds are refused."""
+    t = text.strip()
     try:
-        if "-" in text and "," not in text:
-            a, b = text.split("-")
-            return list(range(int(a), int(b) + 1))
-        return [int(x) for x in text.split(",") if x.strip()]
+        if "-" in t and "," not in t and not t.startswith("-"):
+            a, b = t.split("-")
+            lo, hi = int(a), int(b)
+            if hi < lo:
+                raise RunError(f"{flag} {text!r} is an empty range: write low-high with low <= high")
+            values = list(range(lo, hi + 1))
+        else:
+            parts = [x.strip() for x in t.split(",")]
+            if not any(parts):
+                raise RunError(f"{flag} is empty: give seeds like 0,1,2 or 0-7")
+            if "" in parts:
+                raise RunError(f"{flag} {text!r} has an empty entry")
+            values = [int(x) for x in parts]
     except ValueError:
         raise RunError(f"{flag} takes integers like 0,1,2 or 0-7, got {text!r}") from None
+    cfgmod.check_int_list(values, flag, 0, cfgmod.MAX_SEED)
+    return values
 
 
 def describe(resolved: dict[str, Any], jobs: list[dict[str, Any]]) -> str:
@@ -135,75 +169,93 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
     root = Path(root).resolve()
     # the executor first: a missing Ray cluster is reported before anything is written
     executor = RayExecutor(workers, ray_address) if executor_name == "ray" else LocalExecutor(workers)
+    device = str(resolved.get("device", "auto"))
+    if executor_name == "ray" and device.startswith("cuda") and getattr(executor, "gpus", 0) < 1:
+        raise RunError(f"--device {device}: the Ray cluster at {ray_address or 'local'} has no GPU; "
+                       "use --device cpu or auto")
+    jobs = plan_jobs(resolved, root)
     store = ResultsStore(root)
-    resumed = store.open(resolved)
+    resumed = store.open(resolved, jobs)
     try:
-        jobs = plan_jobs(resolved, root)
-        manifest = store.read_manifest()
-        states = manifest.setdefault("jobs", {})
-        todo = []
-        for spec in jobs:
-            entry = states.setdefault(spec["id"], {"state": "pending", "attempts": 0})
-            if store.job_done(spec["id"]):
-                entry["state"] = "done"
-            else:
-                if entry["state"] in ("running", "done"):
-                    entry["state"] = "interrupted"
-                entry["attempts"] = 0  # a new command gives every unfinished job its two attempts
-                todo.append(spec)
-        store.write_manifest(manifest)
-        if not quiet:
-            skipped = len(jobs) - len(todo)
-            print(f"{'resuming' if resumed else 'starting'} {root}: {len(todo)} jobs to run"
-                  + (f", {skipped} finished jobs skipped" if skipped else ""), file=sys.stderr)
-        progress = Progress(len(jobs))
-        done = sum(1 for e in states.values() if e["state"] == "done")
-        failed = 0
-        running: dict[str, dict[str, Any]] = {}
-        queue = list(todo)
-        try:
-            while queue:
-                def started(spec: dict[str, Any]) -> None:
-                    states[spec["id"]].update(state="running", attempts=states[spec["id"]]["attempts"] + 1,
-                                              started=time.strftime("%Y-%m-%dT%H:%M:%S"))
-                    running[spec["id"]] = spec
-                    store.write_manifest(manifest)
-
-                retry = []
-                events = executor.run(queue, on_start=started,
-                                      on_tick=None if quiet else lambda: progress.show(done, failed, running))
-                for spec, result in events:
-                    entry = states[spec["id"]]
-                    running.pop(spec["id"], None)
-                    if result.get("state") == "done":
-                        entry.update(state="done", error=None, wall_s=result.get("wall_s"),
-                                     finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
-                        done += 1
-                    elif entry["attempts"] < MAX_ATTEMPTS:
-                        entry.update(state="pending", error=result.get("error"))
-                        retry.append(spec)
-                    else:
-                        entry.update(state="failed", error=result.get("error"))
-                        failed += 1
-                    store.write_manifest(manifest)
-                    if not quiet:
-                        progress.show(done, failed, running, force=True)
-                queue = retry
-                if not quiet:
-                    progress.show(done, failed, running, force=True)
-        except KeyboardInterrupt:
-            executor.stop()
-            for jid in running:
-                states[jid]["state"] = "interrupted"
-            store.write_manifest(manifest)
-            if not quiet:
-                progress.end()
-            raise
-        if not quiet:
-            progress.end()
-        return manifest
+        return _execute(store, jobs, executor, resumed, root, quiet)
+    except OSError as exc:  # the parent's own writes (manifest) on a full disk: one line, resumable
+        executor.stop()
+        raise StoreError(oserror_line(exc) + "; the store is resumable: run the same command again once "
+                         "there is space") from None
     finally:
         store.close()
+
+
+def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
+             quiet: bool) -> dict[str, Any]:
+    """The job loop of execute: manifest states, retries, progress."""
+    manifest = store.read_manifest()
+    states = manifest.setdefault("jobs", {})
+    todo = []
+    for spec in jobs:
+        entry = states.setdefault(spec["id"], {"state": "pending", "attempts": 0})
+        if store.job_done(spec["id"]):
+            entry["state"] = "done"
+        else:
+            if entry["state"] in ("running", "done"):
+                entry["state"] = "interrupted"
+            entry["attempts"] = 0  # a new command gives every unfinished job its two attempts
+            todo.append(spec)
+    store.write_manifest(manifest)
+    if not quiet:
+        skipped = len(jobs) - len(todo)
+        print(f"{'resuming' if resumed else 'starting'} {root}: {len(todo)} jobs to run"
+              + (f", {skipped} finished jobs skipped" if skipped else ""), file=sys.stderr)
+    progress = Progress(len(jobs))
+    done = sum(1 for e in states.values() if e["state"] == "done")
+    failed = 0
+    running: dict[str, dict[str, Any]] = {}
+    queue = list(todo)
+    try:
+        while queue:
+            def started(spec: dict[str, Any]) -> None:
+                states[spec["id"]].update(state="running", attempts=states[spec["id"]]["attempts"] + 1,
+                                          started=time.strftime("%Y-%m-%dT%H:%M:%S"))
+                running[spec["id"]] = spec
+                store.write_manifest(manifest)
+
+            retry = []
+            events = executor.run(queue, on_start=started,
+                                  on_tick=None if quiet else lambda: progress.show(done, failed, running))
+            for spec, result in events:
+                entry = states[spec["id"]]
+                running.pop(spec["id"], None)
+                if result.get("state") == "done":
+                    entry.update(state="done", error=None, wall_s=result.get("wall_s"),
+                                 finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
+                    done += 1
+                elif entry["attempts"] < MAX_ATTEMPTS:
+                    entry.update(state="pending", error=result.get("error"))
+                    retry.append(spec)
+                else:
+                    entry.update(state="failed", error=result.get("error"))
+                    failed += 1
+                store.write_manifest(manifest)
+                if not quiet:
+                    progress.show(done, failed, running, force=True)
+            queue = retry
+            if not quiet:
+                progress.show(done, failed, running, force=True)
+    except (KeyboardInterrupt, OSError) as exc:  # Ctrl-C, or the parent's own write failed (a full disk)
+        executor.stop()
+        for jid in running:
+            states[jid]["state"] = "interrupted"
+        try:
+            store.write_manifest(manifest)
+        except OSError:
+            if not isinstance(exc, OSError):
+                raise
+        if not quiet:
+            progress.end()
+        raise
+    if not quiet:
+        progress.end()
+    return manifest
 
 
 def cli_run(args: argparse.Namespace) -> int:

@@ -72,6 +72,72 @@ class ActionError(ValueError):
     """An action dict that does not match the agents alive, or holds bad values."""
 
 
+#: accepted ranges of the numeric EnvConfig fields, (low, high) with None = unbounded; others: any finite number
+_FIELD_RANGES: dict[str, tuple[float | None, float | None]] = {
+    "horizon": (1, None), "max_agent_steps": (1, None), "wreck_steps": (0, None), "success_distance": (1e-9, None),
+    "jitter_long": (0, None), "jitter_lat": (0, None)}
+
+
+def _nearest(name: str, valid: list[str]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(str(name), valid, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, Any] | None = None,
+                   net_file: str | None = None) -> EnvConfig:
+    """Validate make_env's arguments before anything starts; the EnvConfig they give.
+
+    Unknown overrides and wrong types raise TypeError, values out of range ValueError; each message
+    names the argument, the value and what is accepted (a bool is not an int, 2.5 agents is refused).
+    """
+    spec = get_scenario(scenario)
+    overrides = dict(overrides or {})
+    valid = [f.name for f in fields(EnvConfig)]
+    for key in overrides:
+        if key not in valid:
+            raise TypeError(f"unknown env override {key!r}{_nearest(key, valid)}; valid: {', '.join(valid)}")
+    defaults = EnvConfig()
+    for key, v in overrides.items():
+        default = getattr(defaults, key)
+        if isinstance(default, bool):
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"env override {key} must be True or False, got {v!r}")
+            continue
+        if isinstance(default, int) and not _is_int(v):
+            raise TypeError(f"env override {key} must be an integer, got {v!r}")
+        if isinstance(default, float) and not (_is_int(v) or isinstance(v, (float, np.floating))):
+            raise TypeError(f"env override {key} must be a number, got {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"env override {key} must be finite, got {v!r}")
+        lo, hi = _FIELD_RANGES.get(key, (None, None))
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            rng = f">= {lo}" if hi is None else f"{lo}..{hi}"
+            raise ValueError(f"env override {key} = {v!r} is out of range (accepted: {'> 0' if key == 'success_distance' else rng})")
+    if num_agents is not None:
+        if not _is_int(num_agents):
+            raise TypeError(f"num_agents must be an integer or None, got {num_agents!r}")
+        n_slots = sum(len(sl.slot_xy) for sl in load_geometry(spec, net_file).spawn_lanes)
+        if not 1 <= num_agents <= n_slots:
+            raise ValueError(f"num_agents = {num_agents} is out of range for {scenario} (accepted: 1..{n_slots})")
+    return replace(defaults, **overrides)
+
+
+def check_seed(seed: Any, name: str = "seed") -> None:
+    """None or a non-negative integer (a bool or a float is refused, not truncated)."""
+    if seed is None:
+        return
+    if not _is_int(seed):
+        raise TypeError(f"{name} must be a non-negative integer or None, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"{name} = {seed} is out of range (accepted: 0 or more)")
+
+
 class CoinDrivingEnv(ParallelEnv):
     """PettingZoo ParallelEnv of one scenario (intersection, roundabout, bottleneck, straight).
 
@@ -86,16 +152,10 @@ class CoinDrivingEnv(ParallelEnv):
                  render_mode: str | None = None, net_file: str | None = None, **overrides: Any):
         self.spec_ = get_scenario(scenario)
         self.scenario = scenario
-        valid = {f.name for f in fields(EnvConfig)}
-        unknown = set(overrides) - valid
-        if unknown:
-            raise TypeError(f"unknown env overrides {sorted(unknown)}; valid: {sorted(valid)}")
-        self.config = replace(EnvConfig(), **overrides)
+        self.config = check_env_args(scenario, num_agents, overrides, net_file)
+        check_seed(seed)
         self.geo = load_geometry(self.spec_, net_file)
-        n_slots = sum(len(sl.slot_xy) for sl in self.geo.spawn_lanes)
         self.n_init = self.spec_.default_agents if num_agents is None else int(num_agents)
-        if not 1 <= self.n_init <= n_slots:
-            raise ValueError(f"num_agents must be in 1..{n_slots} for {scenario}, got {num_agents}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
@@ -142,7 +202,49 @@ class CoinDrivingEnv(ParallelEnv):
         self.slot_of: dict[str, int] = {}
 
     # -- episode -------------------------------------------------------------------------------
+    def _check_options(self, options: Any) -> list[tuple[int, int, int | None]] | None:
+        """reset's options: only "spawns", a list of distinct (spawn lane, slot, route or None) in range."""
+        if options is None:
+            return None
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+        for key in options:
+            if key != "spawns":
+                raise ValueError(f"unknown reset option {key!r}{_nearest(key, ['spawns'])}; valid: spawns")
+        if "spawns" not in options:
+            return None
+        try:
+            layout = [tuple(e) for e in options["spawns"]]
+        except TypeError:
+            raise TypeError(f"options['spawns'] must be a list of (spawn lane, slot, route) triples, "
+                            f"got {options['spawns']!r}") from None
+        if len(layout) > self.n_init:
+            raise ValueError(f"{len(layout)} spawns given but num_agents is {self.n_init}")
+        lanes = self.geo.spawn_lanes
+        seen = set()
+        out = []
+        for e in layout:
+            if len(e) != 3:
+                raise ValueError(f"spawn {e!r} must be (spawn lane, slot, route or None)")
+            li, k, route = e
+            if not _is_int(li) or not 0 <= li < len(lanes):
+                raise ValueError(f"spawn {e!r}: spawn lane {li!r} is out of range (accepted: 0..{len(lanes) - 1})")
+            n = len(lanes[li].slot_xy)
+            if not _is_int(k) or not 0 <= k < n:
+                raise ValueError(f"spawn {e!r}: slot {k!r} is out of range on spawn lane {li} (accepted: 0..{n - 1})")
+            routes = [int(r) for r in lanes[li].routes]
+            if route is not None and (not _is_int(route) or int(route) not in routes):
+                raise ValueError(f"spawn {e!r}: route {route!r} does not start on spawn lane {li} "
+                                 f"(accepted: {routes} or None)")
+            if (li, k) in seen:
+                raise ValueError(f"spawn {e!r}: slot {k} of spawn lane {li} is given twice")
+            seen.add((li, k))
+            out.append((int(li), int(k), None if route is None else int(route)))
+        return out
+
     def reset(self, seed: int | None = None, options: dict | None = None):
+        check_seed(seed)
+        layout = self._check_options(options)  # before the simulation is touched
         if seed is None:
             seed = self._seed if self._seed is not None else int(np.random.SeedSequence().entropy % (2**31))
             self._seed = None if self._seed is None else self._seed + 1
@@ -157,12 +259,9 @@ class CoinDrivingEnv(ParallelEnv):
         n_per_lane = [len(sl.slot_xy) for sl in self.geo.spawn_lanes]
         all_slots = [(li, k) for li, n in enumerate(n_per_lane) for k in range(n)]
         chosen = self.rng.choice(len(all_slots), size=self.n_init, replace=False)
-        if options and "spawns" in options:  # a constructed layout: [(spawn lane, slot, route or None)]
-            layout = list(options["spawns"])
-            if len(layout) > self.n_init:
-                raise ValueError(f"{len(layout)} spawns given but num_agents is {self.n_init}")
+        if layout is not None:  # a constructed layout: [(spawn lane, slot, route or None)], checked above
             for li, k, route in layout:
-                self._spawn(int(li), int(k), jitter=False, route=route)
+                self._spawn(li, k, jitter=False, route=route)
         else:
             for c in chosen:
                 li, k = all_slots[int(c)]
@@ -213,8 +312,17 @@ class CoinDrivingEnv(ParallelEnv):
             missing = [a for a in self.agents if a not in actions]
             raise ActionError(f"no action given for alive agents: {missing[:5]}")
         try:
-            out = np.array([actions[a] for a in self.agents], dtype=np.float64).reshape(len(self.agents), -1)
-        except (ValueError, TypeError):
+            raw = np.array([actions[a] for a in self.agents])
+            out = None
+            if raw.dtype.kind not in "iuf":  # strings, complex numbers, objects, bools: refused, not cast
+                for a in self.agents:
+                    kind = np.asarray(actions[a]).dtype
+                    if kind.kind not in "iuf":
+                        raise ActionError(f"action for {a} must hold real numbers, got {kind} {actions[a]!r}")
+            out = raw.astype(np.float64).reshape(len(self.agents), -1)
+        except (ValueError, TypeError) as exc:
+            if isinstance(exc, ActionError):
+                raise
             out = None
         if out is None or out.shape[1] != 2:
             for a in self.agents:
