@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import signal
@@ -11,8 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from coin_sumo.bench.jobs import paired_env_seed
+
+needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                               reason="Ray not installed (it comes with the [test] extra: pip install -e '.[test]')")
 
 TINY = ["--profile", "smoke", "--set", "protocol.train_env_steps=120", "--set", "protocol.checkpoint_every=30",
         "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0, 1]", "--set", "train_env.horizon=30",
@@ -103,25 +108,62 @@ def test_changed_config_is_refused(reference_run):
     assert (reference_run / "manifest.json").read_text() == manifest  # nothing lost
 
 
-def test_sigkill_mid_run_then_resume_gives_identical_results(reference_run, tmp_path):
+#: KILL: short training episodes (agents live <= 20 steps, none spawn after step 10), so the 150 training
+#: steps hold several episodes and checkpoints are written mid-run, at episode ends
+KILL = [*TINY, "--set", "protocol.train_env_steps=150", "--set", "train_env.horizon=10",
+        "--set", "train_env.max_agent_steps=20"]
+
+
+def log_rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(tmp_path):
+    """SIGKILL after a mid-run checkpoint; the rerun resumes from it (does not redo its steps) and ends where an
+    uninterrupted run ends.
+
+    Resuming, not restarting: the log rows of the episodes before the checkpoint are the killed process's own
+    (kept byte for byte, wall times included; a restart rewrites the log), and the resumed process's update count
+    (the log's ``updates``, counted per process) starts from zero at the checkpoint: it made only the updates after
+    it. Everything else in the log, and every test episode, equals the uninterrupted run's.
+    """
+    args = ["--methods", "itd3", "--scenarios", "bottleneck", *KILL]
+    jid = "itd3__bottleneck__seed0"
+    ref = tmp_path / "uninterrupted"
+    res = cli("run", *args, "--out", str(ref))
+    assert res.returncode == 0, res.stderr
+    ref_log = log_rows(ref / "jobs" / jid / "train_log.csv")
+    assert len(ref_log) >= 4  # several training episodes
+
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "coin_sumo.cli", "run", "--methods", "itd3,traco", "--scenarios", "bottleneck",
-           *TINY, "--out", str(out), "--workers", "1"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "jobs" / "itd3__bottleneck__seed0" / "checkpoint.pt"
+    proc = subprocess.Popen([sys.executable, "-m", "coin_sumo.cli", "run", *args, "--out", str(out), "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt_path = out / "jobs" / jid / "checkpoint.pt"
     deadline = time.time() + 600
-    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.02)
-    assert ckpt.exists(), "no checkpoint appeared"
+    while not ckpt_path.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    assert ckpt_path.exists(), "no checkpoint appeared"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     time.sleep(1.0)  # the worker dies with its parent
-    assert not (out / "jobs" / "traco__bottleneck__seed0" / "result.json").exists()
-    res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out))
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    k = int(ckpt["episode"])  # the checkpoint holds episodes 0..k-1
+    assert 0 < int(ckpt["env_steps"]) < 150, "killed after training had finished: not a mid-run kill"
+    assert not (out / "jobs" / jid / "result.json").exists()
+    before_kill = log_rows(out / "jobs" / jid / "train_log.csv")[:k]
+    assert [int(r["episode"]) for r in before_kill] == list(range(k))
+
+    res = cli("run", *args, "--out", str(out))
     assert res.returncode == 0, res.stderr
-    for jid in ("itd3__bottleneck__seed0", "traco__bottleneck__seed0"):
-        assert episodes(out / "jobs" / jid / "test_episodes.csv") == \
-            episodes(reference_run / "jobs" / jid / "test_episodes.csv"), jid
+    log = log_rows(out / "jobs" / jid / "train_log.csv")
+    assert log[:k] == before_kill  # not rewritten
+    strip = lambda rows: [{c: v for c, v in r.items() if c not in ("wall_s", "updates")} for r in rows]  # noqa: E731
+    assert strip(log) == strip(ref_log)  # the same episodes, returns, metrics and losses as uninterrupted
+    done_before = int(ref_log[k - 1]["updates"])
+    assert done_before > 0 and k < len(ref_log)
+    assert [int(r["updates"]) for r in log[k:]] == [int(r["updates"]) - done_before for r in ref_log[k:]]
+    assert episodes(out / "jobs" / jid / "test_episodes.csv") == episodes(ref / "jobs" / jid / "test_episodes.csv")
 
 
 def test_failing_job_is_retried_then_reported(tmp_path):
@@ -144,7 +186,8 @@ def test_failing_job_is_retried_then_reported(tmp_path):
     (["--methods", "itd3", "--profile", "huge"], "unknown profile 'huge'"),
     (["--methods", "itd3", "--set", "protocol.train_seeds=seven"], "protocol.train_seeds must be list"),
     (["--methods", "itd3", "--set", "nonsense"], "must look like section.key=value"),
-    (["--methods", "itd3", "--executor", "ray", "--ray-address", "127.0.0.1:1"], "cannot reach the Ray cluster"),
+    pytest.param(["--methods", "itd3", "--executor", "ray", "--ray-address", "127.0.0.1:1"],
+                 "cannot reach the Ray cluster", marks=needs_ray),
 ])
 def test_bad_input_is_one_clear_line(tmp_path, args, message):
     res = cli("run", *args, "--profile" if "--profile" not in args else "--dry-run",
@@ -175,8 +218,8 @@ def test_dry_run_prints_the_plan():
     assert "160 test episodes per method and scenario" in res.stdout
 
 
+@needs_ray
 def test_ray_executor_matches_local(reference_run, tmp_path):
-    pytest.importorskip("ray")
     out = tmp_path / "ray"
     res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out),
               "--executor", "ray", "--workers", "2")
