@@ -202,10 +202,14 @@ def check_save_load_same_actions(make: MethodFactory) -> None:
     m2 = make(123)  # another seed: every weight must come from the checkpoint
     m2.load_state_dict(torch.load(buf, weights_only=True))
     obs = np.random.default_rng(5).uniform(0, 1, (9, OBS_DIM)).astype(np.float32)
+    states = np.zeros((9, STATE_DIM), np.float32)  # for methods that act on the live agents' states (TraCo)
+    states[:, :2] = np.random.default_rng(6).uniform(-30, 30, (9, 2))  # some within 40 m of each other
+    states[:, 2] = 1.0
     ids = [f"x{i}" for i in range(9)]
-    np.testing.assert_array_equal(m.act(obs, ids, None, deterministic=True), m2.act(obs, ids, None, deterministic=True))
+    np.testing.assert_array_equal(m.act(obs, ids, states, deterministic=True), m2.act(obs, ids, states, deterministic=True))
     # the exploration stream resumes identically too
-    np.testing.assert_array_equal(m.act(obs, ids, None, deterministic=False), m2.act(obs, ids, None, deterministic=False))
+    np.testing.assert_array_equal(m.act(obs, ids, states, deterministic=False),
+                                  m2.act(obs, ids, states, deterministic=False))
 
 
 def check_same_seed_same_updates(make: MethodFactory, n_updates: int = 6) -> None:
