@@ -1,4 +1,8 @@
-"""The training loop: id handling across respawns, logging, checkpoints, resume, refusals; the test protocol."""
+"""The training loop: id handling across respawns, logging, checkpoints, resume, refusals; the test protocol.
+
+Two tests use the constructed ``ToyRespawnEnv`` (method_harness.py), where every array reveals whose row it
+is and rewards are set by hand: the frame pairing across respawns and the log's per-agent returns. The rest
+run the real env (short episodes on the straight road or the intersection)."""
 from __future__ import annotations
 
 import csv
@@ -129,52 +133,53 @@ def small_itd3(seed: int = 0, **kw) -> Method:
     return make_method("itd3", device="cpu", seed=seed, **{**FAST_TD3, "checkpoint_replay": True, **kw})
 
 
+#: the real env, kept short: one agent on the straight road, episodes of at most 20 steps
+STRAIGHT = {"horizon": 1, "max_agent_steps": 20}
+
+
 def test_resume_continues_exactly(tmp_path):
-    """Train 200 steps at once vs 100 + resume to 200: identical parameters and log (toy episodes are 25 steps)."""
-    env = lambda: ToyRespawnEnv(horizon=20)  # noqa: E731
+    """Train 200 steps at once vs 100 + resume to 200 on the real env: identical parameters and log."""
     a = small_itd3()
-    train(a, "toy", 200, seed=3, out_dir=tmp_path / "a", env_fn=env, checkpoint_every=60)
+    train(a, "straight", 200, seed=3, out_dir=tmp_path / "a", env_overrides=STRAIGHT, checkpoint_every=60)
     b = small_itd3()
-    train(b, "toy", 100, seed=3, out_dir=tmp_path / "b", env_fn=env, checkpoint_every=60)
+    train(b, "straight", 100, seed=3, out_dir=tmp_path / "b", env_overrides=STRAIGHT, checkpoint_every=60)
     ckpt = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
-    assert ckpt["env_steps"] == 100 and ckpt["method"] == "itd3" and ckpt["scenario"] == "toy"
+    assert ckpt["env_steps"] == 100 and ckpt["method"] == "itd3" and ckpt["scenario"] == "straight"
     b2 = small_itd3(seed=99)  # a fresh process would build the method anew: every state comes from the file
-    res = train(b2, "toy", 200, seed=3, out_dir=tmp_path / "b", env_fn=env, checkpoint_every=60)
+    res = train(b2, "straight", 200, seed=3, out_dir=tmp_path / "b", env_overrides=STRAIGHT, checkpoint_every=60)
     assert res["env_steps"] == 200
     for pa, pb in zip(a.actor.parameters(), b2.actor.parameters(), strict=True):
         assert torch.equal(pa, pb)
-    drop = {"wall_s", "updates"}
+    for pa, pb in zip(a.critic.parameters(), b2.critic.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    drop = {"wall_s", "updates"}  # per process: the resumed one counts its own
     la = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "a")]
     lb = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "b")]
-    assert la == lb
+    assert la == lb and len(la) >= 10
+    assert len({r["mean_return"] for r in la}) > 1  # the episodes differ: a shifted log would show
 
 
 def test_checkpoint_from_another_method_or_scenario_is_refused(tmp_path):
-    env = lambda: ToyRespawnEnv(horizon=5)  # noqa: E731
-    train(small_itd3(), "toy", 30, seed=0, out_dir=tmp_path, env_fn=env)
+    train(small_itd3(), "straight", 30, seed=0, out_dir=tmp_path, env_overrides={"horizon": 1, "max_agent_steps": 5})
     traco = make_method("traco", device="cpu", seed=0, **FAST_TD3)
     with pytest.raises(CheckpointMismatchError, match="written by method 'itd3', not 'traco'"):
-        train(traco, "toy", 60, seed=0, out_dir=tmp_path, env_fn=env)
-    with pytest.raises(CheckpointMismatchError, match="on scenario 'toy', not 'bottleneck'"):
-        train(small_itd3(), "bottleneck", 60, seed=0, out_dir=tmp_path, env_fn=env)
+        train(traco, "straight", 60, seed=0, out_dir=tmp_path)
+    with pytest.raises(CheckpointMismatchError, match="on scenario 'straight', not 'bottleneck'"):
+        train(small_itd3(), "bottleneck", 60, seed=0, out_dir=tmp_path)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["env_steps"] == 30  # left as it was
 
 
 def test_interrupted_log_rows_are_dropped_on_resume(tmp_path):
-    env = lambda: ToyRespawnEnv(horizon=20)  # noqa: E731
-    train(Recorder(), "toy", 50, seed=0, out_dir=tmp_path, env_fn=env)
+    train(Recorder(), "straight", 50, seed=0, out_dir=tmp_path, env_overrides=STRAIGHT)
     with open(tmp_path / "train_log.csv", "a", newline="") as fh:  # a row written after the last checkpoint
         csv.writer(fh).writerow([5] + [0] * (len(LOG_COLUMNS) - 1))
-    train(Recorder(), "toy", 100, seed=0, out_dir=tmp_path, env_fn=env)
-    assert [int(r["episode"]) for r in read_log(tmp_path)] == [0, 1, 2, 3]
+    train(Recorder(), "straight", 100, seed=0, out_dir=tmp_path, env_overrides=STRAIGHT)
+    rows = read_log(tmp_path)
+    assert [int(r["episode"]) for r in rows] == list(range(len(rows))) and int(rows[-1]["env_steps"]) == 100
 
 
 # ---- the real environment ----------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def real_env():
-    return pytest.importorskip("coin_sumo.env")
-
-
-def test_real_env_frames_pair_each_agent_with_itself(real_env, tmp_path):
+def test_real_env_frames_pair_each_agent_with_itself(tmp_path):
     """On the intersection with respawns: every row's next state is within one step's travel of its state."""
     rec = Recorder()
     train(rec, "intersection", 150, seed=0, out_dir=tmp_path, num_agents=12,
@@ -189,7 +194,7 @@ def test_real_env_frames_pair_each_agent_with_itself(real_env, tmp_path):
         np.testing.assert_array_equal(f.obs.shape, (len(f), 91))
 
 
-def test_evaluate_is_deterministic_and_records_trajectories(real_env):
+def test_evaluate_is_deterministic_and_records_trajectories():
     from coin_sumo.evaluate import evaluate
 
     m = small_itd3()
@@ -214,7 +219,7 @@ class FullThrottle(Recorder):
         return np.tile(np.array([0.0, 1.0], np.float32), (len(obs), 1))
 
 
-def test_evaluate_trajectories_and_collision_points(real_env):
+def test_evaluate_trajectories_and_collision_points():
     from coin_sumo.evaluate import evaluate
 
     ev = evaluate(FullThrottle(), "intersection", [3], env_overrides={"horizon": 60, "max_agent_steps": 120})
@@ -230,7 +235,7 @@ def test_evaluate_trajectories_and_collision_points(real_env):
         assert traj[c["agent"]][-1] == (c["step"], c["x"], c["y"])
 
 
-def test_cli_helpers_list_and_single_job_train(real_env, tmp_path, capsys):
+def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
     import argparse
 
     from coin_sumo.methods import registry
@@ -257,20 +262,34 @@ def test_cli_helpers_list_and_single_job_train(real_env, tmp_path, capsys):
 
 
 def test_perf_reports_update_times_and_replay_bytes():
+    """The report's structure and units: per method the mean and median of ``repeats`` updates, split into
+    critic-only and delayed-actor updates (policy delay 2: both kinds occur), bytes per agent transition and
+    the GB per 1M that follows from it; a method that fails is reported, not raised."""
     from coin_sumo.methods.perf import format_update_times, td3_family_update_times
 
-    res = td3_family_update_times(methods=["itd3", "traco"], batch_size=32, num_agents=8, repeats=5, n_frames=20)
+    res = td3_family_update_times(methods=["itd3", "traco", "no-such-method"], batch_size=32, num_agents=8,
+                                  repeats=6, n_frames=20)
+    assert (res["batch_size"], res["num_agents"], res["torch_threads"]) == (32, 8, torch.get_num_threads())
     for name in ("itd3", "traco"):
         r = res["methods"][name]
-        assert r["mean_ms"] > 0 and r["replay_bytes_per_agent_transition"] <= 1000, r
-    assert "with actor" in format_update_times(res)
+        assert set(r) == {"mean_ms", "median_ms", "repeats", "critic_only_ms", "with_actor_ms",
+                          "replay_bytes_per_agent_transition", "replay_bytes_per_1m_transitions_gb"}, r
+        assert r["repeats"] == 6 and all(np.isfinite(r[k]) for k in r)
+        assert r["replay_bytes_per_1m_transitions_gb"] == pytest.approx(r["replay_bytes_per_agent_transition"] / 1e3)
+        # an agent transition stores at least its own obs and next obs as float32 (2 x 91 x 4 B)
+        assert 2 * 91 * 4 <= r["replay_bytes_per_agent_transition"] <= 1000
+    assert "unknown method" in res["methods"]["no-such-method"]["error"]
+    text = format_update_times(res)
+    assert "batch 32, N = 8" in text and "no-such-method" in text and "ERROR" in text
+    line = next(ln for ln in text.splitlines() if ln.strip().startswith("itd3"))
+    assert " ms" in line and "critic-only" in line and "with actor" in line and "B/agent transition" in line
 
 
 def test_load_trained_rebuilds_the_method_from_its_checkpoint(tmp_path):
     from coin_sumo.train import load_trained
 
     m = small_itd3(hidden=32)
-    train(m, "toy", 80, seed=0, out_dir=tmp_path, env_fn=lambda: ToyRespawnEnv(horizon=5))
+    train(m, "straight", 80, seed=0, out_dir=tmp_path, env_overrides=STRAIGHT)
     m2 = load_trained(tmp_path / "checkpoint.pt", device="cpu")
     assert type(m2) is type(m) and m2.config == m.config
     obs = np.random.default_rng(0).uniform(0, 1, (4, 91)).astype(np.float32)
