@@ -149,23 +149,39 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
     # ---- figures ------------------------------------------------------------------------------------
     if with_figures and not data.episodes.empty:
         fig_dir = out / "figures"
-        made = [figs.training_curves(data, fig_dir),
-                figs.radar(summary[summary["source"] == RUN], data.scenarios, main_methods, fig_dir, data.methods),
-                figs.generalisation(data, fig_dir)]
-        for s in data.scenarios:
+
+        def figure(what: str, fn: Callable, *fargs):
+            """One figure; a failure (a file the checks let through, a plotting error) costs that figure
+            only, with a warning, never the rest of the report or index.html."""
             try:
-                made.append(figs.trajectories(data, s, fig_dir))
-            except FileNotFoundError as exc:
-                rep.warnings.append(f"no trajectory plot for {s}: {exc}")
+                return fn(*fargs)
+            except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
+                msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                rep.warnings.append(f"no {what}: {type(exc).__name__}" + (f": {msg}" if msg else ""))
+                return None
+
+        made = [figure("training curves", figs.training_curves, data, fig_dir),
+                figure("radar chart", figs.radar, summary[summary["source"] == RUN], data.scenarios, main_methods,
+                       fig_dir, data.methods),
+                figure("generalisation figure", figs.generalisation, data, fig_dir)]
+        for s in data.scenarios:
+            made.append(figure(f"trajectory plot for {s}", figs.trajectories, data, s, fig_dir))
         from coin_sumo.report.latents import tsne_figure
 
         tsne_method = method if method in data.methods else "coin"
+        failed = True
         try:
             res = tsne_figure(data, fig_dir, tsne_method, per_scenario=tsne_pairs, seed=seed)
+            failed = False
         except ImportError as exc:
             res = None
             rep.warnings.append(f"no t-SNE figure: {exc} (pip install scikit-learn)")
-        if res is None:
+        except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
+            res = None
+            rep.warnings.append(f"no t-SNE figure: {type(exc).__name__}")
+        if failed:
+            pass
+        elif res is None:
             rep.warnings.append(f"no t-SNE figure: no latents.npz in the finished {tsne_method} jobs")
         else:
             made.append(res[0])
@@ -206,8 +222,12 @@ def _empty_episodes() -> pd.DataFrame:
 def _write(rep: Report, name: str, text: str) -> None:
     path = rep.out / name
     tmp = path.with_name(f".{name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as exc:  # a full disk: no temporary file left, one line naming the file
+        tmp.unlink(missing_ok=True)
+        raise ReportError(f"cannot write {path}: {exc.strerror or exc}") from None
     rep.files.append(path)
 
 

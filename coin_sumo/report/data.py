@@ -126,16 +126,148 @@ class StoreData:
             return None
 
 
-def _read_csv(path: Path, warnings: list[str]) -> pd.DataFrame | None:
+class BadFile(ValueError):
+    """A job's file that is there but cannot be trusted (the message names the file and the first problem)."""
+
+
+def read_csv_strict(path: Path, numeric: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Read a CSV the run wrote, refusing (BadFile) what a partial write or a hand edit leaves.
+
+    A file whose last row has no line end (cut in the middle of a row), a row with more or fewer
+    fields than the header, or a non-numeric / infinite value in a ``numeric`` column is rejected as
+    a whole, never read in part. Empty cells are missing values (e.g. no successful agent).
+    """
+    import csv
+    import io
+    import math
+
+    name = f"{path.parent.name}/{path.name}"
     try:
-        return pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        warnings.append(f"unreadable {path.name} in {path.parent.name}: {type(exc).__name__}")
-        return None
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise BadFile(f"{name}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise BadFile(f"{name}: is not UTF-8 text") from None
+    if not text.strip():
+        raise BadFile(f"{name}: is empty")
+    if not text.endswith("\n"):
+        raise BadFile(f"{name}: its last row is cut short (no line end): a partial write")
+    rows = list(csv.reader(io.StringIO(text)))
+    header = rows[0]
+    for i, r in enumerate(rows[1:], start=2):
+        if r and len(r) != len(header):
+            raise BadFile(f"{name}: row {i} has {len(r)} fields, the header {len(header)}")
+    try:
+        df = pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise BadFile(f"{name}: not a readable CSV ({type(exc).__name__})") from None
+    for col in numeric:
+        if col not in df.columns:
+            continue
+        vals = pd.to_numeric(df[col], errors="coerce")
+        bad = (vals.isna() & df[col].notna()) | vals.abs().eq(math.inf)
+        if bad.any():
+            i = int(bad.to_numpy().nonzero()[0][0])
+            raise BadFile(f"{name}: row {i + 2}: {col} {df[col].iloc[i]!r} is not a finite number")
+        df[col] = vals
+    return df
+
+
+EPISODE_NUMERIC = ("train_seed", "test_seed", *METRIC_KEYS)
+TRAIN_LOG_NUMERIC = ("episode", "env_steps", "mean_return", *METRIC_KEYS)
+
+
+def check_job_files(job: Job, test_seeds: list[int], sweep_seeds: list[int] | None = None
+                    ) -> tuple[pd.DataFrame, pd.DataFrame | None, pd.DataFrame | None]:
+    """A finished job's episodes, sweep and train log, each file checked; BadFile names the first bad one.
+
+    Beyond the CSV checks: every planned test seed exactly once with this job's train seed (an episode
+    counted twice or missing would bias the means and break the pairing), as many rows as result.json
+    says, and trajectories.json, collisions.csv and latents.npz readable when present.
+    """
+    from coin_sumo.bench.store import read_result
+
+    result = read_result(job.dir) or {}
+    ep = read_csv_strict(job.dir / "test_episodes.csv", EPISODE_NUMERIC)
+    where = f"{job.id}/test_episodes.csv"
+    for col in ("train_seed", "test_seed"):
+        if col not in ep.columns:
+            raise BadFile(f"{where}: no {col} column")
+    if len(ep) and not (ep["train_seed"] == job.train_seed).all():
+        raise BadFile(f"{where}: rows of another train seed than {job.train_seed}")
+    got = sorted(int(x) for x in ep["test_seed"])
+    if got != sorted(int(x) for x in test_seeds):
+        dup = sorted({x for x in got if got.count(x) > 1})
+        raise BadFile(f"{where}: " + (f"test seed {dup[0]} appears {got.count(dup[0])} times" if dup else
+                                      f"test seeds {got} are not the run's {sorted(test_seeds)}"))
+    if "test_episodes" in result and int(result["test_episodes"]) != len(ep):
+        raise BadFile(f"{where}: {len(ep)} rows but result.json says {result['test_episodes']}")
+    sweep = None
+    if (job.dir / "sweep.csv").exists():
+        sweep = read_csv_strict(job.dir / "sweep.csv", (*EPISODE_NUMERIC, "initial_agents"))
+        if {"test_seed", "initial_agents"} <= set(sweep.columns) and sweep.duplicated(["test_seed", "initial_agents"]).any():
+            raise BadFile(f"{job.id}/sweep.csv: an episode (test seed, initial agents) appears twice")
+    log = None
+    if (job.dir / "train_log.csv").exists():
+        log = read_csv_strict(job.dir / "train_log.csv", TRAIN_LOG_NUMERIC)
+        if "episode" in log.columns and log["episode"].duplicated().any():
+            raise BadFile(f"{job.id}/train_log.csv: an episode is logged twice")
+    coll = job.dir / "collisions.csv"
+    if coll.exists() and coll.stat().st_size > 1:  # one line end alone: no collisions (stores before the header fix)
+        read_csv_strict(job.dir / "collisions.csv", ("test_seed", "step", "x", "y"))
+    traj = job.dir / "trajectories.json"
+    if traj.exists():
+        try:
+            t = json.loads(traj.read_text())
+            if not isinstance(t, dict) or not all(isinstance(v, dict) for v in t.values()):
+                raise ValueError("not {test seed: {agent: points}}")
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            raise BadFile(f"{job.id}/trajectories.json: does not parse ({type(exc).__name__})") from None
+    lat = job.dir / "latents.npz"
+    if lat.exists():
+        check_latents(lat, f"{job.id}/latents.npz")
+    return ep, sweep, log
+
+
+def check_latents(path: Path, name: str) -> None:
+    """latents.npz loads without pickles and holds the arrays the t-SNE reads, of one length."""
+    import zipfile
+
+    import numpy as np
+
+    from coin_sumo.report.latents import FEATURES
+
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in ("z", "road_i", "road_j", *FEATURES)}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise BadFile(f"{name}: does not load ({type(exc).__name__})") from None
+    n = {len(v) for v in arrays.values()}
+    if len(n) != 1:
+        raise BadFile(f"{name}: its arrays differ in length")
+
+
+def _read_manifest(path: Path, warnings: list[str]) -> dict[str, Any]:
+    if not path.exists():
+        return {"jobs": {}}
+    try:
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("jobs", {}), dict):
+            raise ValueError("not a manifest")
+        return manifest
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        warnings.append(f"{path.name} does not parse ({type(exc).__name__}); job states read from the job folders")
+        return {"jobs": {}}
 
 
 def load_store(root: str | Path) -> StoreData:
-    """Read a store written by ``coin-bench run``; raise ReportError (one line) if ``root`` is not one."""
+    """Read a store written by ``coin-bench run``; raise ReportError (one line) if ``root`` is not one.
+
+    Every file of a finished job is checked (check_job_files); a job with a bad file is left out,
+    its state "corrupt" and its error naming the file, and the report goes on without it.
+    """
+    from coin_sumo.bench.store import job_id, read_result
+
     root = Path(root)
     if not root.exists():
         raise ReportError(f"{root} does not exist")
@@ -146,15 +278,14 @@ def load_store(root: str | Path) -> StoreData:
         raise ReportError(f"{root} is not a results store (no run.json / manifest.json written by coin-bench run)")
     try:
         config = json.loads(cfg_path.read_text())
-        manifest = json.loads(man_path.read_text()) if man_path.exists() else {"jobs": {}}
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ReportError(f"{root} has an unreadable run.json or manifest.json ({type(exc).__name__})") from None
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ReportError(f"{cfg_path} does not parse ({type(exc).__name__}); running the same `coin-bench run` "
+                          "command again rebuilds it from run.toml and the job folders") from None
     if not isinstance(config, dict) or "methods" not in config or "protocol" not in config:
         raise ReportError(f"{root}/run.json is not a coin-bench run config (no methods / protocol)")
-
-    from coin_sumo.bench.store import job_id
-
     warnings: list[str] = []
+    manifest = _read_manifest(man_path, warnings)
+
     jobs: list[Job] = []
     for method in config["methods"]:
         for scenario in config.get("scenarios", []):
@@ -162,28 +293,32 @@ def load_store(root: str | Path) -> StoreData:
                 jid = job_id(method, scenario, seed)
                 d = root / "jobs" / jid
                 entry = manifest.get("jobs", {}).get(jid, {})
-                state = "done" if (d / "result.json").exists() else entry.get("state", "pending")
-                if state == "done" and not (d / "test_episodes.csv").exists():
-                    state, entry = "failed", {"error": "result.json without test_episodes.csv"}
-                jobs.append(Job(jid, method, scenario, int(seed), d, state, str(entry.get("error") or "")))
+                entry = entry if isinstance(entry, dict) else {}
+                if read_result(d) is not None:
+                    state, error = "done", ""
+                elif (d / "result.json").exists():
+                    state, error = "corrupt", "result.json does not parse"
+                else:
+                    state, error = entry.get("state", "pending"), str(entry.get("error") or "")
+                    if state == "done":  # the manifest says so, but the job's own marker is gone
+                        state, error = "incomplete", "result.json is missing"
+                jobs.append(Job(jid, method, scenario, int(seed), d, state, error))
 
     frames, sweeps, logs = [], [], []
+    test_seeds = list(config["protocol"].get("test_seeds", []))
     for j in jobs:
         if j.state != "done":
             continue
-        ep = _read_csv(j.dir / "test_episodes.csv", warnings)
-        if ep is None:
-            j.state, j.error = "failed", "unreadable test_episodes.csv"
+        try:
+            ep, sw, lg = check_job_files(j, test_seeds)
+        except BadFile as exc:
+            j.state, j.error = "corrupt", str(exc)
             continue
         frames.append(ep)
-        if (j.dir / "sweep.csv").exists():
-            sw = _read_csv(j.dir / "sweep.csv", warnings)
-            if sw is not None:
-                sweeps.append(sw)
-        if (j.dir / "train_log.csv").exists():
-            lg = _read_csv(j.dir / "train_log.csv", warnings)
-            if lg is not None:
-                logs.append(lg.assign(method=j.method, scenario=j.scenario, train_seed=j.train_seed))
+        if sw is not None:
+            sweeps.append(sw)
+        if lg is not None:
+            logs.append(lg.assign(method=j.method, scenario=j.scenario, train_seed=j.train_seed))
     cat = lambda fs: pd.concat(fs, ignore_index=True) if fs else pd.DataFrame()  # noqa: E731
     return StoreData(root, config, jobs, cat(frames), cat(sweeps), cat(logs), warnings)
 
@@ -200,7 +335,8 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
     if not path.is_file():
         raise ReportError(f"reference file {path} does not exist")
     try:
-        ref = pd.read_csv(path, comment="#", skipinitialspace=True)
+        ref = pd.read_csv(path, comment="#", skipinitialspace=True, dtype={"mean": str, "std": str},
+                          keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise ReportError(f"reference file {path} is not a readable CSV ({type(exc).__name__})") from None
     need = ["method", "scenario", "metric", "mean", "std"]
@@ -215,12 +351,17 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
             line, value = bad[0]
             raise ReportError(f"reference file {path} line {line}: unknown {what} {value!r} "
                               f"(known: {', '.join(sorted(known))})")
-    for col in ("mean", "std"):
+    import math
+
+    for col in ("mean", "std"):  # a published number is finite, a std present and not negative
         vals = pd.to_numeric(ref[col], errors="coerce")
-        bad = vals.isna() & ref[col].notna()
+        bad = vals.isna() | vals.abs().eq(math.inf) | ((vals < 0) if col == "std" else False)
         if bad.any():
             line = int(bad.to_numpy().nonzero()[0][0]) + 2
-            raise ReportError(f"reference file {path} line {line}: {col} {ref[col].iloc[line - 2]!r} is not a number")
+            cell, v = str(ref[col].iloc[line - 2]).strip(), vals.iloc[line - 2]
+            what = ("is missing" if not cell else "is negative" if col == "std" and v < 0 and not math.isinf(v)
+                    else "is not finite" if cell.lower().lstrip("+-") in ("nan", "inf", "infinity") else "is not a number")
+            raise ReportError(f"reference file {path} line {line}: {col} {cell!r} {what}")
         ref[col] = vals
     dup = ref.duplicated(["method", "scenario", "metric"])
     if dup.any():
