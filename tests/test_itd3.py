@@ -21,7 +21,6 @@ def make(seed: int = 0, **kw) -> ITD3:
 
 @pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
 def test_trains_on_each_scenario(scenario, tmp_path):
-    pytest.importorskip("coin_sumo.env")
     check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
 
 
@@ -35,7 +34,6 @@ def test_same_seed_gives_identical_first_updates():
 
 def test_learns_the_straight_road(tmp_path):
     """A single agent on the 100 m straight road: success rate well above the untrained policy's."""
-    pytest.importorskip("coin_sumo.env")
     before, after = untrained_and_trained_success(
         lambda s: make_method("itd3", device="cpu", seed=s, **LEARN_TD3), LEARN_STEPS,
         eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
