@@ -100,8 +100,7 @@ def test_readme_template_is_the_example_file():
 
 
 def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
-    from method_harness import ToyRespawnEnv, check_frame_pairing
-
+    """The README's template, as printed, trains on the real intersection with respawning agents."""
     from coin_sumo.train import read_log, train
 
     md = (ROOT / "README.md").read_text()
@@ -115,16 +114,18 @@ def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
     seen: list[JointFrame] = []
     observe = m.observe
     m.observe = lambda f: (seen.append(f), observe(f))  # also check the frames it got
-    res = train(m, "toy", 120, seed=0, out_dir=tmp_path / "run", env_fn=lambda: ToyRespawnEnv())
-    assert res["updates"] > 50 and len(read_log(tmp_path / "run")) >= 4
-    for f in seen:
-        check_frame_pairing(f)
+    res = train(m, "intersection", 120, seed=0, out_dir=tmp_path / "run", num_agents=8,
+                env_overrides={"horizon": 30, "max_agent_steps": 25})
+    assert res["updates"] > 50 and len(read_log(tmp_path / "run")) >= 2
+    assert len({a for f in seen for a in f.ids}) > 8  # agents ended and new ones spawned
+    for f in seen:  # each row's next state is that agent's own: within one step's travel (80 km/h x 0.1 s)
+        assert (np.hypot(*(f.next_states[:, :2] - f.states[:, :2]).T) <= 22.3 * 0.1 + 0.5).all()
+        np.testing.assert_allclose(f.next_obs[:, 5:7], (np.clip(f.actions, -1, 1) + 1) / 2, atol=1e-5)
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert state["method"] == "my-ddpg"
 
 
 def test_plugin_on_the_real_env(tmp_path):
-    pytest.importorskip("coin_sumo.env")
     from coin_sumo.train import train
 
     cls = load_plugin(TEMPLATE)
