@@ -1,7 +1,8 @@
 """COIN's equations on tiny, partly hand-set networks (paper Eqs. 3, 7-12; DESIGN section 7).
 
-The fast dense implementation (fused layers, additive attention, ego-row readout) is checked against
-naive reference implementations written the way the paper states them.
+The fast dense implementation (additive attention, aggregation before W, ego-row readout, the numba
+kernels) is checked against naive reference implementations written the way the paper states them,
+at tiny widths and at the paper's (node MLP 256 -> 128, GAT 256).
 """
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ from coin_sumo.coin.networks import CentralCritic, GraphHeads, LocalCVAE, radius
 torch.set_num_threads(1)
 
 OBS, ST, ACT = 91, 10, 2
+#: GraphHead widths: tiny, and the paper's (h^(0) 128, node-MLP hidden 256, GAT 256, observation MLP 256)
+HEAD_WIDTHS = {"tiny": dict(feat_dim=8, gat_dim=7, mlp_hidden=6, obs_hidden=16),
+               "paper": dict(feat_dim=128, gat_dim=256, mlp_hidden=256, obs_hidden=256)}
 TINY = dict(hidden=16, local_hidden=8, node_feat_dim=8, gat_dim=7, gat_mlp_hidden=6, latent_dim=4, batch_size=16,
             buffer_size=5000, warmup_transitions=0, learning_starts=16)
 
@@ -50,10 +54,15 @@ def tiny_coin(cls=COIN, seed: int = 0, **over) -> COIN:
 
 
 # ---- reference implementations, written as the paper states them ---------------------------------
+def node_mlp(head, x):
+    """h^(0) = MLP(x): "two linear layers with LeakyReLU activation functions" (slope 0.2)."""
+    return F.leaky_relu(head.w2(F.leaky_relu(head.w1(x), 0.2)), 0.2)
+
+
 def reference_gat_head(head, obs, x, allowed):
     """Naive GAT: h0 = MLP(x); layer l: Wh, e_ij = LeakyReLU(a^T [Wh_i || Wh_j]) with the explicit
     concatenation, masked softmax, ReLU(sum_j alpha_ij Wh_j); read the ego's (node 0) h^(2)."""
-    h = head.w2(F.leaky_relu(head.w1(x), 0.2))  # [B, n, F]
+    h = node_mlp(head, x)  # [B, n, F]
     for g, att in ((head.g1, head.att1), (head.g2, head.att2)):
         wh = g(h)
         n = wh.shape[1]
@@ -66,7 +75,7 @@ def reference_gat_head(head, obs, x, allowed):
 
 
 def reference_gcn_head(head, obs, x, allowed):
-    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    h = node_mlp(head, x)
     a = allowed.double()
     deg = a.sum(-1)
     norm = a / torch.sqrt(deg[:, :, None] * deg[:, None, :])
@@ -76,7 +85,7 @@ def reference_gcn_head(head, obs, x, allowed):
 
 
 def reference_sage_head(head, obs, x, allowed):
-    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    h = node_mlp(head, x)
     nei = (allowed & ~torch.eye(allowed.shape[-1], dtype=torch.bool)).double()
     mean = nei / nei.sum(-1, keepdim=True).clamp_min(1)
     for s_self, s_nei in ((head.s1_self, head.s1_nei), (head.s2_self, head.s2_nei)):
@@ -85,16 +94,17 @@ def reference_sage_head(head, obs, x, allowed):
 
 
 def reference_mean_head(head, obs, x, mask):
-    h = head.w2(F.leaky_relu(head.w1(x), 0.2))
+    h = node_mlp(head, x)
     w = mask.double() / mask.double().sum(-1, keepdim=True)
     return head.out(torch.cat([(w[..., None] * h).sum(1), head.obs_mlp(obs)], -1)).squeeze(-1)
 
 
+@pytest.mark.parametrize("widths", ["tiny", "paper"])
 @pytest.mark.parametrize("graph", ["gat", "gcn", "sage", "mean"])
 @pytest.mark.parametrize("sparse", [False, True])
-def test_graph_heads_match_reference(graph, sparse):
+def test_graph_heads_match_reference(graph, sparse, widths):
     torch.manual_seed(0)
-    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, feat_dim=8, gat_dim=7, mlp_hidden=6, obs_hidden=16).double()
+    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, **HEAD_WIDTHS[widths]).double()
     obs, node_s, node_a, mask = (t.double() if t.is_floating_point() else t for t in random_graph(b=7, n=6))
     x = torch.cat([node_s, node_a], -1)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
@@ -299,10 +309,71 @@ def test_clipped_double_q_targets_with_clipped_smoothing_noise(others_next_actio
         ref_g = batch.global_rewards + 0.9 * (1 - batch.terminated) * torch.minimum(qg[0], qg[1])
         torch.testing.assert_close(y_g, ref_g)
         assert not torch.equal(qg[0], qg[1])
-    # the critic loss regresses Q^G_1, Q^G_2 and V^b on y^G and Q^I_k on y^I (Eqs. 7, 9, 10)
-    m.gen.set_state(state)
+
+
+def test_critic_loss_is_eqs_7_9_10_on_hand_set_heads():
+    """Hand-set value heads (constant outputs) on a batch whose individual and global rewards differ:
+    y^I = r^I + gamma (1 - d) min(0.5, 0.7), y^G = r^G + gamma (1 - d) min(-0.4, 0.2), and the loss is
+    sum_k (Q^I_k - y^I)^2 + sum_k (Q^G_k - y^G)^2 + (V^b - y^G)^2 (batch means), computed here by hand.
+    Swapping y^I and y^G, or dropping V^b's term, changes the value by far more than the tolerance."""
+    m = tiny_coin(gamma=0.9, vae_weight=0.0)  # the ELBO is checked on its own above
+    batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    batch.rewards = torch.linspace(-1.0, 2.0, 16)
+    batch.global_rewards = torch.linspace(3.0, 0.5, 16)
+    batch.terminated = (torch.arange(16) % 4 == 0).float()  # some terminal transitions: no bootstrap
+    heads = {"local_q.q1": 1.0, "local_q.q2": 2.0, "central.q.heads.0": 3.0, "central.q.heads.1": 4.0,
+             "central.v.heads.0": 5.0}
+    target_heads = {"local_q.q1": 0.5, "local_q.q2": 0.7, "central.q.heads.0": -0.4, "central.q.heads.1": 0.2,
+                    "central.v.heads.0": 9.0}
+
+    def last_linear(net, path):
+        mod = net.get_submodule(path)
+        return mod.out if hasattr(mod, "out") else mod[-1]
+
+    for path, v in heads.items():
+        _set_constant(last_linear(m.critic, path), v)
+    for path, v in target_heads.items():
+        _set_constant(last_linear(m.critic_target, path), v)
+    r, rg, d = batch.rewards.tolist(), batch.global_rewards.tolist(), batch.terminated.tolist()
+    y_i = [r[k] + 0.9 * (1 - d[k]) * 0.5 for k in range(16)]
+    y_g = [rg[k] + 0.9 * (1 - d[k]) * -0.4 for k in range(16)]
+
+    def msq(c, ys):
+        return sum((c - y) ** 2 for y in ys) / len(ys)
+
+    expect = msq(1.0, y_i) + msq(2.0, y_i) + msq(3.0, y_g) + msq(4.0, y_g) + msq(5.0, y_g)
     loss, stats = m.critic_loss(batch)
-    assert torch.isfinite(loss) and stats["baseline_loss"] >= 0 and stats["vae_kl"] >= 0
+    assert float(loss.detach()) == pytest.approx(expect, rel=1e-5)
+    assert stats["critic_loss"] == pytest.approx(expect, rel=1e-5)  # what the train log records
+    assert stats["baseline_loss"] == pytest.approx(msq(5.0, y_g), rel=1e-5)
+    swapped = msq(1.0, y_g) + msq(2.0, y_g) + msq(3.0, y_i) + msq(4.0, y_i) + msq(5.0, y_i)
+    assert abs(swapped - expect) > 1.0 and msq(5.0, y_g) > 1.0  # the checks above can fail
+
+
+def test_actor_gradient_is_the_same_with_and_without_the_baseline():
+    """Eq. 12's V^b(o_i, s_i, s_-i, a_-i) does not depend on the actor's parameters: on the same batch,
+    COIN and coin-no-baseline (same seed, so the same networks) give the same actor gradient, while
+    their losses differ by exactly the batch mean of V^b."""
+    with_b = tiny_coin(VARIANTS["coin"])
+    without = tiny_coin(VARIANTS["coin-no-baseline"])
+    for a, b in zip(with_b.critic.state_dict().values(), without.critic.state_dict().values(), strict=True):
+        assert torch.equal(a, b)  # identical networks
+    batch = with_b.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    grads, losses = [], []
+    for m in (with_b, without):
+        m.actor.zero_grad(set_to_none=True)
+        loss, _ = m.actor_loss(batch)
+        loss.backward()
+        losses.append(float(loss))
+        grads.append(torch.cat([p.grad.flatten() for p in m.actor.parameters()]))
+    assert grads[0].abs().max() > 1e-6
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-5, atol=1e-7)
+    node_s, node_a, mask, adj = with_b.graph_inputs(batch.obs, batch.states, batch.actions, batch.others_states,
+                                                    batch.others_actions, batch.others_mask)
+    with torch.no_grad():
+        v = with_b.critic.central(batch.obs, node_s, node_a, mask, adj, want="v")["v"]
+    assert abs(float(v.mean())) > 1e-4  # V^b is not zero: the losses do differ
+    assert losses[0] - losses[1] == pytest.approx(float(v.mean()), rel=1e-4, abs=1e-6)
 
 
 def test_latents_give_every_ordered_pair():
@@ -320,14 +391,15 @@ def test_latents_give_every_ordered_pair():
     assert not np.allclose(z[0, 1], z[1, 0])  # z_ij is conditioned on the ego: not symmetric
 
 
+@pytest.mark.parametrize("widths", ["tiny", "paper"])
 @pytest.mark.parametrize("sparse", [False, True])
-def test_fused_cpu_kernels_match_eager_float32(sparse):
+def test_fused_cpu_kernels_match_eager_float32(sparse, widths):
     """The numba kernels (layer-1 attention forward/backward, EgoReadout's backward) give the eager
     formulation's values and gradients (float32), with padding and with a radius graph."""
     import coin_sumo.coin.networks as nets
 
     torch.manual_seed(5)
-    heads = GraphHeads(1, ST + ACT, OBS, graph="gat", feat_dim=16, gat_dim=12, mlp_hidden=8, obs_hidden=16)
+    heads = GraphHeads(1, ST + ACT, OBS, graph="gat", **HEAD_WIDTHS[widths])
     obs, node_s, node_a, mask = random_graph(b=9, n=7, seed=8)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
     x = torch.cat([node_s, node_a], -1)

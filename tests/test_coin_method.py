@@ -56,13 +56,35 @@ def test_registered_and_satisfies_contract(name):
     assert (cfg.exploration_noise, cfg.batch_size, cfg.gamma, cfg.tau, cfg.actor_lr, cfg.critic_lr, cfg.target_noise,
             cfg.target_noise_clip, cfg.policy_delay, cfg.hidden, cfg.latent_dim) == (
         0.05, 256, 0.99, 0.005, 2e-4, 3e-4, 0.1, 0.5, 5, 256, 20)
+    # the paper's widths: 256 units in every network, h^(0) 128-d; a'_-i from the smoothed target policy (Eq. 11)
+    assert cfg.widths == "paper" and cfg.node_feat_dim == 128 and cfg.others_next_actions == "target_policy"
+
+
+def test_networks_are_built_at_the_papers_widths_or_the_narrow_preset():
+    """Layer shapes read off the built networks: paper widths by default, the narrow preset on request,
+    explicit width fields over either preset."""
+    from coin_sumo.coin.coin import COINCritic
+
+    def shapes(**over):
+        c = COINCritic(91, 10, 2, VARIANTS["coin"].Config(**over)).central
+        head = c.q.heads[0]
+        return (c.cvae.enc_mid.in_features, head.w1.out_features, head.w2.out_features, head.g1.out_features,
+                head.g2.out_features, head.obs_mlp[0].out_features)
+
+    assert shapes() == (256, 256, 128, 256, 256, 256)
+    assert shapes(widths="narrow") == (32, 32, 128, 64, 64, 256)
+    assert shapes(widths="narrow", gat_dim=48) == (32, 32, 128, 48, 48, 256)
+    assert shapes(local_hidden=32, gat_dim=64, gat_mlp_hidden=32) == shapes(widths="narrow")
+    with pytest.raises(ValueError, match="widths"):
+        VARIANTS["coin"](config=VARIANTS["coin"].Config(widths="wide"), device="cpu")
 
 
 def test_variants_differ_only_in_structure():
     base = VARIANTS["coin"].Config()
     expect = {"coin-no-gat": {"graph": "mean"}, "coin-no-vae": {"local": "none"},
               "coin-no-vae-gat": {"local": "none", "graph": "mean"}, "coin-attn-local": {"local": "attn"},
-              "coin-sparse-graph": {"graph_radius": 40.0}, "coin-gcn": {"graph": "gcn"}, "coin-sage": {"graph": "sage"}}
+              "coin-sparse-graph": {"graph_radius": 40.0}, "coin-gcn": {"graph": "gcn"}, "coin-sage": {"graph": "sage"},
+              "coin-no-baseline": {"baseline": False}}
     for name, diff in expect.items():
         cfg = VARIANTS[name].Config()
         changed = {k: getattr(cfg, k) for k in vars(base) if getattr(cfg, k) != getattr(base, k)}
@@ -99,13 +121,28 @@ def test_update_touches_all_three_objectives():
         moved = [not torch.equal(before[k], v) for k, v in m.critic.state_dict().items() if k.startswith(prefix)]
         assert moved and any(moved), prefix
     assert any(not torch.equal(a, b) for a, b in zip(actor_before, m.actor.parameters(), strict=True))
-    for key in ("critic_loss_local", "critic_loss_global", "baseline_loss", "vae_recon", "vae_kl", "actor_loss"):
+    for key in ("critic_loss", "critic_loss_local", "critic_loss_global", "baseline_loss", "vae_recon", "vae_kl",
+                "actor_loss"):
         assert np.isfinite(stats[key]), key
+
+
+def test_train_log_records_critic_loss_every_row_and_the_latest_actor_loss(tmp_path):
+    """COIN's train log: critic_loss on every row after learning starts, and actor_loss too even when the
+    episode's last update was a critic-only step (the latest delayed actor step's loss is carried)."""
+    from coin_sumo.train import read_log, train
+
+    m = factory("coin", learning_starts=16, warmup_transitions=16, policy_delay=7)(0)
+    train(m, "bottleneck", 60, 0, tmp_path, num_agents=3, env_overrides={"horizon": 20, "max_agent_steps": 20})
+    rows = [r for r in read_log(tmp_path) if int(r["updates"]) > 7]
+    assert rows
+    for r in rows:
+        assert np.isfinite(float(r["critic_loss"])) and np.isfinite(float(r["actor_loss"])), r
+    assert m.n_updates % 7 != 0 or len(rows) > 1
 
 
 def test_stored_next_actions_follow_algorithm_1():
     """a'_j is mu(o'_j) + exploration noise, computed when the frame is observed, kept per replay row."""
-    m = factory("coin", exploration_noise=0.0)(0)
+    m = factory("coin", exploration_noise=0.0, others_next_actions="stored")(0)
     feed_random_frames(m, 5, n_agents=4)
     rows = np.arange(m.replay.write_row)
     with torch.no_grad():
@@ -125,16 +162,28 @@ def test_coin_learns_straight(tmp_path):
     assert after >= 80.0 and after >= before + 60.0, (before, after)
 
 
-def test_update_timing_reports_every_part_and_replay_fits_budget():
-    """The perf entry point runs (tiny sizes here; timings are benchmarks, never asserted)."""
+def test_update_timing_report_structure_and_units():
+    """The perf entry point's report (tiny sizes; timings are benchmarks, never compared with a bound):
+    the setting it ran, every part in milliseconds, the mean over the delay cycle consistent with its
+    two kinds of step, and the replay bytes per transition as the replay itself counts them."""
     from coin_sumo.coin.perf import coin_update_timing, format_timing
 
-    res = coin_update_timing(batch_size=16, n_agents=4, threads=None, repeats=1, warmup=1,
-                             config=dict(hidden=32, local_hidden=8, node_feat_dim=16, gat_dim=8, gat_mlp_hidden=8))
-    for key in ("update_ms_critic_only", "update_ms_with_actor", "update_ms_mean_over_delay_cycle", "sample_ms",
-                "targets_ms", "local_critic_fwd_bwd_ms", "central_critic_fwd_bwd_ms", "critic_optimizer_step_ms",
-                "actor_step_ms", "soft_target_update_ms", "update_cpu_ms_with_actor"):
-        assert np.isfinite(res[key]) and res[key] >= 0, key
-    # DESIGN section 10: <= 1 GB per 1M agent transitions (the joint-frame replay + COIN's stored a')
-    assert res["replay_bytes_per_transition"] <= 1000
-    assert "COIN update" in format_timing(res)
+    cfg = dict(hidden=32, local_hidden=8, node_feat_dim=16, gat_dim=8, gat_mlp_hidden=8)
+    res = coin_update_timing(batch_size=16, n_agents=4, threads=None, repeats=1, warmup=1, config=cfg)
+    assert (res["method"], res["batch_size"], res["n_agents"], res["device"]) == ("coin", 16, 4, "cpu")
+    assert res["widths"] == {"local_hidden": 8, "gat_dim": 8, "gat_mlp_hidden": 8}
+    parts = ("sample", "targets", "local_critic_fwd_bwd", "critic_loss_fwd_bwd", "critic_optimizer_step", "actor_step",
+             "soft_target_update")
+    for key in ("update_ms_critic_only", "update_ms_with_actor", *(p + "_ms" for p in parts)):
+        assert isinstance(res[key], float) and res[key] >= res[key + "_min"] >= 0, key
+    d = VARIANTS["coin"].Config().policy_delay
+    assert res["update_ms_mean_over_delay_cycle"] == pytest.approx(
+        ((d - 1) * res["update_ms_critic_only"] + res["update_ms_with_actor"]) / d)
+    assert res["central_critic_fwd_bwd_ms"] == pytest.approx(res["critic_loss_fwd_bwd_ms"] - res["local_critic_fwd_bwd_ms"])
+    # the default (target-policy a'_-i) stores no next actions: bytes are the joint-frame replay's alone
+    m = VARIANTS["coin"](config=VARIANTS["coin"].Config(buffer_size=1000, **cfg), device="cpu")
+    assert res["replay_bytes_per_transition"] == pytest.approx(m.replay.bytes_per_agent_transition())
+    text = format_timing(res)
+    assert text.startswith("COIN update (coin, batch 16, N=4") and "B/transition" in text
+    for p in parts:
+        assert f"  {p}_ms " in text and " ms  (min " in text

@@ -9,21 +9,29 @@ Per sampled ego transition (o_i, s_i, s_-i, a_i, a_-i, r^I_i, r^G_i, d_i, o'_i, 
   present agents, the baseline V^b's GAT reads [s_j, a_j] with the ego's action zeroed and no latents;
   Eqs. 9-11: y^G = r^G + gamma (1 - d) min_k Q^G_k,targ(o', a', s', s'_-i, a'_-i); V^b regresses on y^G
   too (Eq. 10); the CVAE's negative ELBO (Eq. 3) is added to the same loss (trained jointly). The
-  others' next actions a'_-i are, by default, mu(o'_j) + eps computed when the frame is observed and
-  kept per replay row (Algorithm 1, lines 13-15); ``others_next_actions="target_policy"`` uses the
-  smoothed target policy on o'_-i at update time instead (Eq. 11's text), at the price of an actor
-  pass per other agent per sample (about a quarter of the update-time budget at N = 40);
+  others' next actions a'_-i are, by default, the smoothed target policy on o'_-i at update time
+  (Eq. 11's text: "computed in the same way as a'_i"); ``others_next_actions="stored"`` keeps
+  mu(o'_j) + eps computed when the frame is observed, per replay row (Algorithm 1, lines 13-15),
+  which saves an actor pass per other agent per sample but stays from the behaviour policy of that moment;
 - delayed actor (policy delay 5), Eq. 12: L = -(Q^I_1(o, mu(o)) + Q^G_1(o, mu(o), s, s_-i, a_-i) - V^b(o, s, s_-i, a_-i));
 - Polyak-averaged targets for the actor, the local critics and the centralised network.
 
-Choices the paper leaves open (documented in the config): widths of the CVAE, of the node MLP's hidden
-layer and of the GAT layers (W: 128 -> 64; sized for DESIGN section 10's update-time budget), a
-unit-variance Gaussian likelihood in the ELBO, latents = posterior means (no sampling) in targets and
-in the actor loss (sampled, reparameterised, in the critic loss), the decoder run on
-``vae_pairs`` sampled pairs per ego (its KL term over all pairs), others that terminated at this step
-dropped from the next-step graph. The node input is x_j = [s_j, a_j, z_ij]: read literally, the
-paper's "x_j = [s_i, a_i, z_ij]" would give V^b (which drops a_i and z_ij) identical nodes, blind to
-s_-i and a_-i, contradicting Eq. 10's V^b(o_i, s_i, s_-i, a_-i).
+Widths: 256 units wherever the paper says "the neural networks" (the actor, the local critics, the
+CVAE, the node MLP's hidden layer, the GAT layers, the observation MLP), h^(0) 128-d, LeakyReLU after
+both node-MLP layers (``widths="paper"``, the default). ``widths="narrow"`` (CVAE 32, node-MLP hidden
+32, GAT 64) is this repository's cheaper setting for smoke runs and tests, not the paper's.
+
+Choices the paper leaves open (documented in the config and in docs/fidelity.md): a unit-variance
+Gaussian likelihood in the ELBO, latents = posterior means (no sampling) in targets and in the actor
+loss (sampled, reparameterised, in the critic loss), the decoder run on ``vae_pairs`` sampled pairs
+per ego (its KL term over all pairs), others that terminated at this step dropped from the next-step
+graph. The node input is x_j = [s_j, a_j, z_ij]: read literally, the paper's "x_j = [s_i, a_i, z_ij]"
+would give V^b (which drops a_i and z_ij) identical nodes, blind to s_-i and a_-i, contradicting
+Eq. 10's V^b(o_i, s_i, s_-i, a_-i).
+
+V^b does not depend on the actor's parameters and shares none with Q^G_1, so in Eq. 12 it shifts the
+actor's loss by a constant: the actor's gradient is the same with and without it (``baseline=False``,
+the ``coin-no-baseline`` variant, drops it; a test checks the gradients agree).
 """
 from __future__ import annotations
 
@@ -50,14 +58,30 @@ class COINConfig(TD3Config):
     graph: str = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
     graph_radius: float = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
     latent_dim: int = 20  #: size of z_ij (paper: 20)
-    local_hidden: int = 32  #: hidden width of the CVAE encoder/decoder layers (not given in the paper; sized for the update-time budget)
+    widths: str = "paper"  #: width preset of the centralised critic: "paper" (CVAE, node-MLP hidden and GAT layers 256) or "narrow" (32 / 32 / 64: this repository's cheap setting for smoke runs and tests); a width field set to a value > 0 overrides its preset
+    local_hidden: int = 0  #: hidden width of the CVAE encoder/decoder layers (0 = from ``widths``: paper 256, narrow 32)
     node_feat_dim: int = 128  #: width of h^(0) = MLP(x_j), the GAT's node features (paper: 128)
-    gat_dim: int = 64  #: width of W h in both GAT layers (not given in the paper; sized for the update-time budget)
-    gat_mlp_hidden: int = 32  #: hidden width of the 2-layer node MLP x_j (32-d) -> 32 -> 128 (not given in the paper; sized for the update-time budget)
+    gat_dim: int = 0  #: width of W h in both GAT layers (0 = from ``widths``: paper 256, narrow 64)
+    gat_mlp_hidden: int = 0  #: hidden width of the node MLP x_j -> hidden -> 128, LeakyReLU after both layers (0 = from ``widths``: paper 256, narrow 32)
     vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
     kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
     vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
-    others_next_actions: str = "stored"  #: a'_-i in y^G: "stored" = mu(o') + eps computed when the frame is observed (Algorithm 1, lines 13-15); "target_policy" = smoothed target policy at update time (Eq. 11's text; costs a 256-wide actor pass per other agent per sample)
+    others_next_actions: str = "target_policy"  #: a'_-i in y^G: "target_policy" = clip(mu_targ(o'_j) + clip(eps, -c, c)) at update time (Eq. 11's text); "stored" = mu(o'_j) + exploration noise computed when the frame is observed and kept per replay row (Algorithm 1, lines 13-15; cheaper, but from the behaviour policy of that moment)
+    baseline: bool = True  #: subtract the counterfactual baseline V^b in the actor loss (Eq. 12); False = Eq. 12 without V^b (V^b is still trained, Eq. 10)
+
+
+#: the centralised critic's width presets (``COINConfig.widths``): CVAE hidden, GAT width, node-MLP hidden
+WIDTHS: dict[str, dict[str, int]] = {
+    "paper": {"local_hidden": 256, "gat_dim": 256, "gat_mlp_hidden": 256},
+    "narrow": {"local_hidden": 32, "gat_dim": 64, "gat_mlp_hidden": 32},
+}
+
+
+def resolved_widths(cfg: COINConfig) -> dict[str, int]:
+    """The widths the networks are built with: the ``widths`` preset, with any field set > 0 taking precedence."""
+    if cfg.widths not in WIDTHS:
+        raise ValueError(f"widths must be one of {tuple(WIDTHS)}, got {cfg.widths!r}")
+    return {k: (getattr(cfg, k) if getattr(cfg, k) > 0 else v) for k, v in WIDTHS[cfg.widths].items()}
 
 
 def coin_actor_loss(q_i1: torch.Tensor, q_g1: torch.Tensor, v_b: torch.Tensor) -> torch.Tensor:
@@ -70,10 +94,11 @@ class COINCritic(nn.Module):
 
     def __init__(self, obs_dim: int, state_dim: int, act_dim: int, cfg: COINConfig) -> None:
         super().__init__()
+        w = resolved_widths(cfg)
         self.local_q = TwinQ(obs_dim, act_dim, cfg.hidden)
         self.central = CentralCritic(obs_dim, state_dim, act_dim, local=cfg.local, graph=cfg.graph,
-                                     latent_dim=cfg.latent_dim, local_hidden=cfg.local_hidden,
-                                     feat_dim=cfg.node_feat_dim, gat_dim=cfg.gat_dim, mlp_hidden=cfg.gat_mlp_hidden,
+                                     latent_dim=cfg.latent_dim, local_hidden=w["local_hidden"],
+                                     feat_dim=cfg.node_feat_dim, gat_dim=w["gat_dim"], mlp_hidden=w["gat_mlp_hidden"],
                                      obs_hidden=cfg.hidden)
 
 
@@ -109,8 +134,10 @@ class COIN(TD3Core):
             raise ValueError(f"others_next_actions must be 'stored' or 'target_policy', got {cfg.others_next_actions!r}")
         #: o'_-i is sampled only when the others' next actions come from the target policy
         self.sample_others_next_obs = cfg.others_next_actions == "target_policy"
-        #: per replay row: a' = clip(mu(o') + eps) computed at observe time (Algorithm 1, line 14)
-        self.next_actions = np.zeros((self.replay.capacity, act_dim), np.float32)
+        #: per replay row: a' = clip(mu(o') + eps) computed at observe time (Algorithm 1, line 14); only kept
+        #: (and only paid for) with ``others_next_actions="stored"``
+        self.next_actions = np.zeros((self.replay.capacity if cfg.others_next_actions == "stored" else 0, act_dim),
+                                     np.float32)
 
     def build(self) -> None:
         self.actor = Actor(self.obs_dim, self.act_dim, self.config.hidden)
@@ -131,7 +158,7 @@ class COIN(TD3Core):
     def observe(self, frame: JointFrame) -> None:
         super().observe(frame)
         n = len(frame)
-        if n == 0:
+        if n == 0 or self.config.others_next_actions != "stored":
             return
         rows = slice(self.replay.write_row - n, self.replay.write_row)  # where the replay just put the frame
         with torch.no_grad():
@@ -140,7 +167,7 @@ class COIN(TD3Core):
         self.next_actions[rows] = np.clip(a + noise, -1.0, 1.0)
 
     def replay_bytes_per_agent_transition(self) -> float:
-        """The joint-frame replay plus the stored next actions a'_j (8 B per row)."""
+        """The joint-frame replay plus the stored next actions a'_j (8 B per row, ``stored`` only)."""
         return super().replay_bytes_per_agent_transition() + self.next_actions.nbytes / self.replay.capacity
 
     def _others_next_actions(self, batch: ReplayBatch) -> torch.Tensor:
@@ -156,13 +183,13 @@ class COIN(TD3Core):
 
     def state_dict(self) -> dict[str, Any]:
         out = super().state_dict()
-        if "replay" in out:
+        if "replay" in out and len(self.next_actions):
             out["replay_next_actions"] = torch.from_numpy(self.next_actions[: self.replay.high].copy())
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        if "replay_next_actions" in state:
+        if "replay_next_actions" in state and len(self.next_actions):
             self.next_actions[:] = 0.0
             self.next_actions[: len(state["replay_next_actions"])] = state["replay_next_actions"].numpy()
 
@@ -206,6 +233,7 @@ class COIN(TD3Core):
                                      cfg.kl_weight)
             loss = loss + cfg.vae_weight * elbo["loss"]
             stats.update(vae_recon=float(elbo["recon"].detach()), vae_kl=float(elbo["kl"].detach()))
+        stats["critic_loss"] = float(loss.detach())  # everything the critic optimiser minimises (Eqs. 3, 7, 9, 10)
         return loss, stats
 
     def actor_terms(self, batch: ReplayBatch) -> dict[str, torch.Tensor]:
@@ -230,7 +258,8 @@ class COIN(TD3Core):
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         t = self.actor_terms(batch)
-        loss = coin_actor_loss(t["q_i1"], t["q_g1"], t["v_b"])
+        v_b = t["v_b"] if self.config.baseline else torch.zeros_like(t["v_b"])
+        loss = coin_actor_loss(t["q_i1"], t["q_g1"], v_b)
         return loss, {"actor_loss": float(loss.detach()), "advantage_global": float((t["q_g1"] - t["v_b"]).detach().mean())}
 
     # ---- analysis -------------------------------------------------------------------------
@@ -253,4 +282,4 @@ class COIN(TD3Core):
         return {"z": lat["z"][:, 1:].cpu().numpy(), "ids": np.asarray(frame.ids)}
 
 
-__all__ = ["COIN", "COINConfig", "COINCritic", "coin_actor_loss", "frozen"]
+__all__ = ["WIDTHS", "COIN", "COINConfig", "COINCritic", "coin_actor_loss", "frozen", "resolved_widths"]

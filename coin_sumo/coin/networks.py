@@ -8,9 +8,10 @@ Conventions (all dense, padded, masked):
   its frame, padded to the batch's largest frame; ``mask`` [B, n] is True for real agents.
 - Every node feature depends on the ego (z_ij is the pair (ego i, agent j)'s latent), so the graph
   work is B x n wide. Why it is fast enough (DESIGN section 10):
-  * linear layers without a nonlinearity between them are fused: the node MLP's second layer and the
-    GAT weight W are applied as the one matrix W @ W2, and neighbourhood aggregation is done on the
-    narrow MLP hidden (64) before that fused matrix (sum_j alpha_ij W W2 u_j = W W2 sum_j alpha_ij u_j);
+  * the node MLP is the paper's two linear layers, each followed by LeakyReLU, so h^(0) (128-d) is
+    computed in full; what stays exact is linear algebra after it: a GAT layer's aggregation is done
+    on h^(0) before its weight W (sum_j alpha_ij W h_j = W sum_j alpha_ij h_j: 128-d instead of the
+    layer's width), and the attention vectors are folded into W (a . W h = (W^T a) . h);
   * attention scores use the additive form a_src . Wh_i + a_dst . Wh_j (two [B, n] vectors; the
     [B, n, n, 2H] concatenation is never built);
   * the second graph layer is only evaluated for the ego's row (the critic reads h^(2)_i only);
@@ -280,7 +281,7 @@ def gat_attention(s: torch.Tensor, allowed: torch.Tensor, slope: float) -> torch
 class EgoReadout(torch.autograd.Function):
     """GAT layer 1's output and layer 2 for the ego's row only, as one autograd node.
 
-    forward: h1 = ReLU(agg @ Wf^T + bf) [B*n, F]; t = h1 @ w_att^T (w_att = [a_src; a_dst]^T W, [2, F]);
+    forward: h1 = ReLU(agg @ Wf^T (+ bf)) [B*n, F] (``bf`` may be None); t = h1 @ w_att^T (w_att = [a_src; a_dst]^T W, [2, F]);
     e_0j = LeakyReLU(t_0,src + t_j,dst); alpha = softmax_j over ``allowed_ego``; out = sum_j alpha_j h1_j [B, F].
     Why hand-written: autograd would materialise three [B*n, F] gradients of h1 (from the scores, from
     the aggregation, and their sum); here one batched rank-2 product gives it, then the ReLU mask.
@@ -289,7 +290,7 @@ class EgoReadout(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, agg, wf, bf, w_att, allowed_ego, slope, b, n):
-        h1 = torch.addmm(bf, agg, wf.t()).relu_()  # [P, F]
+        h1 = (agg @ wf.t() if bf is None else torch.addmm(bf, agg, wf.t())).relu_()  # [P, F]
         t = F.linear(h1, w_att).reshape(b, n, 2)
         x = t[:, 0:1, 0] + t[:, :, 1]  # [B, n] pre-LeakyReLU scores of the ego row
         alpha = masked_softmax(F.leaky_relu(x, slope), allowed_ego)
@@ -342,15 +343,16 @@ class EgoReadout(torch.autograd.Function):
 class GraphHead(nn.Module):
     """One value head over node inputs x_j (Q^G_k, or V^b).
 
-    h^(0)_j = W2 LeakyReLU(W1 x_j) (2-layer MLP to ``feat_dim``=128); two graph layers of width ``gat_dim`` (GAT:
-    e_ij = LeakyReLU(a_src.Wh_i + a_dst.Wh_j), alpha_ij = softmax_j e_ij, h'_i = ReLU(sum_j alpha_ij Wh_j));
-    the ego's h^(2)_i is concatenated with a 2-layer MLP of o_i and a linear head gives the value.
+    h^(0)_j = LeakyReLU(W2 LeakyReLU(W1 x_j)) (the paper's "two linear layers with LeakyReLU", to
+    ``feat_dim`` = 128); two graph layers of width ``gat_dim`` (GAT: e_ij = LeakyReLU(a_src.Wh_i + a_dst.Wh_j),
+    alpha_ij = softmax_j e_ij, h'_i = ReLU(sum_j alpha_ij Wh_j), no bias); the ego's h^(2)_i is
+    concatenated with a 2-layer MLP of o_i and a linear head gives the value.
     ``graph`` = "gcn" (symmetric-normalised adjacency with self loops), "sage" (W_self h_i + W_nei
     mean of the neighbours) or "mean" (no graph: masked mean of h^(0)) swap the graph layers.
     """
 
-    def __init__(self, node_dim: int, obs_dim: int, graph: str = "gat", feat_dim: int = 128, gat_dim: int = 64,
-                 mlp_hidden: int = 32, obs_hidden: int = 256, negative_slope: float = 0.2) -> None:
+    def __init__(self, node_dim: int, obs_dim: int, graph: str = "gat", feat_dim: int = 128, gat_dim: int = 256,
+                 mlp_hidden: int = 256, obs_hidden: int = 256, negative_slope: float = 0.2) -> None:
         super().__init__()
         if graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
@@ -373,59 +375,51 @@ class GraphHead(nn.Module):
                                      nn.ReLU())
         self.out = nn.Linear((feat_dim if graph == "mean" else gat_dim) + obs_hidden, 1)
 
-    def node_hidden(self, x: torch.Tensor) -> torch.Tensor:
-        """u_j = LeakyReLU(W1 x_j): [P, node_dim] -> [P, mlp_hidden] (the MLP's hidden layer)."""
-        return F.leaky_relu(self.w1(x), self.slope)
+    def node_features(self, x: torch.Tensor) -> torch.Tensor:
+        """h^(0)_j = LeakyReLU(W2 LeakyReLU(W1 x_j)): [P, node_dim] -> [P, feat_dim]."""
+        return F.leaky_relu(self.w2(F.leaky_relu(self.w1(x), self.slope)), self.slope)
 
-    def forward(self, obs: torch.Tensor, u: torch.Tensor, mask: torch.Tensor, allowed: torch.Tensor,
+    def forward(self, obs: torch.Tensor, h0: torch.Tensor, mask: torch.Tensor, allowed: torch.Tensor,
                 return_attention: bool = False):
-        """obs [B, obs_dim]; u [B, n, mlp_hidden] node hidden (padded rows zero); mask [B, n];
+        """obs [B, obs_dim]; h0 [B, n, feat_dim] node features; mask [B, n];
         allowed [B, n, n] edges (self loops included, padded rows only to themselves).
         -> value [B] (and (layer-1 weights [B, n, n] or None, ego-row weights [B, n]) if asked)."""
-        b, n, hm = u.shape
-        u2 = u.reshape(b * n, hm)
+        b, n, f0 = h0.shape
+        h02 = h0.reshape(b * n, f0)
         allowed_ego = allowed[:, 0, :]
-        if self.graph in ("gat", "gcn"):
-            wf = self.g1.weight @ self.w2.weight  # [F, Hm]: h^(0) = W2 u + b2 and W h^(0) fused
-            bf = self.g1.weight @ self.w2.bias  # [F]
         if self.graph == "gat":
-            # scores a.(Wf u + bf) without building Wh: two [B, n] vectors, additive form
-            # (F.linear with a contiguous [2, D] weight: the skinny product is ~4x faster than u @ [D, 2] on CPU)
-            s = F.linear(u2, self.att1.t() @ wf, bf @ self.att1).reshape(b, n, 2)
+            # scores a.(W h0) without building Wh: two [B, n] vectors, additive form, a folded into W
+            # (F.linear with a contiguous [2, D] weight: the skinny product is ~4x faster than h @ [D, 2] on CPU)
+            s = F.linear(h02, self.att1.t() @ self.g1.weight).reshape(b, n, 2)
             alpha1 = gat_attention(s, allowed, self.slope)  # [B, n(i), n(j)]
-            agg = torch.bmm(alpha1, u).reshape(b * n, hm)  # aggregate the narrow hidden, then transform
-            # layer-1 output h1 = ReLU(Wf agg + bf) and the ego-row layer 2, with a hand-written backward
-            agg2, alpha2 = EgoReadout.apply(agg, wf, bf, self.att2.t() @ self.g2.weight, allowed_ego, self.slope, b, n)
+            agg = torch.bmm(alpha1, h0).reshape(b * n, f0)  # aggregate h^(0) (128-d), then apply W
+            # layer-1 output h1 = ReLU(W agg) and the ego-row layer 2, with a hand-written backward
+            agg2, alpha2 = EgoReadout.apply(agg, self.g1.weight, None, self.att2.t() @ self.g2.weight, allowed_ego,
+                                            self.slope, b, n)
             h2 = F.relu(self.g2(agg2))
             att = (alpha1, alpha2)
         elif self.graph == "gcn":
-            a = allowed.to(u.dtype)
+            a = allowed.to(h0.dtype)
             deg = a.sum(-1)  # includes the self loop
             norm = a * torch.rsqrt(deg[:, :, None] * deg[:, None, :])  # D^-1/2 A D^-1/2
-            agg = torch.bmm(norm, u).reshape(b * n, hm)
-            rowsum = norm.sum(-1).reshape(b * n, 1)  # the bias is scaled by the row sums of A_hat
-            h1 = torch.relu(agg @ wf.t() + rowsum * bf)
+            agg = torch.bmm(norm, h0).reshape(b * n, f0)  # A_hat h0 W^T = (A_hat h0) W^T
+            h1 = F.relu(self.g1(agg))
             agg2 = torch.bmm(norm[:, 0:1, :], h1.reshape(b, n, -1)).squeeze(1)
             h2 = F.relu(self.g2(agg2))
             att = (norm, norm[:, 0, :])
         elif self.graph == "sage":
-            nei = allowed & ~torch.eye(n, dtype=torch.bool, device=u.device)  # neighbours exclude self
-            mean_op = nei.to(u.dtype) / nei.sum(-1, keepdim=True).clamp_min(1).to(u.dtype)  # no neighbours -> 0
-            # h1 = ReLU(S h0_i + N mean_j h0_j + b_S) with h0 = W2 u + b2, fused as for the GAT: the mean is
-            # taken over the narrow u, and (S W2, N W2) act on [u_i, mean_j u_j] as one matrix; the W2 bias
-            # enters the neighbour term only where there are neighbours (mean_op's row sums are 1 or 0)
-            agg = torch.bmm(mean_op, u).reshape(b * n, hm)
-            w_cat = torch.cat([self.s1_self.weight @ self.w2.weight, self.s1_nei.weight @ self.w2.weight], dim=1)
-            has_nei = mean_op.sum(-1).reshape(b * n, 1)
-            bias = self.s1_self.weight @ self.w2.bias + self.s1_self.bias
-            pre = torch.addmm(bias, torch.cat([u2, agg], dim=1), w_cat.t()) + has_nei * (self.s1_nei.weight @ self.w2.bias)
-            h1 = F.relu(pre).reshape(b, n, -1)
+            nei = allowed & ~torch.eye(n, dtype=torch.bool, device=h0.device)  # neighbours exclude self
+            mean_op = nei.to(h0.dtype) / nei.sum(-1, keepdim=True).clamp_min(1).to(h0.dtype)  # no neighbours -> 0
+            # h1 = ReLU(S h0_i + b_S + N mean_j h0_j), (S, N) applied to [h0_i, mean_j h0_j] as one matrix
+            agg = torch.bmm(mean_op, h0).reshape(b * n, f0)
+            w_cat = torch.cat([self.s1_self.weight, self.s1_nei.weight], dim=1)
+            h1 = F.relu(torch.addmm(self.s1_self.bias, torch.cat([h02, agg], dim=1), w_cat.t())).reshape(b, n, -1)
             m2 = torch.bmm(mean_op[:, 0:1, :], h1).squeeze(1)
             h2 = F.relu(self.s2_self(h1[:, 0]) + self.s2_nei(m2))
             att = (mean_op, mean_op[:, 0, :])
-        else:  # "mean": no graph, masked mean of h^(0) = W2 mean(u) + b2 over present agents
-            w = mask.to(u.dtype) / mask.to(u.dtype).sum(-1, keepdim=True)  # [B, n]
-            h2 = self.w2(torch.bmm(w[:, None, :], u).squeeze(1))
+        else:  # "mean": no graph, masked mean of h^(0) over present agents
+            w = mask.to(h0.dtype) / mask.to(h0.dtype).sum(-1, keepdim=True)  # [B, n]
+            h2 = torch.bmm(w[:, None, :], h0).squeeze(1)
             att = (None, w)
         v = self.out(torch.cat([h2, self.obs_mlp(obs)], dim=-1)).squeeze(-1)
         return (v, att) if return_attention else v
@@ -446,8 +440,8 @@ class GraphHeads(nn.Module):
         idx = range(len(self.heads)) if heads is None else heads
         hs = [self.heads[i] for i in idx]
         x2 = (x * mask[..., None]).reshape(b * n, d)  # padded nodes are exactly zero
-        # padded rows of u are finite (LeakyReLU(b1)) and every use of them is weighted exactly 0
-        us = [h.node_hidden(x2) for h in hs]
+        # padded rows of h^(0) are finite (a function of the biases) and every use of them is weighted exactly 0
+        us = [h.node_features(x2) for h in hs]
         allowed = mask[:, None, :] if adj is None else (adj & mask[:, None, :])
         allowed = (allowed | torch.eye(n, dtype=torch.bool, device=x.device)).expand(b, n, n)
         vals, atts = [], []
@@ -473,8 +467,8 @@ class CentralCritic(nn.Module):
     """
 
     def __init__(self, obs_dim: int, state_dim: int, act_dim: int, local: str = "cvae", graph: str = "gat",
-                 latent_dim: int = 20, local_hidden: int = 32, feat_dim: int = 128, gat_dim: int = 64, mlp_hidden: int = 32,
-                 obs_hidden: int = 256) -> None:
+                 latent_dim: int = 20, local_hidden: int = 256, feat_dim: int = 128, gat_dim: int = 256,
+                 mlp_hidden: int = 256, obs_hidden: int = 256) -> None:
         super().__init__()
         if local not in LOCALS:
             raise ValueError(f"local must be one of {LOCALS}, got {local!r}")

@@ -89,8 +89,10 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
     m = cls(config=cfg, device=device, seed=seed)
     dev = m.device
     fill_replay(m, n_agents, frames, seed)
+    from coin_sumo.coin.coin import resolved_widths
+
     out: dict[str, Any] = {"method": method, "batch_size": batch_size, "n_agents": n_agents,
-                           "threads": torch.get_num_threads(), "device": str(dev),
+                           "threads": torch.get_num_threads(), "device": str(dev), "widths": resolved_widths(m.config),
                            "replay_bytes_per_transition": m.replay_bytes_per_agent_transition()}
 
     # ---- whole updates, as TD3Core.update runs them ----
@@ -158,7 +160,9 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
 def format_timing(res: dict[str, Any]) -> str:
     """Human-readable lines for ``coin-bench perf``."""
     keys = [k for k in res if k.endswith("_ms") or (k.startswith("update_ms") and not k.endswith("_min"))]
+    w = res.get("widths", {})
     head = (f"COIN update ({res['method']}, batch {res['batch_size']}, N={res['n_agents']}, "
+            f"CVAE/node-MLP/GAT widths {w.get('local_hidden')}/{w.get('gat_mlp_hidden')}/{w.get('gat_dim')}, "
             f"{res['threads']} threads, {res['device']}, load average {res['load_average_1min']:.1f}); "
             f"replay {res['replay_bytes_per_transition']:.0f} B/transition; process CPU time per update: "
             f"{res['update_cpu_ms_critic_only']:.0f} ms critic-only, {res['update_cpu_ms_with_actor']:.0f} ms with actor")
@@ -166,5 +170,19 @@ def format_timing(res: dict[str, Any]) -> str:
                                for k in keys])
 
 
+def main(argv: list[str] | None = None) -> None:
+    """``python -m coin_sumo.coin.perf [--widths paper|narrow] [--threads 2] [--method coin]``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description="time one whole COIN update at batch 256, N = 40")
+    p.add_argument("--widths", default="paper", choices=["paper", "narrow"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--method", default="coin")
+    p.add_argument("--repeats", type=int, default=20)
+    args = p.parse_args(argv)
+    print(format_timing(coin_update_timing(threads=args.threads, method=args.method, repeats=args.repeats,
+                                           config={"widths": args.widths})))
+
+
 if __name__ == "__main__":  # python -m coin_sumo.coin.perf
-    print(format_timing(coin_update_timing()))
+    main()

@@ -1,7 +1,7 @@
 """COIN's ablations (paper Table 2) and appendix variants: the same :class:`COIN` class, other defaults.
 
 Each variant is a thin registered subclass whose ``Config`` only changes the structural switches
-(``local``, ``graph``, ``graph_radius``); all training code is COIN's.
+(``local``, ``graph``, ``graph_radius``, ``baseline``); all training code is COIN's.
 """
 from __future__ import annotations
 
@@ -61,6 +61,13 @@ class COINSAGEConfig(COINConfig):
     graph: str = "sage"  #: W_self h_i + W_nei mean of the neighbours
 
 
+@dataclass
+class COINNoBaselineConfig(COINConfig):
+    """COIN with Eq. 12 without the counterfactual baseline V^b (V^b is still trained, Eq. 10)."""
+
+    baseline: bool = False  #: the actor loss is -(Q^I_1 + Q^G_1); V^b does not enter it
+
+
 class COINNoGAT(COIN):
     name: ClassVar[str] = "coin-no-gat"
     summary: ClassVar[str] = "COIN ablation: no GAT (mean pooling over agents)"
@@ -103,9 +110,15 @@ class COINSAGE(COIN):
     Config: ClassVar[type] = COINSAGEConfig
 
 
-#: registry name -> class, in the order of the paper's tables
-VARIANTS: dict[str, type[COIN]] = {c.name: c for c in (COIN, COINNoGAT, COINNoVAE, COINNoVAEGAT, COINAttnLocal,
-                                                      COINSparseGraph, COINGCN, COINSAGE)}
+class COINNoBaseline(COIN):
+    name: ClassVar[str] = "coin-no-baseline"
+    summary: ClassVar[str] = "COIN variant: actor loss without the counterfactual baseline V^b"
+    Config: ClassVar[type] = COINNoBaselineConfig
 
-__all__ = ["VARIANTS", "COINAttnLocal", "COINGCN", "COINNoGAT", "COINNoVAE", "COINNoVAEGAT", "COINSAGE",
+
+#: registry name -> class, in the order of the paper's tables (then coin-no-baseline, not in the paper)
+VARIANTS: dict[str, type[COIN]] = {c.name: c for c in (COIN, COINNoGAT, COINNoVAE, COINNoVAEGAT, COINAttnLocal,
+                                                      COINSparseGraph, COINGCN, COINSAGE, COINNoBaseline)}
+
+__all__ = ["VARIANTS", "COINAttnLocal", "COINGCN", "COINNoBaseline", "COINNoGAT", "COINNoVAE", "COINNoVAEGAT", "COINSAGE",
            "COINSparseGraph"]

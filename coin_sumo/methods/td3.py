@@ -45,9 +45,14 @@ class TD3Config:
     warmup_transitions: int = 5_000  #: act uniformly at random for the first this many agent transitions
     learning_starts: int = 5_000  #: agent transitions in replay before the first update
     update_every: int = 1  #: env steps between two update calls
-    gradient_steps: int = 1  #: gradient steps per update call (updates per env step = this / update_every)
+    gradient_steps: int = 1  #: gradient steps per update call and per agent unit of ``update_schedule``
+    update_schedule: str = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
+
+
+#: the update schedules of :class:`TD3Config` (see ``update_schedule``)
+UPDATE_SCHEDULES = ("per_env_step", "per_agent")
 
 
 def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
@@ -89,8 +94,12 @@ class TD3Core(Method):
         self.np_rng = np.random.default_rng(self.seed + 1)  # exploration / warm-up actions
         self.gen = torch.Generator(device=self.device)  # target policy smoothing noise
         self.gen.manual_seed(self.seed + 2)
+        if cfg.update_schedule not in UPDATE_SCHEDULES:
+            raise ValueError(f"update_schedule must be one of {UPDATE_SCHEDULES}, got {cfg.update_schedule!r}")
         self.n_updates = 0  # critic gradient steps so far
         self.transitions_seen = 0  # agent transitions observed so far
+        self.last_frame_agents = 0  # agents in the last observed frame (the per-agent schedule's N)
+        self.last_actor_stats: dict[str, float] = {}  # stats of the latest delayed actor step
 
     # ---- to implement ----------------------------------------------------------------------
     def build(self) -> None:
@@ -129,6 +138,7 @@ class TD3Core(Method):
     def observe(self, frame: JointFrame) -> None:
         self.replay.add(frame)
         self.transitions_seen += len(frame)
+        self.last_frame_agents = len(frame)
 
     def replay_bytes_per_agent_transition(self) -> float:
         """Replay storage per agent transition, including any per-row arrays a subclass keeps beside it."""
@@ -138,10 +148,21 @@ class TD3Core(Method):
         cfg = self.config
         return len(self.replay) >= max(cfg.learning_starts, cfg.batch_size, 1) and env_steps % cfg.update_every == 0
 
+    def gradient_steps_due(self) -> int:
+        """Gradient steps of the next ``update()`` call: ``gradient_steps``, times the last frame's agent
+        count under the per-agent schedule (Algorithm 1 samples one mini-batch per agent i = 1..N)."""
+        cfg = self.config
+        if cfg.update_schedule == "per_agent":
+            return cfg.gradient_steps * max(self.last_frame_agents, 1)
+        return cfg.gradient_steps
+
     def update(self) -> dict[str, float]:
+        """``gradient_steps_due()`` critic steps, each with the delayed actor and target step every
+        ``policy_delay``-th critic step; the stats of the last step, and ``gradient_steps`` taken."""
         cfg = self.config
         stats: dict[str, float] = {}
-        for _ in range(cfg.gradient_steps):
+        steps = self.gradient_steps_due()
+        for _ in range(steps):
             batch = self.replay.sample(cfg.batch_size, self.device, others=self.sample_others,
                                        others_next_obs=self.sample_others_next_obs)
             self.n_updates += 1
@@ -164,8 +185,10 @@ class TD3Core(Method):
                         p.requires_grad_(True)
                 soft_update(self.critic_target, self.critic, cfg.tau)
                 soft_update(self.actor_target, self.actor, cfg.tau)
-                stats.update(ast)
+                self.last_actor_stats = ast
+        stats.update(self.last_actor_stats)  # the latest actor step's stats, also between delayed steps
         stats["n_updates"] = float(self.n_updates)
+        stats["gradient_steps"] = float(steps)
         return stats
 
     def state_dict(self) -> dict[str, Any]:
@@ -174,6 +197,7 @@ class TD3Core(Method):
             "actor_target": self.actor_target.state_dict(), "critic_target": self.critic_target.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
             "n_updates": self.n_updates, "transitions_seen": self.transitions_seen,
+            "last_frame_agents": self.last_frame_agents,
             "np_rng": self.np_rng.bit_generator.state, "torch_gen": self.gen.get_state(),
             "config": dataclasses.asdict(self.config),
         }
@@ -190,6 +214,7 @@ class TD3Core(Method):
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.n_updates = int(state["n_updates"])
         self.transitions_seen = int(state["transitions_seen"])
+        self.last_frame_agents = int(state.get("last_frame_agents", 0))
         self.np_rng.bit_generator.state = state["np_rng"]
         self.gen.set_state(state["torch_gen"])
         if "replay" in state:
@@ -200,4 +225,4 @@ def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return F.mse_loss(x, y)
 
 
-__all__ = ["TD3Config", "TD3Core", "mse", "td_target"]
+__all__ = ["UPDATE_SCHEDULES", "TD3Config", "TD3Core", "mse", "td_target"]
