@@ -100,14 +100,13 @@ class CrossAttention(nn.Module):
         q = self.query(torch.cat([obs, normalise_state(ego_states)], dim=-1)).view(b, self.heads, self.dh)
         ib, im = mask.nonzero(as_tuple=True)
         h = self.encode(self.neighbour_features(ego_states[ib], nb_states, nb_obs))
-        k = self.key(h).view(-1, self.heads, self.dh)
-        v_packed = self.value(h).view(-1, self.heads, self.dh)
-        scores = q.new_full((b, m, self.heads), -1e9)
-        scores = scores.index_put((ib, im), (q[ib] * k).sum(-1) / math.sqrt(self.dh)).transpose(1, 2)
-        v = q.new_zeros((b, m, self.heads, self.dh)).index_put((ib, im), v_packed)
-        attn = torch.softmax(scores, dim=-1) * mask[:, None, :]
-        ctx = torch.einsum("bhm,bmhd->bhd", attn, v).reshape(b, self.heads * self.dh)
+        k, v = (h @ torch.cat([self.key.weight, self.value.weight]).t()).view(-1, 2, self.heads, self.dh).unbind(1)
+        # scores of the real pairs, softmax over each ego's slots (padding at -1e9), context summed back per ego
+        s = (q[ib] * k).sum(-1) / math.sqrt(self.dh)  # [P, heads]
+        attn = torch.softmax(s.new_full((b, m, self.heads), -1e9).index_put((ib, im), s), dim=1)
+        ctx = q.new_zeros(b, self.heads, self.dh).index_add_(0, ib, attn[ib, im][..., None] * v).reshape(b, -1)
         has = mask.any(dim=1, keepdim=True).to(ctx.dtype)
+        attn = attn.transpose(1, 2) * mask[:, None, :]
         return self.out(ctx) * has, attn
 
 
