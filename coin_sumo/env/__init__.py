@@ -1,4 +1,6 @@
 """The PettingZoo multi-agent driving environment (DESIGN.md sections 3-6)."""
-from coin_sumo.env.env import OBS_DIM, OUTCOMES, STATE_DIM, ActionError, CoinDrivingEnv, EnvConfig
+from coin_sumo.env.env import (OBS_DIM, OUTCOMES, STATE_DIM, ActionError, CoinDrivingEnv, EnvConfig, EnvUsageError,
+                               SimulationInUseError)
 
-__all__ = ["CoinDrivingEnv", "EnvConfig", "ActionError", "OBS_DIM", "STATE_DIM", "OUTCOMES"]
+__all__ = ["CoinDrivingEnv", "EnvConfig", "ActionError", "EnvUsageError", "SimulationInUseError", "OBS_DIM",
+           "STATE_DIM", "OUTCOMES"]

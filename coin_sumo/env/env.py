@@ -10,7 +10,6 @@ with fresh, never-reused ids while live + wrecked vehicles < num_agents and the 
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -23,7 +22,7 @@ from coin_sumo.env import kernels
 from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
-from coin_sumo.sim.sumo import SumoSimulation
+from coin_sumo.sim.sumo import SimulationInUseError, SumoSimulation
 
 OBS_DIM = 91
 STATE_DIM = 10
@@ -66,10 +65,17 @@ class EnvConfig:
     #: initial jitter along / across the lane (m)
     jitter_long: float = 1.0
     jitter_lat: float = 0.25
+    #: drop (instead of refusing) actions given for agents that ended in the previous step, for
+    #: trainers that act for every agent they hold a last observation of; off: such actions raise
+    ignore_ended_actions: bool = False
 
 
 class ActionError(ValueError):
     """An action dict that does not match the agents alive, or holds bad values."""
+
+
+class EnvUsageError(RuntimeError):
+    """The env used out of order: step() before reset(), after the episode ended, or after close()."""
 
 
 #: accepted ranges of the numeric EnvConfig fields, (low, high) with None = unbounded; others: any finite number
@@ -149,7 +155,8 @@ class CoinDrivingEnv(ParallelEnv):
     metadata = {"name": "coin_sumo_v0", "render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, scenario: str, num_agents: int | None = None, seed: int | None = None,
-                 render_mode: str | None = None, net_file: str | None = None, **overrides: Any):
+                 render_mode: str | None = None, net_file: str | None = None, fcd_output: str | None = None,
+                 **overrides: Any):
         self.spec_ = get_scenario(scenario)
         self.scenario = scenario
         self.config = check_env_args(scenario, num_agents, overrides, net_file)
@@ -167,15 +174,20 @@ class CoinDrivingEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._places = np.array([(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0]) for sl in self.geo.spawn_lanes])
         self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
-        self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH)
+        self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH,
+                                  fcd_output=fcd_output)
         self._alloc()
+        #: env.state(): [alive, state (10)] per row, num_agents rows (live agents never exceed num_agents)
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.n_init * (1 + STATE_DIM),), np.float32)
+        self._state_of: dict[str, np.ndarray] = {}  # agent -> its state as of the last reset or step
+        self._just_ended: set[str] = set()  # agents that ended in the last step
+        self._phase = "new"  # new -> running -> ended (no agent left) -> (reset) running; closed
 
     # -- spaces --------------------------------------------------------------------------------
-    @functools.lru_cache(maxsize=None)
+    # one space object for every agent; no lru_cache: a cache on a method keeps every env alive forever
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._act_space
 
@@ -268,6 +280,9 @@ class CoinDrivingEnv(ParallelEnv):
                 self._spawn(li, k, jitter=True)
         obs = self._observe(np.array([self.slot_of[a] for a in self.agents], np.int64))
         infos = {a: {"state": st, "spawned": True} for a, st in zip(self.agents, obs[1])}
+        self._state_of = dict(zip(self.agents, obs[1]))
+        self._just_ended = set()
+        self._phase = "running" if self.agents else "ended"
         return dict(zip(self.agents, obs[0])), infos
 
     def _spawn(self, lane_idx: int, slot: int, jitter: bool, route: int | None = None) -> str:
@@ -335,7 +350,20 @@ class CoinDrivingEnv(ParallelEnv):
             raise ActionError(f"action for {bad[0]} is not finite: {out[self.agents.index(bad[0])].tolist()}")
         return np.clip(out, -1.0, 1.0)
 
+    def _check_can_step(self) -> None:
+        if self._phase == "running":
+            return
+        if self._phase == "ended":
+            raise EnvUsageError("the episode has ended (no agent is left to act): call reset() to start a new one")
+        if self._phase == "closed":
+            raise EnvUsageError("this env is closed (close() released its SUMO simulation): call reset() to "
+                                "start a new episode, or make a new env")
+        raise EnvUsageError("call reset() before the first step()")
+
     def step(self, actions: dict):
+        self._check_can_step()
+        if self.config.ignore_ended_actions and self._just_ended and isinstance(actions, dict):
+            actions = {a: v for a, v in actions.items() if a not in self._just_ended}
         acts = self._parse_actions(actions)
         cfg = self.config
         geo = self.geo
@@ -429,6 +457,10 @@ class CoinDrivingEnv(ParallelEnv):
             term[a] = False
             trunc[a] = False
             infos[a] = {"state": state_arr[len(acting) + k], "spawned": True}
+        self._state_of = {a: infos[a]["state"] for a in self.agents}
+        self._just_ended = {acting[row] for row in ended_rows}
+        if not self.agents:
+            self._phase = "ended"
         return obs, rew, term, trunc, infos
 
     def _idle_step(self) -> None:
@@ -528,12 +560,28 @@ class CoinDrivingEnv(ParallelEnv):
             "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,
         }
 
-    def render(self):
-        if self.render_mode != "rgb_array":
+    def state(self) -> np.ndarray:
+        """The joint world state (PettingZoo's convention for centralised critics) as of the last reset or
+        step: row k is [1, infos[a]["state"]] of env.agents[k], rows past the live agents are zeros, and the
+        num_agents x 11 rows are flattened (float32, env.state_space)."""
+        out = np.zeros((self.n_init, 1 + STATE_DIM), np.float32)
+        for k, a in enumerate(self.agents):
+            out[k, 0] = 1.0
+            out[k, 1:] = self._state_of[a]
+        return out.reshape(-1)
+
+    def render(self, mode: str | None = None):
+        """An RGB frame when render_mode (or mode, the argument RLlib passes) is "rgb_array", else None."""
+        if mode is not None and mode != "rgb_array":
+            raise ValueError(f"render mode must be None or 'rgb_array', got {mode!r}")
+        if (mode or self.render_mode) != "rgb_array":
             return None
         from coin_sumo.env.render import render_frame
 
         return render_frame(self)
 
     def close(self) -> None:
+        """Release the SUMO simulation (another env may then start in this process); closing twice is fine."""
         self.sim.close()
+        self._phase = "closed"
+        self.agents = []

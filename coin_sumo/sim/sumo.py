@@ -8,6 +8,7 @@ and lane-change mode 0 stop SUMO's own models from moving it (reference/sumo_lib
 """
 from __future__ import annotations
 
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,19 @@ _SET_SPEED = getattr(libsumo, "_libsumo").vehicle_setSpeed
 MATCH_THRESHOLD = 5.0  # m: lanes searched around the position; 100 (the default) costs ~4x more
 
 
-def sumo_options(net_file: Path, seed: int) -> list[str]:
-    """The SUMO options of DESIGN.md section 3."""
-    return [
+class SimulationInUseError(RuntimeError):
+    """A second simulation was asked for while another one is open in this process."""
+
+
+ONE_PER_PROCESS = (
+    "libsumo runs one SUMO simulation per process and a second one would silently take over the first; "
+    "close() the open env first, or run each env in its own process (coin_sumo.vector.SubprocVectorEnv)")
+
+
+def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None) -> list[str]:
+    """The SUMO options of DESIGN.md section 3 (plus SUMO's FCD output when asked for)."""
+    fcd = ["--fcd-output", str(fcd_output)] if fcd_output is not None else []
+    return [*fcd,
         "-n", str(net_file),
         "--step-length", "0.1",
         "--collision.action", "warn",
@@ -42,10 +53,15 @@ def sumo_options(net_file: Path, seed: int) -> list[str]:
 class SumoSimulation:
     """A thin, vectorised face on libsumo for agents whose pose the env integrates itself."""
 
-    _active_owner: object | None = None
+    #: a weak reference to the simulation that holds libsumo now (None: none does)
+    _active_owner: weakref.ref | None = None
 
-    def __init__(self, net_file: Path, routes: dict[str, tuple[str, ...]], length: float, width: float):
+    def __init__(self, net_file: Path, routes: dict[str, tuple[str, ...]], length: float, width: float,
+                 fcd_output: str | Path | None = None):
+        SumoSimulation.check_free()
         self.net_file = Path(net_file)
+        #: SUMO's own floating-car-data XML of each episode (rewritten at every reset), or None
+        self.fcd_output = None if fcd_output is None else Path(fcd_output)
         self.routes = routes
         self.length = length
         self.width = width
@@ -55,16 +71,33 @@ class SumoSimulation:
         self.trace: list | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
+    @staticmethod
+    def active() -> SumoSimulation | None:
+        """The simulation that holds libsumo in this process (started, not closed, still referenced)."""
+        ref = SumoSimulation._active_owner
+        sim = ref() if ref is not None else None
+        return sim if sim is not None and sim.started else None
+
+    @staticmethod
+    def check_free(me: SumoSimulation | None = None) -> None:
+        """Raise SimulationInUseError if another simulation is open in this process."""
+        other = SumoSimulation.active()
+        if other is not None and other is not me:
+            raise SimulationInUseError(f"another coin_sumo env is open in this process: {ONE_PER_PROCESS}")
+
     def reset(self, seed: int) -> None:
         """Start the simulation, or reload it (about 3 ms) when this process already runs one."""
-        opts = sumo_options(self.net_file, seed)
-        if SumoSimulation._active_owner is self and self.started:
+        SumoSimulation.check_free(self)
+        if self.fcd_output is not None:
+            self.fcd_output.parent.mkdir(parents=True, exist_ok=True)
+        opts = sumo_options(self.net_file, seed, self.fcd_output)
+        if SumoSimulation.active() is self:
             libsumo.load(opts)
         else:
-            if SumoSimulation._active_owner is not None and SumoSimulation._active_owner is not self:
-                SumoSimulation._active_owner.started = False  # libsumo replaces it
+            if libsumo.simulation.isLoaded():  # left by an env that was dropped without close()
+                libsumo.close()
             libsumo.start(["sumo", *opts])
-            SumoSimulation._active_owner = self
+            SumoSimulation._active_owner = weakref.ref(self)
             self.started = True
         libsumo.vehicletype.copy("DEFAULT_VEHTYPE", VEHICLE_TYPE)
         libsumo.vehicletype.setLength(VEHICLE_TYPE, self.length)
@@ -78,7 +111,8 @@ class SumoSimulation:
         self.vehicles = set()
 
     def close(self) -> None:
-        if self.started and SumoSimulation._active_owner is self:
+        """Close libsumo (which also completes the FCD file); closing twice is harmless."""
+        if SumoSimulation.active() is self:
             libsumo.close()
             SumoSimulation._active_owner = None
         self.started = False
@@ -134,6 +168,7 @@ def replay_raw(net_file: Path, routes: dict[str, tuple[str, ...]], trace: list, 
     """
     import time
 
+    SumoSimulation.check_free()
     libsumo.start(["sumo", *sumo_options(net_file, seed)])
     SumoSimulation._active_owner = None
     libsumo.vehicletype.copy("DEFAULT_VEHTYPE", VEHICLE_TYPE)
