@@ -63,6 +63,6 @@ def test_dense_episode_with_respawn(make, scenario):
     assert m["collision_rate"] == pytest.approx(100 * counted["collision"] / total)
     assert m["off_road_rate"] == pytest.approx(100 * counted["off_road"] / total)
     assert m["safety"] == -(counted["collision"] + counted["off_road"])
-    assert m["efficiency"] == pytest.approx((counted["success"] - counted["collision"] - counted["off_road"]) / 1000)
+    assert m["efficiency"] == pytest.approx(counted["success"] - counted["collision"] - counted["off_road"])  # paper scale: no /1000
     assert m["avg_travel_steps"] == pytest.approx(np.mean(travel))
     assert counted["success"] > 0

@@ -329,17 +329,15 @@ class CoinDrivingEnv(ParallelEnv):
         try:
             raw = np.array([actions[a] for a in self.agents])
             out = None
-            if raw.dtype.kind not in "iuf":  # strings, complex numbers, objects, bools: refused, not cast
-                for a in self.agents:
-                    kind = np.asarray(actions[a]).dtype
-                    if kind.kind not in "iuf":
-                        raise ActionError(f"action for {a} must hold real numbers, got {kind} {actions[a]!r}")
+            if raw.dtype.kind not in "iuf":  # strings, complex numbers, objects: refused, not cast
+                self._check_action_dtypes(actions)
             out = raw.astype(np.float64).reshape(len(self.agents), -1)
         except (ValueError, TypeError) as exc:
             if isinstance(exc, ActionError):
                 raise
             out = None
         if out is None or out.shape[1] != 2:
+            self._check_action_dtypes(actions)
             for a in self.agents:
                 shape = np.shape(actions[a])
                 if shape != (2,):
@@ -349,6 +347,16 @@ class CoinDrivingEnv(ParallelEnv):
             bad = [a for a, row in zip(self.agents, out) if not np.isfinite(row).all()]
             raise ActionError(f"action for {bad[0]} is not finite: {out[self.agents.index(bad[0])].tolist()}")
         return np.clip(out, -1.0, 1.0)
+
+    def _check_action_dtypes(self, actions: dict) -> None:
+        """ActionError naming the first agent whose action is not real numbers (the error path only)."""
+        for a in self.agents:
+            try:
+                dtype = np.asarray(actions[a]).dtype
+            except (ValueError, TypeError):  # a ragged list: the shape check names it
+                continue
+            if dtype.kind not in "iuf":
+                raise ActionError(f"action for {a} must hold real numbers, got {dtype} {actions[a]!r}")
 
     def _check_can_step(self) -> None:
         if self._phase == "running":
@@ -554,7 +562,8 @@ class CoinDrivingEnv(ParallelEnv):
         pct = (lambda k: 100.0 * k / n) if n else (lambda k: 0.0)
         return {
             "success_rate": pct(succ), "collision_rate": pct(coll), "off_road_rate": pct(off),
-            "safety": float(-(coll + off)), "efficiency": (succ - coll - off) / 1000.0,
+            # the COIN paper's scale: its footnote omits CoPO's division by the 1000-step horizon
+            "safety": float(-(coll + off)), "efficiency": float(succ - coll - off),
             "avg_travel_steps": float(np.mean(steps)) if steps else float("nan"),
             "num_finished": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
             "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,

@@ -143,7 +143,9 @@ def latex_document(body: str, name: str) -> str:
 def rules_caption(extra: str = "") -> str:
     return ("Mean (standard deviation) over all test episodes of each method; best in bold, second best "
             "underlined, by each metric's direction, comparing the values as shown (ties share the mark; "
-            "a column where all values are equal is not marked)." + (" " + extra if extra else ""))
+            "a column where all values are equal is not marked). Efficiency = successes $-$ collisions $-$ "
+            "off-roads per episode, on the paper's scale (no division by the 1000-step horizon)."
+            + (" " + extra if extra else ""))
 
 
 def latex_table(summary: pd.DataFrame, blocks: Sequence[Block], caption: str, label: str,
