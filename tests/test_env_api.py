@@ -168,3 +168,53 @@ def test_episode_outlives_a_moment_with_no_agent_alive(make):
     assert env.env_step >= 300  # respawning ran to the horizon
     assert env.env_step > calls  # some steps passed with only wrecks on the road
     assert env.episode_metrics()["num_finished"] == len(seen)
+
+
+def _live_and_wrecks(env) -> tuple[int, int]:
+    kinds = env.vehicle_table()["kind"]
+    return int((kinds == 1).sum()), int((kinds == 2).sum())  # AGENT, WRECK
+
+
+def test_respawn_cap_counts_wrecks_and_uses_the_first_slot(make):
+    """Straight road, num_agents = 2: an arrival frees a place at once (a new agent on lane 0's first slot,
+    x = 4 m, in the same step); a crash does not (its wreck counts for 25 steps); no respawn after the horizon."""
+    env = make("straight", num_agents=2, horizon=60)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (1, 0, None)]})
+    a, b = env.agents
+    env.place_agent(a, 94.5, -5.25, 0.0, 10.0)  # arrives this step
+    env.place_agent(b, 30.0, -1.75, 0.0, 0.0)  # stands in lane 1
+    _, _, _, _, infos = env.step({a: np.zeros(2), b: np.zeros(2)})
+    assert infos[a]["outcome"] == "success"
+    new = [x for x, i in infos.items() if i.get("spawned")]
+    assert len(new) == 1 and env.agents == [b, new[0]]
+    np.testing.assert_allclose(infos[new[0]]["state"][:2], [4.0, -5.25], atol=1e-6)  # lane 0's first slot
+    c = new[0]
+    env.place_agent(c, 40.0, -6.0, -0.5, 10.0)  # over the right edge: off-road, a wreck for 25 steps
+    _, _, _, _, infos = env.step({b: np.zeros(2), c: np.zeros(2)})
+    assert infos[c]["outcome"] == "off_road"
+    for t in range(25):
+        assert _live_and_wrecks(env) == (1, 1)  # b and the wreck: at the cap, nobody respawns
+        assert sum(i.get("spawned", False) for i in env.step({b: np.zeros(2)})[4].values()) == (1 if t == 24 else 0)
+    assert _live_and_wrecks(env) == (2, 0)  # the wreck cleared and its place went to a new agent
+    while env.env_step < 60:  # past the horizon: b leaves, nobody replaces it
+        env.step({x: np.zeros(2) for x in env.agents})
+    for x in list(env.agents):
+        env.place_agent(x, 96.0, env.vehicle_table()["y"][list(env.vehicle_table()["name"]).index(x)], 0.0, 5.0)
+    _, _, _, _, infos = env.step({x: np.zeros(2) for x in env.agents})
+    assert not any(i.get("spawned") for i in infos.values()) and env.agents == []
+
+
+def test_live_plus_wrecked_never_exceeds_num_agents(make):
+    env = make("bottleneck", num_agents=6, horizon=200, max_agent_steps=100)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    spawned, peak = 0, 0
+    while env.agents:  # full throttle, random steering: agents leave the spawn places, crash or arrive
+        _, _, _, _, infos = env.step({x: (rng.uniform(-0.3, 0.3), 1.0) for x in env.agents})
+        live, wrecks = _live_and_wrecks(env)
+        assert live + wrecks <= 6 and live == len(env.agents)
+        peak = max(peak, live + wrecks)
+        spawned += sum(bool(i.get("spawned")) for i in infos.values())
+        if env.env_step >= 200:
+            assert not any(i.get("spawned") for i in infos.values())
+    assert spawned > 6 and peak == 6  # respawning filled the cap, never more
