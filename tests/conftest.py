@@ -5,9 +5,21 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+import importlib.util  # noqa: E402
+import shutil  # noqa: E402
+
 import pytest  # noqa: E402
 
 import coin_sumo  # noqa: E402
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    """Say which optional tools the tests found (each missing one skips its tests, listed with the reason)."""
+    have = {"pdflatex": shutil.which("pdflatex") is not None, "pdftotext": shutil.which("pdftotext") is not None,
+            "ray": importlib.util.find_spec("ray") is not None}
+    missing = [k for k, v in have.items() if not v]
+    terminalreporter.write_line("optional test tools: " + (f"MISSING {', '.join(missing)} (see the README's Tests)"
+                                                           if missing else "pdflatex, pdftotext, ray all found"))
 
 
 @pytest.fixture
