@@ -137,17 +137,43 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     """Write via a temporary file and os.replace, so a crash never leaves a half-written checkpoint."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    writer = None
     try:
         with open(tmp, "wb") as fh:
-            torch.save(obj, fh)
+            writer = _RecordingWriter(fh)
+            torch.save(obj, writer)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:  # a full disk: no temporary file left behind, the path named
         tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise OSError(exc.errno, exc.strerror, str(path)) from None
-        raise OSError(f"cannot write {path}: {exc}") from None
+        # torch's zip writer turns a failed write into "RuntimeError: unexpected pos": report the OSError
+        err = exc if isinstance(exc, OSError) else writer.error if writer is not None else None
+        if err is not None:
+            raise OSError(err.errno, err.strerror, str(path)) from None
+        raise
+
+
+class _RecordingWriter:
+    """A file wrapper for torch.save that keeps the OSError of a failed write (ENOSPC) for the message."""
+
+    def __init__(self, fh: Any):
+        self.fh = fh
+        self.error: OSError | None = None
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self.fh.write(data)
+        except OSError as exc:
+            self.error = exc
+            raise
+
+    def flush(self) -> None:
+        try:
+            self.fh.flush()
+        except OSError as exc:
+            self.error = exc
+            raise
 
 
 def save_checkpoint(path: Path, method: Method, scenario: str, env_steps: int, episode: int,

@@ -149,26 +149,38 @@ def _type_ok(value: Any, default: Any) -> bool:
     return isinstance(value, type(default))
 
 
-def check_method_config(values: dict[str, Any], classes: dict[str, type]) -> None:
-    """Every method_config key must be a field of at least one chosen method's Config (read at run time,
-    so new fields pass and typos do not), with a value of the field's type that the Config accepts."""
+def check_method_config(values: dict[str, Any], classes: dict[str, type], registered: dict[str, type] | None = None,
+                        explicit: set[str] | frozenset[str] = frozenset()) -> None:
+    """method_config keys against the methods' Config dataclasses, read at run time (new fields pass).
+
+    A key must be a field of some registered method (a profile is shared by runs of different method
+    subsets, so the smoke profile's COIN-only fields do not stop an ITD3 run); a key given on the
+    command line (`explicit`) must be a field of a chosen method, since it would otherwise be ignored.
+    Values must have the type of the field in every chosen method that has it, and pass its Config.
+    """
     import dataclasses
 
-    fields: dict[str, list[tuple[str, type, Any]]] = {}
-    all_names: set[str] = set()
-    for name, cls in classes.items():
-        for f in dataclasses.fields(cls.Config):
-            all_names.add(f.name)
-            fields.setdefault(f.name, []).append((name, cls, getattr(cls.Config(), f.name)))
+    def field_defaults(group: dict[str, type]) -> dict[str, list[tuple[str, Any]]]:
+        out: dict[str, list[tuple[str, Any]]] = {}
+        for name, cls in group.items():
+            default = cls.Config()
+            for f in dataclasses.fields(cls.Config):
+                out.setdefault(f.name, []).append((name, getattr(default, f.name)))
+        return out
+
+    chosen = field_defaults(classes)
+    known = field_defaults({**(registered or {}), **classes})
     for key, value in values.items():
-        if key not in fields:
-            raise ConfigError(f"unknown key method_config.{key}: no chosen method ({', '.join(classes)}) has it"
-                              + nearest(key, all_names))
-        for name, cls, default in fields[key]:
+        if key not in known:
+            raise ConfigError(f"unknown key method_config.{key}: no method's config has it" + nearest(key, known))
+        if key in explicit and key not in chosen:
+            raise ConfigError(f"--set method_config.{key}: no chosen method ({', '.join(classes)}) has it"
+                              + nearest(key, chosen))
+        for name, default in chosen.get(key, []):
             if not _type_ok(value, default):
                 raise ConfigError(f"method_config.{key} must be {type(default).__name__} (as in {name}), got {value!r}")
     for name, cls in classes.items():  # the Config's own checks (__post_init__), on the fields it has
-        own = {k: v for k, v in values.items() if any(n == name for n, _, _ in fields[k])}
+        own = {k: v for k, v in values.items() if any(n == name for n, _ in chosen.get(k, []))}
         try:
             cls.Config(**own)
         except (TypeError, ValueError) as exc:

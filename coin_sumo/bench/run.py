@@ -68,9 +68,24 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
                 "plugins": plugins}
     for section in cfgmod.SCHEMA:
         resolved[section] = profile.get(section, {})
-    cfgmod.check_method_config(resolved["method_config"], classes)
+    explicit = {item.split("=", 1)[0].split(".", 1)[1] for item in (args.set or [])
+                if item.split("=", 1)[0].startswith("method_config.")}
+    cfgmod.check_method_config(resolved["method_config"], classes, _registered(), explicit)
     cfgmod.check_sweep_capacity(resolved)
     return resolved
+
+
+def _registered() -> dict[str, type]:
+    """Every registered method class (entry points and loaded plugins), for the method_config key check."""
+    from coin_sumo.methods.registry import get_method, registered_names
+
+    out = {}
+    for name in registered_names():
+        try:
+            out[name] = get_method(name)
+        except Exception:  # noqa: BLE001 - a broken third-party entry point must not block a run of others
+            continue
+    return out
 
 
 def _name_list(text: str, flag: str) -> list[str]:
