@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_perf)
 
     # subcommands contributed by other modules (each has add_cli(subparsers))
-    for module in ("coin_sumo.methods.registry", "coin_sumo.train", "coin_sumo.bench.run", "coin_sumo.report"):
+    for module in ("coin_sumo.methods.registry", "coin_sumo.train", "coin_sumo.bench.run", "coin_sumo.report",
+                   "coin_sumo.fcd"):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

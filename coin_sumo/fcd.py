@@ -1,0 +1,204 @@
+"""SUMO's own tools on our episodes: FCD files and a `.sumocfg` that replays one in sumo-gui.
+
+`make_env(..., fcd_output=FILE)` has SUMO write its floating-car data (FCD) XML of each episode:
+one `<timestep>` per env step (SUMO time 0.1 k holds the poses after env step k + 1), one `<vehicle>`
+per agent or wreck with id = the agent id, x/y = the front bumper and angle = SUMO's navigational
+angle (0 north, clockwise). `coin-bench replay <job folder>` re-runs a recorded test episode of a
+`coin-bench run` job from its checkpoint with that output on and writes, beside the FCD, a
+`.sumocfg` that opens it in `sumo-gui` (or runs it headless in `sumo`) over the scenario's network
+with SUMO's fcd-replay device. The device keeps a vehicle driving on SUMO's own model after its last
+FCD record, so the replay file adds one record per vehicle that puts it at the end of its last lane,
+where SUMO lets it arrive (leave) at once: an ended agent disappears one frame after its end.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+from coin_sumo.env.vehicle import DT, LENGTH, WIDTH
+
+VTYPE_XML = """<additional>
+    <!-- the env's vehicle: {length} m x {width} m (the vType the env registers in SUMO) -->
+    <vType id="coin_agent" length="{length}" width="{width}" minGap="0" maxSpeed="30" decel="20" emergencyDecel="20" color="0,0.4,1"/>
+</additional>
+"""
+
+SUMOCFG_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<!-- {comment} -->
+<configuration>
+    <input>
+        <net-file value="{net}"/>
+        <additional-files value="{add}"/>
+    </input>
+    <time>
+        <begin value="0"/>
+        <end value="{end:.2f}"/>
+        <step-length value="{dt}"/>
+    </time>
+    <processing>
+        <collision.action value="none"/>
+        <time-to-teleport value="-1"/>
+    </processing>
+    <report>
+        <no-warnings value="true"/>
+        <no-step-log value="true"/>
+    </report>
+    <fcd_replay_device>
+        <device.fcd-replay.probability value="1"/>
+        <device.fcd-replay.files value="{fcd}"/>
+    </fcd_replay_device>
+</configuration>
+"""
+
+
+class ReplayError(ValueError):
+    """A job folder or test seed that cannot be replayed."""
+
+
+def read_fcd(path: str | Path) -> dict[float, dict[str, dict[str, str]]]:
+    """{time: {vehicle id: attributes}} of an FCD file."""
+    out: dict[float, dict[str, dict[str, str]]] = {}
+    for ts in ET.parse(path).getroot().iter("timestep"):
+        out[round(float(ts.get("time")), 3)] = {v.get("id"): dict(v.attrib) for v in ts.iter("vehicle")}
+    return out
+
+
+def replay_fcd(fcd_in: str | Path, net_file: str | Path, fcd_out: str | Path) -> int:
+    """Copy an FCD file adding, one step after each vehicle's last record, a record at the end of the
+    last lane it was on (SUMO's fcd-replay device then lets it arrive). Returns the vehicles seen."""
+    import sumolib
+
+    tree = ET.parse(fcd_in)
+    root = tree.getroot()
+    steps = list(root.iter("timestep"))
+    last: dict[str, tuple[int, ET.Element]] = {}
+    last_lane: dict[str, str] = {}
+    for k, ts in enumerate(steps):
+        for v in ts.iter("vehicle"):
+            last[v.get("id")] = (k, v)
+            if v.get("lane"):
+                last_lane[v.get("id")] = v.get("lane")
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    exits: dict[int, list[ET.Element]] = {}
+    for vid, (k, v) in last.items():
+        lane_id = last_lane.get(vid)
+        if lane_id is None:
+            continue  # never on a lane: nothing for the device to follow
+        lane = net.getLane(lane_id)
+        (x0, y0), (x1, y1) = lane.getShape()[-2:]
+        e = ET.Element("vehicle", dict(v.attrib))
+        e.set("x", f"{x1:.2f}")
+        e.set("y", f"{y1:.2f}")
+        e.set("angle", f"{(90.0 - math.degrees(math.atan2(y1 - y0, x1 - x0))) % 360.0:.2f}")
+        e.set("lane", lane_id)
+        e.set("pos", f"{max(lane.getLength() - 0.01, 0.0):.2f}")
+        exits.setdefault(k + 1, []).append(e)
+    for k in sorted(exits):
+        if k < len(steps):
+            ts = steps[k]
+        else:
+            ts = ET.SubElement(root, "timestep", {"time": f"{k * DT:.2f}"})
+            steps.append(ts)
+        for e in exits[k]:
+            ts.append(e)
+    ET.indent(tree, space="    ")
+    tree.write(fcd_out, encoding="UTF-8", xml_declaration=True)
+    return len(last)
+
+
+def write_sumocfg(out_dir: Path, name: str, fcd_file: Path, net_file: Path, comment: str) -> Path:
+    """`<name>.sumocfg` + its vType file + the replay FCD in out_dir; the config's path."""
+    replay = out_dir / f"{name}.replay.fcd.xml"
+    replay_fcd(fcd_file, net_file, replay)
+    add = out_dir / "coin_agent.add.xml"
+    add.write_text(VTYPE_XML.format(length=LENGTH, width=WIDTH))
+    times = list(read_fcd(replay))
+    cfg = out_dir / f"{name}.sumocfg"
+    cfg.write_text(SUMOCFG_XML.format(comment=comment.replace("--", "-"), net=Path(net_file).resolve(),
+                                      add=add.name, fcd=replay.name, end=(max(times) if times else 0.0) + 3 * DT,
+                                      dt=DT))
+    return cfg
+
+
+def _recorded_row(job: Path, test_seed: int) -> dict[str, str] | None:
+    path = job / "test_episodes.csv"
+    if not path.exists():
+        return None
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if int(row["test_seed"]) == test_seed:
+                return row
+    return None
+
+
+def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Path | None = None) -> dict[str, Any]:
+    """Re-run test episode (train seed k, test seed j) of a job from its checkpoint with SUMO's FCD output
+    on; write the FCD and a `.sumocfg` that replays it. Returns the paths and whether the re-run gave the
+    recorded episode (same length and outcome counts as test_episodes.csv)."""
+    from coin_sumo import make_env
+    from coin_sumo.bench.jobs import paired_env_seed
+    from coin_sumo.evaluate import run_episode
+    from coin_sumo.methods.registry import load_plugin
+    from coin_sumo.scenarios import get_scenario
+    from coin_sumo.train import CHECKPOINT_NAME, load_trained
+
+    job = Path(job_dir)
+    if not (job / "config.json").is_file():
+        raise ReplayError(f"{job} is not a job folder of `coin-bench run` (it has no config.json)")
+    spec = json.loads((job / "config.json").read_text())
+    seeds = [int(s) for s in spec.get("test_seeds", [])]
+    j = seeds[0] if test_seed is None and seeds else test_seed
+    if j not in seeds:
+        raise ReplayError(f"test seed {test_seed} was not recorded by this job (its test seeds: "
+                          f"{', '.join(map(str, seeds)) or 'none'})")
+    ckpt = job / CHECKPOINT_NAME
+    if not ckpt.is_file():
+        raise ReplayError(f"{ckpt} is missing: the episode is re-run from the job's trained policy")
+    out_dir = Path(out) if out is not None else job / "replay" / f"test_seed_{j}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for path in spec.get("plugins", []):
+        load_plugin(path)
+    method = load_trained(ckpt, device="cpu")
+    k = int(spec["train_seed"])
+    seed = paired_env_seed(k, j)
+    name = f"{spec['method']}__{spec['scenario']}__seed{k}__test{j}"
+    fcd = out_dir / f"{name}.fcd.xml"
+    env = make_env(spec["scenario"], fcd_output=str(fcd), **spec.get("test_env", {}))
+    try:
+        ep = run_episode(method, env, seed, record_trajectories=False)
+    finally:
+        env.close()  # completes the FCD file
+    row = _recorded_row(job, j)
+    keys = ("steps", "num_success", "num_collision", "num_off_road", "num_timeout")
+    matches = None if row is None else all(float(row[key]) == float(ep["row"][key]) for key in keys if key in row)
+    net_file = Path(get_scenario(spec["scenario"]).net_file)
+    cfg = write_sumocfg(out_dir, name, fcd, net_file,
+                        f"test episode (train seed {k}, test seed {j}) of {spec['method']} on {spec['scenario']}")
+    return {"fcd": str(fcd), "sumocfg": str(cfg), "steps": ep["row"]["steps"], "env_seed": seed,
+            "matches_recorded": matches}
+
+
+def cli_replay(args: Any) -> int:
+    res = replay_job(args.job, args.test_seed, args.out)
+    print(f"wrote {res['fcd']} (SUMO's FCD of the episode, {res['steps']} steps)")
+    print(f"wrote {res['sumocfg']}: sumo-gui -c {os.path.relpath(res['sumocfg'])}")
+    if res["matches_recorded"] is False:
+        print("warning: the re-run differs from the recorded episode in test_episodes.csv "
+              "(another library version or device?)")
+    elif res["matches_recorded"]:
+        print("the re-run gave the recorded episode (length and outcome counts as in test_episodes.csv)")
+    return 0
+
+
+def add_cli(subparsers: Any) -> None:
+    """`coin-bench replay <job folder> [--test-seed K] [--out DIR]`."""
+    p = subparsers.add_parser("replay", help="write SUMO's FCD of a recorded test episode and a .sumocfg for sumo-gui")
+    p.add_argument("job", help="a job folder of `coin-bench run` (results/<name>/jobs/<method>__<scenario>__seed<k>)")
+    p.add_argument("--test-seed", type=int, default=None, help="which test episode (default: the job's first test seed)")
+    p.add_argument("--out", default=None, help="output folder (default: <job>/replay/test_seed_<K>)")
+    p.set_defaults(func=cli_replay)
