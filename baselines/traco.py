@@ -53,7 +53,7 @@ class TraCoConfig(TD3Config):
     d_model: int = 64  #: width of the coordinator's and the domain critic's attention (ours; not in either paper)
     heads: int = 4  #: attention heads of the coordinator and the domain critic's encoder (ours)
     d_z: int = 32  #: size of the order z_i (TraCo's d_z; its value is not stated: ours)
-    alpha: float = 1.0  #: weight of the counterfactual advantage, A = A^s + alpha A^D (TraCo Eq. 6; value not stated: ours)
+    alpha: float = 1.0  #: weight of A^D in A = A^s + alpha A^D (TraCo Eq. 6; its value is not stated: ours)
     domain_reward: str = "sum"  #: r^tot over ego + neighbours: "sum" (TraCo Eq. 3) or "mean" (ours, for scale)
     counterfactual_gradient: bool = False  #: also differentiate Q^tot(s, mu(o, z^-)) through the actor (not TraCo)
 

@@ -48,8 +48,8 @@ def test_learns_the_straight_road(tmp_path):
 
 
 # ---- hand-written references ---------------------------------------------------------------------
-def naive_attention(net: CrossAttention, obs_i: torch.Tensor, s_i: torch.Tensor, nb: list[tuple[torch.Tensor, torch.Tensor]]
-                    ) -> torch.Tensor:
+def naive_attention(net: CrossAttention, obs_i: torch.Tensor, s_i: torch.Tensor,
+                    nb: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
     """One ego's cross-attention output, written out: nb = [(state_j, obs_j), ...] of its neighbours."""
     if not nb:
         return torch.zeros(net.d_out)
@@ -254,15 +254,16 @@ def test_actor_loss_is_minus_q_s_plus_alpha_counterfactual_advantage():
     # an ego without neighbours gets no order: a = a^-, so A^D = 0 and its loss is ITD3's -Q^s
     far = m.replay.sample(16, others=True)
     far.others_mask[:] = False
-    q_s_far, adv_far, a_far, a_minus_far = m.actor_objective(far)
+    _, adv_far, a_far, a_minus_far = m.actor_objective(far)
     assert (adv_far == 0).all() and torch.equal(a_far, a_minus_far)
 
 
 @pytest.mark.parametrize("through_baseline", [False, True])
 def test_actor_gradient_is_the_chain_rule_of_the_objective(through_baseline):
-    """d loss / d (theta, phi) = -1/B sum [(dQ^s/da + alpha dQ^tot/da)(a) da/dparams - [alpha dQ^tot/da(a^-) da^-/dparams]]
+    """d loss / d(theta, phi) = -1/B sum [(dQ^s/da + alpha dQ^tot/da)(a) da/dparams
+                                    - {alpha dQ^tot/da(a^-) da^-/dparams}]
 
-    (the bracketed term only with ``counterfactual_gradient``); nothing differentiates a critic
+    (the braced term only with ``counterfactual_gradient``); nothing differentiates a critic
     evaluated at the taken action with the order removed.
     """
     alpha = 0.7
