@@ -1,7 +1,7 @@
 """The test protocol: run a trained policy deterministically on fixed test seeds.
 
 Test episode (k, j) = the policy of train seed k on test seed j, for every method alike: this is
-what pairs episodes across methods for the paired t-tests (DESIGN section 8). Actions are the
+what pairs episodes across methods for the paired t-tests (docs/design.md section 6). Actions are the
 deterministic policy (no exploration noise). The result is plain data (lists and dicts of python
 scalars) that the results store writes: one row of the six metrics per episode, the trajectories
 (per agent id: (step, x, y) per step) and the collision points (x, y from the agent's state on its

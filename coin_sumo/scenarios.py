@@ -1,4 +1,4 @@
-"""The scenario specs: network file, spawn lanes, routes, agent counts (DESIGN.md section 2).
+"""The scenario specs: network file, spawn lanes, routes, agent counts (docs/design.md section 2).
 
 A route is named by (spawn edge, exit edge) and given as its list of normal edges; the lane-level
 path through junctions is resolved from the network's connections by `coin_sumo.sim.geometry`.

@@ -1,10 +1,10 @@
-"""Statistics of coin-bench results (DESIGN section 9): paired t-tests with Bonferroni/Holm, IQM + bootstrap CIs.
+"""Statistics of coin-bench results (docs/design.md section 8): paired t-tests, Bonferroni/Holm, IQM + bootstrap CIs.
 
 Everything here works on plain pandas frames of test episodes (one row per episode with ``method``,
 ``scenario``, ``train_seed``, ``test_seed`` and the metric columns), so it can be tested on constructed
 data independently of any store.
 
-Pairing (DESIGN section 8): episode (train seed k, test seed j) runs the same scenario instance for every
+Pairing (docs/design.md section 6): episode (train seed k, test seed j) runs the same scenario instance for every
 method, so a method's episode (k, j) is paired with the baseline's episode (k, j). Pairs present on only
 one side are reported, never silently dropped. Multiple-comparison corrections use statsmodels'
 ``multipletests`` with ``method=`` always given (its default is Holm-Sidak, not Bonferroni).

@@ -1,4 +1,4 @@
-"""COIN's equations on tiny, partly hand-set networks (paper Eqs. 3, 7-12; DESIGN section 7).
+"""COIN's equations on tiny, partly hand-set networks (paper Eqs. 3, 7-12; docs/fidelity.md, COIN).
 
 The fast dense implementation (additive attention, aggregation before W, ego-row readout, the numba
 kernels) is checked against naive reference implementations written the way the paper states them,

@@ -52,7 +52,7 @@ def test_registered_and_satisfies_contract(name):
     validate_method_class(cls)
     assert cls.needs_state and cls.needs_neighbours and not cls.on_policy
     cfg = cls.Config()
-    # the paper's TD3-family defaults (DESIGN section 7)
+    # the paper's TD3-family defaults (docs/background.md section 7)
     assert (cfg.exploration_noise, cfg.batch_size, cfg.gamma, cfg.tau, cfg.actor_lr, cfg.critic_lr, cfg.target_noise,
             cfg.target_noise_clip, cfg.policy_delay, cfg.hidden, cfg.latent_dim) == (
         0.05, 256, 0.99, 0.005, 2e-4, 3e-4, 0.1, 0.5, 5, 256, 20)

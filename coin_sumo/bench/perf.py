@@ -1,4 +1,4 @@
-"""`coin-bench perf`: env throughput against raw libsumo, measured in one run (DESIGN.md section 10).
+"""`coin-bench perf`: env throughput against raw libsumo, measured in one run (targets: docs/design.md section 9).
 
 For each scenario at its default agent count the env runs with random actions and with the
 scripted driver; the random run's libsumo commands are recorded and replayed with bare libsumo

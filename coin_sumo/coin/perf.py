@@ -1,4 +1,4 @@
-"""Timing of one whole COIN update (DESIGN section 10: <= 100 ms at batch 256, N = 40 on the 2-core CPU).
+"""Timing of one whole COIN update (target: docs/design.md section 9, <= 100 ms at batch 256, N = 40 on the 2-core CPU).
 
 ``coin_update_timing()`` fills a COIN's joint-frame replay with synthetic frames of ``n_agents`` agents
 each (plausible world-frame states; the networks' cost does not depend on the values), then times
@@ -72,7 +72,7 @@ def coin_update_timing(batch_size: int = 256, n_agents: int = 40, threads: int |
                        config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Time one whole COIN update and its parts at ``batch_size`` and ``n_agents`` agents per frame.
 
-    :param threads: torch intra-op threads (None = leave as is); the DESIGN target is for 2.
+    :param threads: torch intra-op threads (None = leave as is); the target (docs/design.md section 9) is for 2.
     :param method: "coin" or any registered COIN variant name.
     :param config: extra config overrides for the method.
     :return: dict of milliseconds (``*_ms`` = median, ``*_ms_min`` = fastest run), the setting, and

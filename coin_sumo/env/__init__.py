@@ -1,4 +1,4 @@
-"""The PettingZoo multi-agent driving environment (DESIGN.md sections 3-6)."""
+"""The PettingZoo multi-agent driving environment (docs/design.md section 4)."""
 from coin_sumo.env.env import (OBS_DIM, OUTCOMES, STATE_DIM, ActionError, CoinDrivingEnv, EnvConfig, EnvUsageError,
                                SimulationInUseError)
 

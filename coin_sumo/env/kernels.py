@@ -1,9 +1,11 @@
-"""Compiled per-step kernels: route projection, lidar, and oriented-box collisions.
+"""Compiled per-step kernels: route projection, outcomes (oriented-box collisions, off-road, arrival),
+observations with the lidar, free-box tests for respawn places, and route points ahead of an agent.
 
-These are the env's hot spots (DESIGN.md section 10: the lidar alone costs 1-3 ms per 40-agent step
-in plain numpy). Each kernel loops over agents inside numba, so the Python side calls each once a
-step with flat arrays. Beams are culled to the angular span of each nearby box before the exact
-ray-vs-box (slab) test, so a pair costs a handful of beams rather than 72.
+These are the env's hot spots (docs/design.md section 9). Each kernel loops over agents inside
+numba, so the Python side calls each once a step with flat arrays (`assess` after the move,
+`observe` for the returned observations and states). The lidar tests each nearby box only against
+the beams inside its bounding circle's angular span before the exact ray-vs-box (slab) test, so a
+pair costs a handful of beams rather than 72.
 """
 from __future__ import annotations
 
@@ -240,7 +242,7 @@ def off_road(x, y, h, hl, hw, route, vidx, seg_of_vertex, seg_bits, nseg, raster
 def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, hl, hw,
             pts, cum, route_start, route_end, d_left, d_right, seg_of_vertex, nseg, seg_end_xy, seg_bend,
             max_speed, dt, edge_norm, navi_dist, bend_norm, n_beams, lidar_range):
-    """[n, 91] observations and [n, 10] world-frame states (DESIGN.md section 5) in one pass."""
+    """[n, 91] observations and [n, 10] world-frame states (docs/design.md sections 4.3-4.4) in one pass."""
     n = idx.shape[0]
     obs = np.zeros((n, 19 + n_beams), np.float32)
     state = np.zeros((n, 10), np.float32)

@@ -1,6 +1,6 @@
 """Kinematic bicycle model for all agents at once, calibrated to MetaDrive's car.
 
-Calibration targets (reference/metadrive_copo.md section 3.5, DESIGN.md section 3):
+Calibration targets (MetaDrive's car as measured: docs/background.md section 4):
 - full throttle: 0 -> 80 km/h in about 8 s, then capped at 80 km/h;
 - full brake: about 14-15 m/s^2; coasting loses about 1.3 km/h per second near 80 km/h;
 - full lock: turning radius about 4.6 m at 9 km/h, 6.5 m at 17, 11.5 m at 25, 20 m at 35 km/h.

@@ -27,8 +27,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-OBS_DIM = 91  #: local observation size (DESIGN section 5)
-STATE_DIM = 10  #: local world-frame state size (DESIGN section 5)
+OBS_DIM = 91  #: local observation size (docs/design.md section 4.3)
+STATE_DIM = 10  #: local world-frame state size (docs/design.md section 4.4)
 ACT_DIM = 2  #: steering, throttle/brake in [-1, 1]
 
 

@@ -23,9 +23,10 @@ def normalise_state(states: np.ndarray | torch.Tensor) -> np.ndarray | torch.Ten
 
 
 def neighbour_matrix(states: np.ndarray, radius: float) -> np.ndarray:
-    """[N, N] bool: agent j is within ``radius`` metres of agent i (j != i), from one frame's states [N, 10].
+    """[N, N] bool: agent j is closer than ``radius`` metres to agent i (j != i), from one frame's states [N, 10].
 
-    For methods that define neighbourhoods per frame (CoPO's 40 m, MFPO's 10 m, TraCo's 40 m).
+    TraCo's execution-time domain (40 m) uses it; the PPO family has its own ``neighbour_mask`` and
+    ``nearest_neighbours`` in ``baselines/ppo_common.py`` (the same strict ``<``).
     """
     p = np.asarray(states, np.float32)[:, :2]
     d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)

@@ -3,7 +3,7 @@
 Why this layout: COIN's centralised critic needs, for every sampled ego transition, the states and
 actions of ALL other agents at that step and the next (s_-i, a_-i, s'_-i, and o'_-i to compute the
 target next actions a'_-i). Copying those per agent would cost about 4.6 GB per 1M agent
-transitions (DESIGN section 10). Instead each env step's joint frame is stored ONCE, as N
+transitions (docs/design.md section 5.5). Instead each env step's joint frame is stored ONCE, as N
 consecutive rows of flat preallocated per-agent arrays, plus one entry in a per-frame table
 (offset, count, global reward). A sampled agent transition is a row; its frame's other rows are
 gathered at sample time, padded to the batch's largest frame with a mask.
@@ -104,7 +104,7 @@ class JointReplay:
         return sum(getattr(self, n).nbytes for n in self._array_names())
 
     def bytes_per_agent_transition(self) -> float:
-        """Storage per agent transition (all arrays / capacity): the DESIGN <= 1000 B budget."""
+        """Storage per agent transition (all arrays / capacity): the <= 1000 B budget of docs/design.md section 9."""
         return self.nbytes() / self.capacity
 
     @staticmethod

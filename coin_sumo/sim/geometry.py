@@ -8,7 +8,7 @@ Python loops:
 - the drivable area: a raster whose cells hold a bitmask of the regions (normal edges, junctions)
   that cover them. An agent's footprint corner is on the road when the cell's bits intersect the
   bits of the route segments around the agent, so the opposite carriageway (the centre line) and
-  anything outside the road edge are off-road (DESIGN.md section 4).
+  anything outside the road edge are off-road (docs/design.md section 4.6).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Plain-XML sources of the scenario networks, and their netconvert build.
 
 The sources under `networks/<scenario>/` are committed; `write_sources` regenerates them from the
-geometry below (DESIGN.md section 2) and `build` turns them into `<scenario>.net.xml` with the
+geometry below (docs/design.md section 2) and `build` turns them into `<scenario>.net.xml` with the
 netconvert that ships in the pinned `eclipse-sumo` wheel. A test rebuilds every network and checks
 the result equals the committed file, so the two can never drift apart.
 

@@ -4,7 +4,7 @@ libsumo holds one simulation per process (a second `start` silently replaces the
 module keeps one `SumoSimulation` per process and parallel environments must be processes.
 Every agent is moved every step with `moveToXY` (front-bumper position, navigational degrees,
 keepRoute=2: the exact position, anywhere on or off the network), then `setSpeed`; speed mode 32
-and lane-change mode 0 stop SUMO's own models from moving it (reference/sumo_libsumo.md section 2).
+and lane-change mode 0 stop SUMO's own models from moving it (docs/background.md section 8).
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ ONE_PER_PROCESS = (
 
 
 def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None) -> list[str]:
-    """The SUMO options of DESIGN.md section 3 (plus SUMO's FCD output when asked for)."""
+    """The SUMO options of docs/design.md section 3 (plus SUMO's FCD output when asked for)."""
     fcd = ["--fcd-output", str(fcd_output)] if fcd_output is not None else []
     return [*fcd,
         "-n", str(net_file),
