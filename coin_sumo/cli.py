@@ -28,6 +28,15 @@ def _cmd_perf(args: argparse.Namespace) -> int:
     unknown = parts - {"env", "methods"}
     if unknown:
         raise ValueError(f"--only takes env and/or methods, not {', '.join(sorted(unknown))}")
+    if args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps}")
+    if args.scenarios is not None:
+        from coin_sumo.scenarios import get_scenario
+
+        if not [s for s in args.scenarios.split(",") if s.strip()]:
+            raise ValueError("--scenarios is empty: give at least one scenario")
+        for s in args.scenarios.split(","):
+            get_scenario(s.strip())
     result: dict = {}
     scenarios = args.scenarios.split(",") if args.scenarios else None
     if "env" in parts:

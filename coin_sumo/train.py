@@ -449,7 +449,15 @@ def cli_train(args: Any) -> int:
         set_threads(args.torch_threads)
     for path in args.plugin:
         load_plugin(path)
-    method = make_method(args.method, device=args.device, seed=args.seed, **_parse_kv(args.set))
+    from coin_sumo.bench.config import nearest
+    from coin_sumo.methods.registry import get_method
+
+    method_set = _parse_kv(args.set)
+    fields = [f.name for f in dataclasses.fields(get_method(args.method).Config)]
+    for key in method_set:
+        if key not in fields:
+            raise ValueError(f"--set {key}: {args.method}'s config has no such field{nearest(key, fields)}")
+    method = make_method(args.method, device=args.device, seed=args.seed, **method_set)
 
     def show(row: dict[str, Any]) -> None:
         print(f"episode {row['episode']:>4}  steps {row['env_steps']:>8}  return {row['mean_return']:8.2f}  "

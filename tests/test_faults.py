@@ -150,6 +150,18 @@ def test_method_config_keys_are_read_from_the_methods_at_run_time(capsys, tmp_pa
     assert code == 2 and "(did you mean my_new_knob?)" in err
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--against", "cpoo"], "--against 'cpoo' is not a registered method (did you mean"),
+    (["--method", "coinn"], "--method 'coinn' is not a registered method (did you mean coin?)"),
+    (["--against", ","], "--against is empty"),
+    (["--bootstrap-resamples", "0"], "--bootstrap-resamples must be at least 1"),
+    (["--alpha", "nan"], "--alpha must be in (0, 1)"),
+])
+def test_bad_report_arguments_are_refused_before_the_store_is_read(capsys, tmp_path, args, message):
+    code, err = run_cli(capsys, "report", str(tmp_path / "no-store"), *args)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_unavailable_device_is_refused_before_the_run(capsys, tmp_path):
     import torch
 
@@ -173,7 +185,8 @@ def test_unavailable_device_is_refused_before_the_run(capsys, tmp_path):
     (["--env", "horizon=-5"], "env override horizon = -5 is out of range (accepted: >= 1)"),
     (["--env", "hoizon=5"], "unknown env override 'hoizon' (did you mean horizon?)"),
     (["--test-seeds", "3-1"], "--test-seeds '3-1' is an empty range"),
-    (["--set", "hiden=5"], "unknown config field(s) ['hiden']"),
+    (["--set", "hiden=5"], "--set hiden: itd3's config has no such field (did you mean hidden?)"),
+    (["--scenario", "highway"], "unknown scenario 'highway'"),
 ])
 def test_bad_train_input_is_refused_before_any_work(capsys, tmp_path, args, message):
     out = tmp_path / "t"

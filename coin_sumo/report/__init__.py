@@ -36,8 +36,9 @@ def cli_report(args: argparse.Namespace) -> int:
     from coin_sumo.report.build import build_report
     from coin_sumo.report.data import ReportError
 
-    if not 0 < args.alpha < 1:
-        print(f"coin-bench report: error: --alpha must be in (0, 1), not {args.alpha}", file=sys.stderr)
+    problem = _check_args(args)
+    if problem:
+        print(f"coin-bench report: error: {problem}", file=sys.stderr)
         return 2
     try:
         with warnings.catch_warnings():
@@ -50,6 +51,45 @@ def cli_report(args: argparse.Namespace) -> int:
         return 2
     print(f"wrote {rep.out}/index.html ({len(rep.files)} files)")
     return 0
+
+
+def _check_args(args: argparse.Namespace) -> str:
+    """The first bad argument as one line ('' when all are fine), before the store is read.
+
+    A --method / --against name that no registered method has is a typo and refused with the closest
+    name; a registered method that is not in this run only gets a warning in the report.
+    """
+    import math
+
+    from coin_sumo.bench.config import nearest
+    from coin_sumo.report.data import known_method_names
+
+    if not (math.isfinite(args.alpha) and 0 < args.alpha < 1):
+        return f"--alpha must be in (0, 1), not {args.alpha}"
+    if args.bootstrap_resamples < 1:
+        return f"--bootstrap-resamples must be at least 1, got {args.bootstrap_resamples}"
+    if args.tsne_pairs < 2:
+        return f"--tsne-pairs must be at least 2, got {args.tsne_pairs}"
+    if args.seed < 0:
+        return f"--seed must be 0 or more, got {args.seed}"
+    known = set(known_method_names())
+    plugins = set()
+    try:  # the run's own methods (plugins included) count as known
+        import json
+        from pathlib import Path
+
+        plugins = set(json.loads((Path(args.store) / "run.json").read_text()).get("methods", []))
+    except (OSError, ValueError, AttributeError):
+        pass
+    names = [("--method", args.method)]
+    if args.against.strip() != "all":
+        names += [("--against", m.strip()) for m in args.against.split(",")]
+        if not any(m.strip() for m in args.against.split(",")):
+            return "--against is empty: give baselines (a,b) or all"
+    for flag, name in names:
+        if name and name not in known | plugins:
+            return f"{flag} {name!r} is not a registered method" + nearest(name, known | plugins)
+    return ""
 
 
 __all__ = ["add_cli", "cli_report"]
