@@ -25,7 +25,9 @@ actor; ``docs/fidelity.md`` lists every choice that neither paper fixes.
   A^D_i = Q^tot_1(s_i, mu(o_i, z_i)) - Q^tot_1(s_i, mu(o_i, z_i^-)); the actor (theta and phi)
   maximises Q^s_1(o_i, mu(o_i, z_i)) + alpha A^D_i (Eq. 6). The subtracted term is a baseline, as in
   TraCo's PPO (advantages carry no gradient there): it is detached unless
-  ``counterfactual_gradient`` is set.
+  ``counterfactual_gradient`` is set, so by default A^D's value is logged and its gradient is
+  alpha dQ^tot/da at the ordered action (the baseline changes nothing in the update, as a baseline
+  changes nothing in PPO's expected gradient).
 """
 from __future__ import annotations
 
