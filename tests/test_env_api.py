@@ -16,6 +16,7 @@ BENCH = ["intersection", "roundabout", "bottleneck"]
 
 
 @pytest.mark.filterwarnings("ignore:No agents present but not all possible_agents")  # ids are reserved ahead
+@pytest.mark.filterwarnings("ignore:reset option 'options' ignored")  # the API test's own probe of reset
 @pytest.mark.parametrize("scenario", BENCH)
 def test_parallel_api(make, scenario):
     env = make(scenario, horizon=150, max_agent_steps=200)
@@ -98,14 +99,24 @@ def test_bad_actions_raise_clear_errors(make, bad, message):
 
 
 def test_ended_agent_cannot_act(make):
-    env = make("straight", num_agents=1, allow_respawn=False, max_agent_steps=2)
-    env.reset(seed=0)
-    a = env.agents[0]
-    env.step({a: np.zeros(2)})
-    env.step({a: np.zeros(2)})
-    assert env.agents == []
-    with pytest.raises(ActionError, match="not alive"):
-        env.step({a: np.zeros(2)})
+    """While the episode goes on, an action for an agent that has ended is refused, naming it."""
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (1, 0, None)]})
+    a, b = env.agents
+    env.place_agent(a, 96.0, -5.25, 0.0, 5.0)  # arrives this step
+    _, _, term, _, _ = env.step({a: np.zeros(2), b: np.zeros(2)})
+    assert term[a] and env.agents == [b]
+    with pytest.raises(ActionError, match=f"{a}.*not alive|not alive.*{a}"):
+        env.step({a: np.zeros(2), b: np.zeros(2)})
+    env.step({b: np.zeros(2)})  # b still steps
+
+
+def test_unrelated_reset_options_are_ignored_with_a_warning_and_a_typo_is_refused(make):
+    env = make("straight", num_agents=1)
+    with pytest.warns(UserWarning, match="reset option 'options' ignored"):
+        env.reset(seed=0, options={"options": 1})  # what PettingZoo's API test passes
+    with pytest.raises(ValueError, match="did you mean spawns"):
+        env.reset(seed=0, options={"spawn": [(0, 0, None)]})
 
 
 def test_unknown_scenario_lists_the_valid_ones():

@@ -222,7 +222,14 @@ class CoinDrivingEnv(ParallelEnv):
             raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         for key in options:
             if key != "spawns":
-                raise ValueError(f"unknown reset option {key!r}{_nearest(key, ['spawns'])}; valid: spawns")
+                near = _nearest(key, ["spawns"])
+                if near:  # a typo of "spawns" would silently lose the layout: refuse it
+                    raise ValueError(f"unknown reset option {key!r}{near}; valid: spawns")
+                # other keys are ignored, as PettingZoo's parallel_api_test requires (it resets with
+                # options={"options": 1}); a warning says so
+                import warnings
+
+                warnings.warn(f"reset option {key!r} ignored (this env reads only 'spawns')", stacklevel=3)
         if "spawns" not in options:
             return None
         try:
