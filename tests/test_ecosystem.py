@@ -137,3 +137,34 @@ def test_rllib_ppo_trains_one_shared_policy_over_the_dynamic_agents():
     loss = results[-1]["learners"]["shared"]["total_loss"]
     assert np.isfinite(float(loss))
     assert any(not torch.equal(before[k], after[k]) for k in before)  # the shared policy was updated
+
+
+def _fixed_slots_straight():
+    """Module-level (picklable) env factory for AgileRL's subprocess vector env."""
+    return FixedSlots(coin_sumo.make_env("straight", **KW))
+
+
+def test_agilerl_ippo_trains_one_shared_policy_on_fixed_slots_in_subprocesses():
+    pytest.importorskip("agilerl", reason="AgileRL is not installed (pip install -e '.[agilerl]', its own venv)")
+    import torch
+    from agilerl.algorithms import IPPO
+    from agilerl.training.train_multi_agent_on_policy import train_multi_agent_on_policy
+    from agilerl.vector.pz_async_vec_env import AsyncPettingZooVecEnv
+
+    env = AsyncPettingZooVecEnv([_fixed_slots_straight, _fixed_slots_straight])  # one env per process
+    try:
+        env.reset(seed=0)
+        ids = env.possible_agents
+        agent = IPPO(observation_spaces=[env.single_observation_space(a) for a in ids],
+                     action_spaces=[env.single_action_space(a) for a in ids], agent_ids=ids, learn_step=32,
+                     batch_size=32, update_epochs=1, net_config={"encoder_config": {"hidden_size": [32]}}, device="cpu")
+        assert agent.shared_agent_ids == ["slot"]  # AgileRL groups slot_0..slot_K-1 into one shared policy
+        before = {k: v.clone() for k, v in agent.actors.state_dict().items()}
+        pop, fitness = train_multi_agent_on_policy(env, "coin_straight", "IPPO", [agent], max_steps=128,
+                                                   evo_steps=64, eval_loop=1, verbose=False)
+    finally:
+        env.close()
+    after = pop[0].actors.state_dict()
+    assert all(np.isfinite(f) for f in fitness)
+    assert all(torch.isfinite(v).all() for v in after.values())  # no NaN placeholder reached the loss
+    assert any(not torch.equal(before[k], after[k]) for k in before)
