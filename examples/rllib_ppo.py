@@ -1,0 +1,57 @@
+"""RLlib's PPO with one shared policy over the env's dynamic agents (needs the [ecosystem] extra).
+
+    pip install "torch==2.13.0" -e ".[ecosystem]"      # in a venv: ray[rllib] pins gymnasium 1.2.2
+    python examples/rllib_ppo.py --iterations 3 --scenario bottleneck
+
+Every vehicle is its own RLlib agent (ids never reused) and all map to the policy "shared".
+libsumo runs one simulation per process, so the env runs in the driver (num_env_runners=0) or one
+env per runner process (--runners N with num_envs_per_env_runner=1).
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def build_config(scenario: str, runners: int, env_config: dict):
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    from coin_sumo.wrappers.rllib import RLlibCoinEnv
+
+    return (
+        PPOConfig()
+        .environment(RLlibCoinEnv, env_config={"scenario": scenario, **env_config})
+        .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *args, **kwargs: "shared")
+        .env_runners(num_env_runners=runners, num_envs_per_env_runner=1, rollout_fragment_length=100)
+        .training(train_batch_size_per_learner=400, minibatch_size=100, num_epochs=2, lr=3e-4)
+        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[64, 64])))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="bottleneck")
+    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--runners", type=int, default=0, help="env runner processes (0: sample in the driver)")
+    p.add_argument("--horizon", type=int, default=200)
+    args = p.parse_args(argv)
+
+    import ray
+
+    ray.init(num_cpus=max(1, args.runners + 1), include_dashboard=False, log_to_driver=False)
+    try:
+        algo = build_config(args.scenario, args.runners, {"horizon": args.horizon, "seed": 0}).build_algo()
+        for i in range(args.iterations):
+            r = algo.train()
+            er, ln = r["env_runners"], r["learners"]["shared"]
+            print(f"iteration {i + 1}: env steps {int(r['num_env_steps_sampled_lifetime'])}, "
+                  f"episodes {int(er.get('num_episodes_lifetime', 0))}, "
+                  f"mean episode return {er.get('episode_return_mean', float('nan')):.2f}, "
+                  f"total loss {float(ln['total_loss']):.3f}")
+        algo.stop()
+    finally:
+        ray.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
