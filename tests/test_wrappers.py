@@ -87,3 +87,9 @@ def test_fixed_slots_refuse_a_missing_action_for_an_occupied_slot(make):
 
 def test_outcome_codes_follow_the_env_outcomes():
     assert [OUTCOME_CODES[o] for o in OUTCOMES] == [1, 2, 3, 4]
+
+
+def test_fixed_slots_pass_pettingzoos_parallel_api_test(make):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(FixedSlots(make("bottleneck", horizon=60)), num_cycles=300)
