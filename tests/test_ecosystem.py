@@ -168,3 +168,35 @@ def test_agilerl_ippo_trains_one_shared_policy_on_fixed_slots_in_subprocesses():
     assert all(np.isfinite(f) for f in fitness)
     assert all(torch.isfinite(v).all() for v in after.values())  # no NaN placeholder reached the loss
     assert any(not torch.equal(before[k], after[k]) for k in before)
+
+
+def test_rllib_env_keeps_agents_that_spawn_as_all_known_agents_end():
+    """The case RLlib's ParallelPettingZooEnv drops: the only agent ends and its successor spawns in one step."""
+    pytest.importorskip("ray.rllib", reason="RLlib is not installed (pip install -e '.[ecosystem]')")
+    pytest.importorskip("tree", reason="RLlib needs dm-tree (pip install -e '.[ecosystem]')")
+    from coin_sumo.wrappers.rllib import RLlibCoinEnv
+
+    env = RLlibCoinEnv({"scenario": "straight", "num_agents": 1, "horizon": 60, "max_agent_steps": 30})
+    try:
+        obs, _ = env.reset(seed=0)
+        assert list(obs) == ["agent_0"] and env.get_observation_space("agent_99").shape == (91,)
+        handover = None
+        started, ended = {"agent_0"}, set()
+        for t in range(1, 400):
+            obs, rew, term, trunc, _ = env.step({a: CONST for a in env.agents})
+            done = {a for a in rew if term.get(a) or trunc.get(a)}
+            for a in obs:
+                if a not in started:  # a new agent: its first observation, no reward, not done
+                    started.add(a)
+                    assert a not in rew and a not in term and a not in trunc
+            assert not done & ended and done <= set(obs)  # each agent ends once, with its final observation
+            ended |= done
+            if done and set(env.agents) - done and handover is None:
+                handover = (t, sorted(done), sorted(env.agents))
+            if term["__all__"]:
+                break
+            assert env.agents  # the episode goes on while anyone is left
+    finally:
+        env.close()
+    assert handover is not None and handover[1] == ["agent_0"] and handover[2] == ["agent_1"], handover
+    assert term["__all__"] and ended == started == {"agent_0", "agent_1"}
