@@ -1,7 +1,8 @@
 """The only module that imports libsumo: start/load, add, move and remove vehicles.
 
 libsumo holds one simulation per process (a second `start` silently replaces the first), so this
-module keeps one `SumoSimulation` per process and parallel environments must be processes.
+module allows one open `SumoSimulation` per process: a second one raises SimulationInUseError until
+the first is closed (or dropped), and parallel environments must be processes (coin_sumo.vector).
 Every agent is moved every step with `moveToXY` (front-bumper position, navigational degrees,
 keepRoute=2: the exact position, anywhere on or off the network), then `setSpeed`; speed mode 32
 and lane-change mode 0 stop SUMO's own models from moving it (docs/background.md section 8).
