@@ -121,20 +121,32 @@ def write_evaluation(result: dict[str, Any], out_dir: str | Path) -> dict[str, s
     _atomic_csv(out / "collisions.csv", ["seed", "agent", "step", "x", "y"], result["collisions"])
     paths["collisions"] = str(out / "collisions.csv")
     if result.get("trajectories"):
-        tmp = out / ".trajectories.json.tmp"
-        tmp.write_text(json.dumps({str(k): v for k, v in result["trajectories"].items()}))
-        os.replace(tmp, out / "trajectories.json")
+        _atomic(out / "trajectories.json",
+                lambda fh: fh.write(json.dumps({str(k): v for k, v in result["trajectories"].items()})))
         paths["trajectories"] = str(out / "trajectories.json")
     return paths
 
 
-def _atomic_csv(path: Path, cols: list[str], rows: list[dict[str, Any]]) -> None:
+def _atomic(path: Path, write: Callable[[Any], Any]) -> None:
+    """Write through a temporary file + os.replace; a failed write (a full disk) removes the temporary
+    file and raises an OSError naming ``path``."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    try:
+        with open(tmp, "w", newline="") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
+def _atomic_csv(path: Path, cols: list[str], rows: list[dict[str, Any]]) -> None:
+    def write(fh: Any) -> None:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
+
+    _atomic(path, write)
 
 
 __all__ = ["COUNT_KEYS", "evaluate", "run_episode", "write_evaluation"]

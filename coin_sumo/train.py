@@ -249,8 +249,12 @@ def _truncate_log(log_path: Path, keep_before_episode: int) -> None:
         except ValueError:
             continue
     tmp = log_path.with_suffix(".csv.tmp")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, log_path)
+    try:
+        tmp.write_text(buf.getvalue())
+        os.replace(tmp, log_path)
+    except OSError as exc:  # a full disk: the log stays as it was, no temporary file left
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(log_path)) from None
 
 
 def read_log(out_dir: str | Path) -> list[dict[str, str]]:
