@@ -19,8 +19,11 @@ from coin_sumo.bench.jobs import paired_env_seed
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason="Ray not installed (it comes with the [test] extra: pip install -e '.[test]')")
 
-TINY = ["--profile", "smoke", "--set", "protocol.train_env_steps=120", "--set", "protocol.checkpoint_every=30",
-        "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0, 1]", "--set", "train_env.horizon=30",
+#: TINY: short training episodes (agents live <= 20 steps, none spawn after step 10), so the 150 training
+#: steps hold several episodes and checkpoints are written mid-run, at episode ends
+TINY = ["--profile", "smoke", "--set", "protocol.train_env_steps=150", "--set", "protocol.checkpoint_every=30",
+        "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0, 1]", "--set", "train_env.horizon=10",
+        "--set", "train_env.max_agent_steps=20",
         "--set", "test_env.horizon=40", "--set", "sweep.test_seeds=[0]", "--set", "sweep.bottleneck=[8]",
         "--set", "method_config.learning_starts=64", "--set", "method_config.warmup_transitions=64"]
 
@@ -65,7 +68,7 @@ def test_run_writes_a_complete_store(reference_run):
     manifest = json.loads((out / "manifest.json").read_text())
     assert {j: e["state"] for j, e in manifest["jobs"].items()} == {
         "itd3__bottleneck__seed0": "done", "traco__bottleneck__seed0": "done"}
-    assert "train_env_steps = 120" in (out / "run.toml").read_text()
+    assert "train_env_steps = 150" in (out / "run.toml").read_text()
     for jid in manifest["jobs"]:
         d = out / "jobs" / jid
         for name in ("config.json", "train_log.csv", "checkpoint.pt", "test_episodes.csv", "trajectories.json",
@@ -104,14 +107,8 @@ def test_changed_config_is_refused(reference_run):
     res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY,
               "--set", "protocol.train_env_steps=999", "--out", str(reference_run))
     assert res.returncode != 0
-    assert "protocol.train_env_steps: 120 -> 999" in res.stderr and "Traceback" not in res.stderr
+    assert "protocol.train_env_steps: 150 -> 999" in res.stderr and "Traceback" not in res.stderr
     assert (reference_run / "manifest.json").read_text() == manifest  # nothing lost
-
-
-#: KILL: short training episodes (agents live <= 20 steps, none spawn after step 10), so the 150 training
-#: steps hold several episodes and checkpoints are written mid-run, at episode ends
-KILL = [*TINY, "--set", "protocol.train_env_steps=150", "--set", "train_env.horizon=10",
-        "--set", "train_env.max_agent_steps=20"]
 
 
 def log_rows(path: Path) -> list[dict[str, str]]:
@@ -119,21 +116,18 @@ def log_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(tmp_path):
-    """SIGKILL after a mid-run checkpoint; the rerun resumes from it (does not redo its steps) and ends where an
-    uninterrupted run ends.
+def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(reference_run, tmp_path):
+    """SIGKILL after a mid-run checkpoint; the rerun resumes from it (does not redo its steps) and ends where the
+    uninterrupted reference run ends.
 
     Resuming, not restarting: the log rows of the episodes before the checkpoint are the killed process's own
     (kept byte for byte, wall times included; a restart rewrites the log), and the resumed process's update count
     (the log's ``updates``, counted per process) starts from zero at the checkpoint: it made only the updates after
-    it. Everything else in the log, and every test episode, equals the uninterrupted run's.
+    it. Everything else in the log, and every test episode of both jobs, equals the uninterrupted run's.
     """
-    args = ["--methods", "itd3", "--scenarios", "bottleneck", *KILL]
+    args = ["--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY]
     jid = "itd3__bottleneck__seed0"
-    ref = tmp_path / "uninterrupted"
-    res = cli("run", *args, "--out", str(ref))
-    assert res.returncode == 0, res.stderr
-    ref_log = log_rows(ref / "jobs" / jid / "train_log.csv")
+    ref_log = log_rows(reference_run / "jobs" / jid / "train_log.csv")
     assert len(ref_log) >= 4  # several training episodes
 
     out = tmp_path / "killed"
@@ -151,6 +145,7 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(tmp_p
     k = int(ckpt["episode"])  # the checkpoint holds episodes 0..k-1
     assert 0 < int(ckpt["env_steps"]) < 150, "killed after training had finished: not a mid-run kill"
     assert not (out / "jobs" / jid / "result.json").exists()
+    assert not (out / "jobs" / "traco__bottleneck__seed0" / "result.json").exists()
     before_kill = log_rows(out / "jobs" / jid / "train_log.csv")[:k]
     assert [int(r["episode"]) for r in before_kill] == list(range(k))
 
@@ -163,7 +158,9 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(tmp_p
     done_before = int(ref_log[k - 1]["updates"])
     assert done_before > 0 and k < len(ref_log)
     assert [int(r["updates"]) for r in log[k:]] == [int(r["updates"]) - done_before for r in ref_log[k:]]
-    assert episodes(out / "jobs" / jid / "test_episodes.csv") == episodes(ref / "jobs" / jid / "test_episodes.csv")
+    for j in (jid, "traco__bottleneck__seed0"):
+        assert episodes(out / "jobs" / j / "test_episodes.csv") == \
+            episodes(reference_run / "jobs" / j / "test_episodes.csv"), j
 
 
 def test_failing_job_is_retried_then_reported(tmp_path):
