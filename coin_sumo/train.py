@@ -437,7 +437,7 @@ def cli_train(args: Any) -> int:
 
     # every argument is checked before anything is built, trained or written
     if args.steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {args.steps} (a checkpoint of an untrained policy is no use)")
+        raise ValueError(f"--steps must be at least 1, got {args.steps} (an untrained checkpoint is no use)")
     if args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
     if not 0 <= args.seed <= MAX_SEED:

@@ -138,7 +138,8 @@ def test_method_config_keys_are_read_from_the_methods_at_run_time(capsys, tmp_pa
     profile.write_text(base.replace("[method_config]", "[method_config]\nlatnt_dim = 8", 1))
     code, err = run_cli(capsys, "run", "--methods", "itd3", "--scenarios", "bottleneck", "--profile", str(profile),
                         "--dry-run")
-    assert code == 2 and "unknown key method_config.latnt_dim: no method's config has it (did you mean latent_dim?)" in err
+    assert code == 2, err
+    assert "unknown key method_config.latnt_dim: no method's config has it (did you mean latent_dim?)" in err
     # ... and a field a plugin's Config adds passes without any list being edited
     plugin = tmp_path / "knob.py"
     plugin.write_text(NEW_FIELD_PLUGIN)

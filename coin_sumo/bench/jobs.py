@@ -138,7 +138,8 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     atomic_write_text(out / "test_episodes.csv", _csv_text(rows))
     test_of = dict(zip(seeds, spec["test_seeds"]))
     collisions = [{"test_seed": test_of[c["seed"]], **c} for c in result["collisions"]]
-    atomic_write_text(out / "collisions.csv", _csv_text(collisions) if collisions else "test_seed,seed,agent,step,x,y\n")
+    atomic_write_text(out / "collisions.csv",
+                      _csv_text(collisions) if collisions else "test_seed,seed,agent,step,x,y\n")
     atomic_write_json(out / "trajectories.json", {str(test_of[s]): t for s, t in result["trajectories"].items()})
 
     sweep_rows = []

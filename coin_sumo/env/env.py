@@ -123,8 +123,8 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
             raise ValueError(f"env override {key} must be finite, got {v!r}")
         lo, hi = _FIELD_RANGES.get(key, (None, None))
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            rng = f">= {lo}" if hi is None else f"{lo}..{hi}"
-            raise ValueError(f"env override {key} = {v!r} is out of range (accepted: {'> 0' if key == 'success_distance' else rng})")
+            rng = "> 0" if key == "success_distance" else f">= {lo}" if hi is None else f"{lo}..{hi}"
+            raise ValueError(f"env override {key} = {v!r} is out of range (accepted: {rng})")
     if num_agents is not None:
         if not _is_int(num_agents):
             raise TypeError(f"num_agents must be an integer or None, got {num_agents!r}")

@@ -205,7 +205,8 @@ def check_job_files(job: Job, test_seeds: list[int], sweep_seeds: list[int] | No
     sweep = None
     if (job.dir / "sweep.csv").exists():
         sweep = read_csv_strict(job.dir / "sweep.csv", (*EPISODE_NUMERIC, "initial_agents"))
-        if {"test_seed", "initial_agents"} <= set(sweep.columns) and sweep.duplicated(["test_seed", "initial_agents"]).any():
+        key = ["test_seed", "initial_agents"]
+        if set(key) <= set(sweep.columns) and sweep.duplicated(key).any():
             raise BadFile(f"{job.id}/sweep.csv: an episode (test seed, initial agents) appears twice")
     log = None
     if (job.dir / "train_log.csv").exists():
@@ -360,7 +361,8 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
             line = int(bad.to_numpy().nonzero()[0][0]) + 2
             cell, v = str(ref[col].iloc[line - 2]).strip(), vals.iloc[line - 2]
             what = ("is missing" if not cell else "is negative" if col == "std" and v < 0 and not math.isinf(v)
-                    else "is not finite" if cell.lower().lstrip("+-") in ("nan", "inf", "infinity") else "is not a number")
+                    else "is not finite" if cell.lower().lstrip("+-") in ("nan", "inf", "infinity")
+                    else "is not a number")
             raise ReportError(f"reference file {path} line {line}: {col} {cell!r} {what}")
         ref[col] = vals
     dup = ref.duplicated(["method", "scenario", "metric"])
