@@ -297,6 +297,27 @@ def test_provenance_is_checked_against_every_finished_job(store, tmp_path):
     assert states == {JOB0: "done", JOB1: "done"}
 
 
+def test_corrupt_run_json_is_rebuilt_and_a_corrupt_job_config_is_refused(store, tmp_path):
+    from coin_sumo.bench.jobs import plan_jobs
+    from coin_sumo.bench.store import ResultsStore, StoreError
+
+    copy = copy_store(store, tmp_path / "s")
+    resolved = json.loads((copy / "run.json").read_text())
+    jobs = plan_jobs(resolved, copy)
+    (copy / "run.json").write_text('{"methods": ["itd3"], "proto')
+    said: list[str] = []
+    st = ResultsStore(copy, warn=said.append)
+    assert st.open(resolved, jobs) is True  # checked against run.toml and the job folders instead
+    st.close()
+    assert "run.json does not parse" in said[0] and (copy / "run.json.corrupt").exists()
+    assert json.loads((copy / "run.json").read_text()) == resolved
+    (copy / "jobs" / JOB0 / "config.json").write_text("{")
+    st = ResultsStore(copy, warn=said.append)
+    with pytest.raises(StoreError, match=f"jobs/{JOB0}/config.json does not parse"):
+        st.open(resolved, jobs)
+    assert st._lock_fh is None  # the refusal released the store lock
+
+
 def test_corrupt_checkpoint_is_moved_aside_and_the_job_restarts(store, tmp_path):
     copy = copy_store(store, tmp_path / "s")
     job = copy / "jobs" / JOB1
