@@ -161,13 +161,21 @@ def read_csv_strict(path: Path, numeric: tuple[str, ...] = ()) -> pd.DataFrame:
         df = pd.read_csv(io.StringIO(text))
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise BadFile(f"{name}: not a readable CSV ({type(exc).__name__})") from None
+    import numpy as np
+
     for col in numeric:
         if col not in df.columns:
             continue
-        vals = pd.to_numeric(df[col], errors="coerce")
-        bad = (vals.isna() & df[col].notna()) | vals.abs().eq(math.inf)
+        if pd.api.types.is_numeric_dtype(df[col]) and not pd.api.types.is_bool_dtype(df[col]):
+            vals = df[col]  # parsed as numbers already: only infinities can be wrong (the common, fast path)
+            bad = np.isinf(vals.to_numpy(np.float64))
+            if not bad.any():
+                continue
+        else:
+            vals = pd.to_numeric(df[col], errors="coerce")
+            bad = ((vals.isna() & df[col].notna()) | vals.abs().eq(math.inf)).to_numpy()
         if bad.any():
-            i = int(bad.to_numpy().nonzero()[0][0])
+            i = int(bad.nonzero()[0][0])
             raise BadFile(f"{name}: row {i + 2}: {col} {df[col].iloc[i]!r} is not a finite number")
         df[col] = vals
     return df
