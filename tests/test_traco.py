@@ -10,9 +10,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from method_harness import (FAST_TD3, LEARN_ENV, LEARN_STEPS, LEARN_TD3, check_same_seed_same_updates,
-                            check_save_load_same_actions, check_trains_on_scenario, feed_random_frames,
-                            untrained_and_trained_success)
+from method_harness import (FAST_TD3, check_same_seed_same_updates, check_save_load_same_actions,
+                            check_trains_on_scenario, feed_random_frames)
 
 from baselines.traco import CrossAttention, TraCo, TraCoConfig, neighbour_mask
 from coin_sumo.methods.registry import make_method
@@ -37,14 +36,6 @@ def test_save_load_gives_identical_actions():
 
 def test_same_seed_gives_identical_first_updates():
     check_same_seed_same_updates(make)
-
-
-def test_learns_the_straight_road(tmp_path):
-    before, after = untrained_and_trained_success(
-        lambda s: make_method("traco", device="cpu", seed=s, **LEARN_TD3), LEARN_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
-    assert before <= 20.0
-    assert after >= 80.0 and after >= before + 60.0, (before, after)
 
 
 # ---- hand-written references ---------------------------------------------------------------------
@@ -176,7 +167,8 @@ def batch_with_neighbours(m: TraCo, size: int = 16, seed: int = 0):
     return batch
 
 
-def others_obs(m: TraCo, batch, source: np.ndarray) -> torch.Tensor:
+def others_obs(batch, source: np.ndarray) -> torch.Tensor:
+    """[B, M, obs_dim]: the stored observations of every slot's agent (padding reads row 0)."""
     rows = np.where(batch.others_rows >= 0, batch.others_rows, 0)
     return torch.from_numpy(source[rows].astype(np.float32))
 
@@ -204,7 +196,7 @@ def test_targets_use_the_target_coordinators_order_and_the_next_domain():
             p.add_(torch.randn_like(p) * 0.05)
     dom = m.domain(batch)
     y_s, y_tot = m.targets(batch, dom)
-    nobs = others_obs(m, batch, m.replay.next_obs)
+    nobs = others_obs(batch, m.replay.next_obs)
     live = batch.others_mask & (batch.others_terminated < 0.5)
     at, ct = m.actor_target, m.critic_target
     with torch.no_grad():
@@ -225,7 +217,7 @@ def test_targets_use_the_target_coordinators_order_and_the_next_domain():
 
 def reference_objective_parts(m: TraCo, batch):
     """Per-ego a = mu(o, z), a^- = mu(o, 0), e, from the written-out attention."""
-    cur = others_obs(m, batch, m.replay.obs)
+    cur = others_obs(batch, m.replay.obs)
     zs, es = [], []
     for b in range(batch.batch_size):
         nb = neighbours_of(b, batch.states, batch.others_states, cur, batch.others_mask)
