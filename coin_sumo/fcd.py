@@ -6,9 +6,11 @@ per agent or wreck with id = the agent id, x/y = the front bumper and angle = SU
 angle (0 north, clockwise). `coin-bench replay <job folder>` re-runs a recorded test episode of a
 `coin-bench run` job from its checkpoint with that output on and writes, beside the FCD, a
 `.sumocfg` that opens it in `sumo-gui` (or runs it headless in `sumo`) over the scenario's network
-with SUMO's fcd-replay device. The device keeps a vehicle driving on SUMO's own model after its last
-FCD record, so the replay file adds one record per vehicle that puts it at the end of its last lane,
-where SUMO lets it arrive (leave) at once: an ended agent disappears one frame after its end.
+with SUMO's fcd-replay device (a job without its checkpoint, like the committed reference run, gets an
+approximate FCD rebuilt from trajectories.json instead). The device keeps a vehicle driving on
+SUMO's own model after its last FCD record, so the replay file adds one record per vehicle that puts
+it at the end of its last lane, where SUMO lets it arrive (leave): an ended agent disappears within two
+frames of its end.
 """
 from __future__ import annotations
 
@@ -16,11 +18,15 @@ import csv
 import json
 import math
 import os
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
 from coin_sumo.env.vehicle import DT, LENGTH, WIDTH
+
+# sumolib's lane search works without rtree (brute force over a small network); its warning is noise here
+warnings.filterwarnings("ignore", message="Module 'rtree' not available")
 
 VTYPE_XML = """<additional>
     <!-- the env's vehicle: {length} m x {width} m (the vType the env registers in SUMO) -->
@@ -87,8 +93,11 @@ def replay_fcd(fcd_in: str | Path, net_file: str | Path, fcd_out: str | Path) ->
     exits: dict[int, list[ET.Element]] = {}
     for vid, (k, v) in last.items():
         lane_id = last_lane.get(vid)
-        if lane_id is None:
-            continue  # never on a lane: nothing for the device to follow
+        if lane_id is None:  # no lane recorded (an FCD from trajectories): the nearest one
+            near = net.getNeighboringLanes(float(v.get("x")), float(v.get("y")), 10.0, includeJunctions=True)
+            if not near:
+                continue
+            lane_id = min(near, key=lambda ld: ld[1])[0].getID()
         lane = net.getLane(lane_id)
         (x0, y0), (x1, y1) = lane.getShape()[-2:]
         e = ET.Element("vehicle", dict(v.attrib))
@@ -125,6 +134,51 @@ def write_sumocfg(out_dir: Path, name: str, fcd_file: Path, net_file: Path, comm
     return cfg
 
 
+def fcd_from_trajectories(traj: dict[str, list], out: Path, net_file: Path) -> int:
+    """An approximate FCD from trajectories.json's centre positions ((step, x, y) per agent): the heading is
+    the direction of motion (the last one while standing), the speed the distance moved per step, the lane
+    the nearest one (SUMO's fcd-replay device places a vehicle by lane and position). Wrecks are not in
+    trajectories.json, so they vanish at their agent's last step. Returns the steps written."""
+    import sumolib
+    from sumolib.geomhelper import polygonOffsetWithMinimumDistanceToPoint
+
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+
+    def lane_at(x: float, y: float) -> str:
+        near = net.getNeighboringLanes(x, y, 5.0, includeJunctions=True)
+        if not near:
+            return ""
+        lane = min(near, key=lambda ld: ld[1])[0]
+        pos = polygonOffsetWithMinimumDistanceToPoint((x, y), lane.getShape())
+        return f' pos="{pos:.2f}" lane="{lane.getID()}"'
+
+    by_time: dict[int, list[str]] = {}
+    for agent, rows in traj.items():
+        pts = [(int(t), float(x), float(y)) for t, x, y in rows]
+        moves = [math.atan2(y1 - y0, x1 - x0) for (_, x0, y0), (_, x1, y1) in zip(pts, pts[1:])
+                 if math.hypot(x1 - x0, y1 - y0) > 0.01]
+        heading = moves[0] if moves else 0.0
+        for (t0, x0, y0), (t, x, y) in zip(pts, pts[1:]):
+            d = math.hypot(x - x0, y - y0)
+            if d > 0.01:
+                heading = math.atan2(y - y0, x - x0)
+            fx, fy = x + LENGTH / 2 * math.cos(heading), y + LENGTH / 2 * math.sin(heading)
+            by_time.setdefault(t, []).append(
+                f'        <vehicle id="{agent}" x="{fx:.2f}" y="{fy:.2f}" '
+                f'angle="{(90.0 - math.degrees(heading)) % 360.0:.2f}" type="coin_agent" speed="{d / DT:.2f}"'
+                f'{lane_at(fx, fy)}/>')
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             "<!-- approximate: rebuilt from trajectories.json (centre positions), not written by SUMO -->",
+             "<fcd-export>"]
+    steps = range(1, max(by_time) + 1) if by_time else range(0)
+    for t in steps:
+        lines.append(f'    <timestep time="{(t - 1) * DT:.2f}">')
+        lines += by_time.get(t, [])
+        lines.append("    </timestep>")
+    out.write_text("\n".join(lines + ["</fcd-export>", ""]))
+    return len(steps)
+
+
 def _recorded_row(job: Path, test_seed: int) -> dict[str, str] | None:
     path = job / "test_episodes.csv"
     if not path.exists():
@@ -157,16 +211,28 @@ def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Pat
         raise ReplayError(f"test seed {test_seed} was not recorded by this job (its test seeds: "
                           f"{', '.join(map(str, seeds)) or 'none'})")
     ckpt = job / CHECKPOINT_NAME
-    if not ckpt.is_file():
-        raise ReplayError(f"{ckpt} is missing: the episode is re-run from the job's trained policy")
+    k = int(spec["train_seed"])
+    name = f"{spec['method']}__{spec['scenario']}__seed{k}__test{j}"
+    net_file = Path(get_scenario(spec["scenario"]).net_file)
+    comment = f"test episode (train seed {k}, test seed {j}) of {spec['method']} on {spec['scenario']}"
     out_dir = Path(out) if out is not None else job / "replay" / f"test_seed_{j}"
+    if not ckpt.is_file():  # no policy to re-run: the recorded centre positions, approximately
+        traj_file = job / "trajectories.json"
+        traj = json.loads(traj_file.read_text()).get(str(j)) if traj_file.is_file() else None
+        if not traj:
+            raise ReplayError(f"{job} has neither {CHECKPOINT_NAME} (to re-run the episode) nor the test "
+                              f"seed's trajectories in trajectories.json")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fcd = out_dir / f"{name}.fcd.xml"
+        steps = fcd_from_trajectories(traj, fcd, net_file)
+        cfg = write_sumocfg(out_dir, name, fcd, net_file, comment + " (approximate, from trajectories.json)")
+        return {"fcd": str(fcd), "sumocfg": str(cfg), "steps": steps, "env_seed": paired_env_seed(k, j),
+                "matches_recorded": None, "approximate": True}
     out_dir.mkdir(parents=True, exist_ok=True)
     for path in spec.get("plugins", []):
         load_plugin(path)
     method = load_trained(ckpt, device="cpu")
-    k = int(spec["train_seed"])
     seed = paired_env_seed(k, j)
-    name = f"{spec['method']}__{spec['scenario']}__seed{k}__test{j}"
     fcd = out_dir / f"{name}.fcd.xml"
     env = make_env(spec["scenario"], fcd_output=str(fcd), **spec.get("test_env", {}))
     try:
@@ -176,16 +242,18 @@ def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Pat
     row = _recorded_row(job, j)
     keys = ("steps", "num_success", "num_collision", "num_off_road", "num_timeout")
     matches = None if row is None else all(float(row[key]) == float(ep["row"][key]) for key in keys if key in row)
-    net_file = Path(get_scenario(spec["scenario"]).net_file)
-    cfg = write_sumocfg(out_dir, name, fcd, net_file,
-                        f"test episode (train seed {k}, test seed {j}) of {spec['method']} on {spec['scenario']}")
+    cfg = write_sumocfg(out_dir, name, fcd, net_file, comment)
     return {"fcd": str(fcd), "sumocfg": str(cfg), "steps": ep["row"]["steps"], "env_seed": seed,
-            "matches_recorded": matches}
+            "matches_recorded": matches, "approximate": False}
 
 
 def cli_replay(args: Any) -> int:
     res = replay_job(args.job, args.test_seed, args.out)
-    print(f"wrote {res['fcd']} (SUMO's FCD of the episode, {res['steps']} steps)")
+    if res["approximate"]:
+        print(f"wrote {res['fcd']} ({res['steps']} steps, approximate: the job has no checkpoint, so the FCD is "
+              "rebuilt from trajectories.json's centre positions, headings from the motion, no wrecks)")
+    else:
+        print(f"wrote {res['fcd']} (SUMO's FCD of the episode, {res['steps']} steps)")
     print(f"wrote {res['sumocfg']}: sumo-gui -c {os.path.relpath(res['sumocfg'])}")
     if res["matches_recorded"] is False:
         print("warning: the re-run differs from the recorded episode in test_episodes.csv "

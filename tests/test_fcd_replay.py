@@ -102,3 +102,24 @@ def test_a_vehicle_leaves_the_replay_after_its_last_record(tmp_path):
     assert all("A" not in got[round(0.1 * k, 3)] for k in range(6, 11))  # gone within two frames of its end
     for k in range(2, 11):
         assert float(got[round(0.1 * k, 3)]["B"]["x"]) == pytest.approx(30.0 + 1.5 * k, abs=0.011)
+
+
+def test_a_job_without_its_checkpoint_replays_approximately_from_trajectories(job, tmp_path, capsys):
+    import shutil
+
+    bare = tmp_path / "job"
+    shutil.copytree(job, bare, ignore=shutil.ignore_patterns("checkpoint.pt", "replay"))
+    assert main(["replay", str(bare), "--test-seed", "0", "--out", str(tmp_path / "out")]) == 0
+    assert "approximate" in capsys.readouterr().out
+    fcd = read_fcd(next((tmp_path / "out").glob("*__test0.fcd.xml")))
+    traj = json.loads((job / "trajectories.json").read_text())["0"]
+    assert {v for vs in fcd.values() for v in vs} == set(traj)
+    for agent, rows in traj.items():
+        for t, x, y in rows[1:]:
+            rec = fcd[round(0.1 * (t - 1), 3)][agent]
+            assert math.hypot(float(rec["x"]) - x, float(rec["y"]) - y) == pytest.approx(LENGTH / 2, abs=0.01)
+    cfg = next((tmp_path / "out").glob("*.sumocfg"))
+    out = tmp_path / "replayed.fcd.xml"
+    res = subprocess.run(["sumo", "-c", str(cfg), "--fcd-output", str(out)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert max(read_fcd(out)) > max(fcd)  # ran past the episode's end (positions are approximate here)
