@@ -137,11 +137,16 @@ def test_next_checkpoint_is_the_junction_with_its_bend(make, lane, exit_k, direc
         assert o[18] > 0.5  # a bend angle
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: a junction's bend angle is measured between the first and last "
-                   "chords of its polyline, not between the lanes it joins, so a 90 deg turn reads 62-74 deg")
-@pytest.mark.parametrize("lane, exit_k", [(7, OUT_N), (OUT_W_IN, OUT_S)])
-def test_a_quarter_turn_reads_90_degrees(make, lane, exit_k):
+@pytest.mark.parametrize("lane, exit_k, start, end", [(7, OUT_N, (-15.25, -1.75), (1.75, 15.25)),
+                                                     (OUT_W_IN, OUT_S, (-15.25, -5.25), (-5.25, -15.25))])
+def test_a_quarter_turn_reads_90_degrees_on_the_radius_of_its_arc(make, lane, exit_k, start, end):
+    """The junction's bend is measured between the lanes it joins: 90 deg (MetaDrive: (deg / 135 + 1) / 2), on
+    the radius of the quarter circle from the inbound lane's end to the outbound lane's start (17 m left, 10 m
+    right), to within SUMO's own shaping of the internal lane."""
     env = make("intersection", num_agents=1, allow_respawn=False)
     obs, _ = env.reset(seed=0, options={"spawns": [(lane, 5, env.geo.spawn_lanes[lane].routes[exit_k])]})
     o = obs[env.agents[0]]
-    assert o[18] == pytest.approx((90 / 135 + 1) / 2, abs=0.02)  # MetaDrive: (deg / 135 + 1) / 2
+    assert o[18] == pytest.approx((90 / 135 + 1) / 2, abs=1e-3)
+    r_arc = abs(end[0] - start[0])  # a quarter circle tangent to both lanes: |dx| = |dy| = r
+    assert abs(end[1] - start[1]) == r_arc
+    assert o[16] * (60 + 2 * 3.5) == pytest.approx(r_arc, rel=0.05)  # radius / (60 + lane_num x lane_width)

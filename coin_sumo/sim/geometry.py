@@ -125,20 +125,28 @@ def _rasterize(polys: list[tuple[np.ndarray, int]], bounds, cell: float):
     return raster
 
 
-def _bend(points: np.ndarray) -> tuple[float, float, float]:
-    """Bend radius, direction and angle (deg) of a polyline piece; zeros when it is straight."""
-    if len(points) < 3:
-        return 0.0, 0.0, 0.0
+def _bend(points: np.ndarray, before: np.ndarray | None = None,
+          after: np.ndarray | None = None) -> tuple[float, float, float]:
+    """Bend radius, direction and angle (deg) of a polyline piece; zeros when it is straight.
+
+    The angle is the heading change from the piece's first to its last chord; with ``before``/``after``
+    (the vertex ahead of the piece and the one after it) it runs from the direction of the lane that
+    enters to that of the lane that leaves, which is what a junction's turn is: its own first and last
+    chords are already turned by half a chord each, so a 90 deg turn would read 62-74 deg.
+    """
     d = np.diff(points, axis=0)
-    keep = np.linalg.norm(d, axis=1) > 1e-6
-    d = d[keep]
-    if len(d) < 2:
+    length = float(np.linalg.norm(d, axis=1).sum())  # the piece's own length
+    chords = [points[0] - before] if before is not None else []
+    chords += list(d)
+    chords += [after - points[-1]] if after is not None else []
+    c = np.asarray(chords, dtype=np.float64).reshape(-1, 2)
+    c = c[np.linalg.norm(c, axis=1) > 1e-6]
+    if len(c) < 2:
         return 0.0, 0.0, 0.0
-    ang = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    ang = np.unwrap(np.arctan2(c[:, 1], c[:, 0]))
     turn = ang[-1] - ang[0]
     if abs(turn) < math.radians(5):
         return 0.0, 0.0, 0.0
-    length = float(np.linalg.norm(d, axis=1).sum())
     return length / abs(turn), float(np.sign(turn)), math.degrees(abs(turn))
 
 
@@ -213,6 +221,7 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
                 dr: list[float] = []
                 seg: list[int] = []
                 seg_bits, seg_pts_idx = [], []
+                kinds = [kind for kind, _, _ in pieces]
                 for kind, region, lane_objs in pieces:
                     seg_id = len(seg_bits)
                     seg_bits.append(1 << region_of[region])
@@ -256,7 +265,10 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
                 c_arr = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_arr, axis=0), axis=1))])
                 seg_end_s = [c_arr[b] for _, b in seg_pts_idx]
                 seg_end_xy = [p_arr[b] for _, b in seg_pts_idx]
-                seg_bend = [_bend(p_arr[a:b + 1]) for a, b in seg_pts_idx]
+                seg_bend = [_bend(p_arr[a:b + 1]) if kind == "edge" else  # a junction: between the lanes it joins
+                            _bend(p_arr[a:b + 1], p_arr[a - 1] if a > 0 else None,
+                                  p_arr[b + 1] if b + 1 < len(p_arr) else None)
+                            for (a, b), kind in zip(seg_pts_idx, kinds, strict=True)]
                 route_id = len(route_start)
                 lane_routes.append(route_id)
                 route_start.append(offset)
