@@ -286,7 +286,8 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     :param env_fn: build the env with this instead of ``make_env`` (tests use hand-written envs).
     :param progress: called with each logged row.
     :param max_wall_s: stop (with a checkpoint) after this many seconds of wall time.
-    :return: dict with env_steps, episodes, updates, log and checkpoint paths, wall_s.
+    :return: dict with env_steps, resumed_from_env_steps (the checkpoint's, 0 for a fresh run), episodes,
+        updates (the job's, across resumes), log and checkpoint paths, wall_s (this call's).
     """
     if isinstance(method, str):
         from coin_sumo.methods.registry import make_method
@@ -301,7 +302,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
 
     if int(total_env_steps) < 1:
         raise ValueError(f"total_env_steps must be at least 1, got {total_env_steps}")
-    env_steps, episode = 0, 0
+    env_steps, episode, updates = 0, 0, 0
     ckpt = None
     if resume and ckpt_path.exists():
         try:
@@ -316,6 +317,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
             ckpt = None  # nothing was loaded into the method: it is still freshly built
     if ckpt is not None:
         env_steps, episode = int(ckpt["env_steps"]), int(ckpt["episode"])
+        updates = int(ckpt.get("updates", 0))  # the log's update count goes on from the checkpoint's
         _set_rng_state(ckpt["rng"])
         _truncate_log(log_path, episode)
     elif log_path.exists():
@@ -331,8 +333,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
 
         env = make_env(scenario, num_agents=num_agents, seed=seed, **(env_overrides or {}))
     t0 = time.perf_counter()
-    last_ckpt_step = env_steps
-    updates = 0
+    last_ckpt_step = resumed_from = env_steps
     last_stats: dict[str, float] = {}
     stopped_early = False
     try:
@@ -378,11 +379,12 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
                 if progress is not None:
                     progress(row)
             if done or env_steps - last_ckpt_step >= checkpoint_every:
-                save_checkpoint(ckpt_path, method, scenario, env_steps, episode)
+                save_checkpoint(ckpt_path, method, scenario, env_steps, episode, extra={"updates": updates})
                 last_ckpt_step = env_steps
     finally:
         env.close()
-    return {"env_steps": env_steps, "episodes": episode, "updates": updates, "log": str(log_path),
+    return {"env_steps": env_steps, "resumed_from_env_steps": resumed_from, "episodes": episode, "updates": updates,
+            "log": str(log_path),
             "checkpoint": str(ckpt_path), "wall_s": time.perf_counter() - t0, "last_stats": last_stats}
 
 

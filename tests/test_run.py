@@ -121,9 +121,10 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(refer
     uninterrupted reference run ends.
 
     Resuming, not restarting: the log rows of the episodes before the checkpoint are the killed process's own
-    (kept byte for byte, wall times included; a restart rewrites the log), and the resumed process's update count
-    (the log's ``updates``, counted per process) starts from zero at the checkpoint: it made only the updates after
-    it. Everything else in the log, and every test episode of both jobs, equals the uninterrupted run's.
+    (kept byte for byte, wall times included; a restart rewrites the log), the rows after it continue them (the
+    update count goes on from the checkpoint's), and the job reports that it started from the checkpoint's env
+    steps. Everything but wall times in the log, and every test episode of both jobs, equals the uninterrupted
+    run's.
     """
     args = ["--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY]
     jid = "itd3__bottleneck__seed0"
@@ -153,11 +154,12 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(refer
     assert res.returncode == 0, res.stderr
     log = log_rows(out / "jobs" / jid / "train_log.csv")
     assert log[:k] == before_kill  # not rewritten
-    strip = lambda rows: [{c: v for c, v in r.items() if c not in ("wall_s", "updates")} for r in rows]  # noqa: E731
-    assert strip(log) == strip(ref_log)  # the same episodes, returns, metrics and losses as uninterrupted
-    done_before = int(ref_log[k - 1]["updates"])
-    assert done_before > 0 and k < len(ref_log)
-    assert [int(r["updates"]) for r in log[k:]] == [int(r["updates"]) - done_before for r in ref_log[k:]]
+    strip = lambda rows: [{c: v for c, v in r.items() if c != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(log) == strip(ref_log)  # the same episodes, returns, metrics, losses and update counts
+    assert int(log[k - 1]["updates"]) > 0 and k < len(ref_log)
+    result = json.loads((out / "jobs" / jid / "result.json").read_text())
+    assert result["resumed_from_env_steps"] == int(ckpt["env_steps"])  # trained only the steps after it
+    assert json.loads((reference_run / "jobs" / jid / "result.json").read_text())["resumed_from_env_steps"] == 0
     for j in (jid, "traco__bottleneck__seed0"):
         assert episodes(out / "jobs" / j / "test_episodes.csv") == \
             episodes(reference_run / "jobs" / j / "test_episodes.csv"), j

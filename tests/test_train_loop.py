@@ -147,12 +147,12 @@ def test_resume_continues_exactly(tmp_path):
     assert ckpt["env_steps"] == 100 and ckpt["method"] == "itd3" and ckpt["scenario"] == "straight"
     b2 = small_itd3(seed=99)  # a fresh process would build the method anew: every state comes from the file
     res = train(b2, "straight", 200, seed=3, out_dir=tmp_path / "b", env_overrides=STRAIGHT, checkpoint_every=60)
-    assert res["env_steps"] == 200
+    assert res["env_steps"] == 200 and res["resumed_from_env_steps"] == 100
     for pa, pb in zip(a.actor.parameters(), b2.actor.parameters(), strict=True):
         assert torch.equal(pa, pb)
     for pa, pb in zip(a.critic.parameters(), b2.critic.parameters(), strict=True):
         assert torch.equal(pa, pb)
-    drop = {"wall_s", "updates"}  # per process: the resumed one counts its own
+    drop = {"wall_s"}  # this process's time; the update count goes on across the resume
     la = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "a")]
     lb = [{k: v for k, v in r.items() if k not in drop} for r in read_log(tmp_path / "b")]
     assert la == lb and len(la) >= 10

@@ -165,6 +165,7 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
             atomic_write_text(out / "latents_error.txt", traceback.format_exc())
 
     summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
+               "resumed_from_env_steps": trained["resumed_from_env_steps"],
                "test_episodes": len(rows), "sweep_episodes": len(sweep_rows), "wall_s": round(time.time() - t0, 2)}
     atomic_write_text(out / "result.json", json.dumps(summary, indent=1))
     return summary
