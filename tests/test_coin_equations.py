@@ -364,7 +364,7 @@ def test_actor_gradient_is_the_same_with_and_without_the_baseline():
         m.actor.zero_grad(set_to_none=True)
         loss, _ = m.actor_loss(batch)
         loss.backward()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
         grads.append(torch.cat([p.grad.flatten() for p in m.actor.parameters()]))
     assert grads[0].abs().max() > 1e-6
     torch.testing.assert_close(grads[0], grads[1], rtol=1e-5, atol=1e-7)
