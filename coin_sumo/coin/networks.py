@@ -7,7 +7,7 @@ Conventions (all dense, padded, masked):
 - B = batch of ego transitions, n = nodes per ego = the ego (always node 0) + the other agents of
   its frame, padded to the batch's largest frame; ``mask`` [B, n] is True for real agents.
 - Every node feature depends on the ego (z_ij is the pair (ego i, agent j)'s latent), so the graph
-  work is B x n wide. Why it is fast enough (DESIGN section 10):
+  work is B x n wide. What keeps it fast (the update-time target: docs/design.md section 9):
   * the node MLP is the paper's two linear layers, each followed by LeakyReLU, so h^(0) (128-d) is
     computed in full; what stays exact is linear algebra after it: a GAT layer's aggregation is done
     on h^(0) before its weight W (sum_j alpha_ij W h_j = W sum_j alpha_ij h_j: 128-d instead of the
@@ -460,7 +460,7 @@ class GraphHeads(nn.Module):
 class CentralCritic(nn.Module):
     """One network producing Q^G_1, Q^G_2 (twin heads over x_j = [s_j, a_j, z_ij]) and the
     counterfactual baseline V^b (its own graph head over [s_j, a_j] with the ego's action zeroed
-    and no latents), sharing the local interaction module (paper Algorithm 1, DESIGN section 7).
+    and no latents), sharing the local interaction module (paper Algorithm 1).
 
     Inputs are normalised: ``obs`` [B, obs_dim]; ``node_s`` [B, n, state_dim]; ``node_a`` [B, n, act_dim]
     with node 0 = the ego; ``mask`` [B, n] (node 0 always True); ``adj`` optional [B, n, n].

@@ -29,7 +29,7 @@ from coin_sumo.methods.replay import JointReplay, ReplayBatch
 
 @dataclass
 class TD3Config:
-    """TD3-family hyperparameters; defaults are the COIN paper's (DESIGN section 7) unless noted."""
+    """TD3-family hyperparameters; defaults are the COIN paper's (docs/background.md section 7) unless noted."""
 
     hidden: int = 256  #: hidden units of every MLP layer (paper: 256)
     actor_lr: float = 2e-4  #: actor Adam learning rate (paper: 2e-4)
