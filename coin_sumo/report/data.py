@@ -32,6 +32,7 @@ DISPLAY = {
     "coin": "COIN", "coin-no-gat": "COIN w/o GAT", "coin-no-vae": "COIN w/o VAE",
     "coin-no-vae-gat": "COIN w/o VAE+GAT", "coin-attn-local": "COIN (attention)",
     "coin-sparse-graph": "COIN (sparse graph)", "coin-gcn": "COIN (GCN)", "coin-sage": "COIN (GraphSAGE)",
+    "coin-no-baseline": "COIN w/o baseline",
 }
 ORDER = list(DISPLAY)
 
