@@ -263,18 +263,24 @@ def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
 
 def test_perf_reports_update_times_and_replay_bytes():
     """The report's structure and units: per method the mean and median of ``repeats`` updates, split into
-    critic-only and delayed-actor updates (policy delay 2: both kinds occur), bytes per agent transition and
+    critic-only and delayed-actor updates (both kinds occur in 6 calls), bytes per agent transition and
     the GB per 1M that follows from it; a method that fails is reported, not raised."""
     from coin_sumo.methods.perf import format_update_times, td3_family_update_times
+    from coin_sumo.methods.registry import get_method
 
     res = td3_family_update_times(methods=["itd3", "traco", "no-such-method"], batch_size=32, num_agents=8,
                                   repeats=6, n_frames=20)
     assert (res["batch_size"], res["num_agents"], res["torch_threads"]) == (32, 8, torch.get_num_threads())
     for name in ("itd3", "traco"):
         r = res["methods"][name]
-        assert set(r) == {"mean_ms", "median_ms", "repeats", "critic_only_ms", "with_actor_ms",
-                          "replay_bytes_per_agent_transition", "replay_bytes_per_1m_transitions_gb"}, r
+        assert set(r) == {"mean_ms", "median_ms", "repeats", "critic_only_ms", "with_actor_ms", "critic_only_calls",
+                          "with_actor_calls", "replay_bytes_per_agent_transition", "replay_bytes_per_1m_transitions_gb"}, r
         assert r["repeats"] == 6 and all(np.isfinite(r[k]) for k in r)
+        # after 2 warm-up calls the timed calls are critic steps 3..8; those divisible by the policy delay run
+        # the actor step, and only those count as "with actor"
+        d = get_method(name).Config().policy_delay
+        due = sum(n % d == 0 for n in range(3, 9))
+        assert 0 < due < 6 and (r["critic_only_calls"], r["with_actor_calls"]) == (6 - due, due), r
         assert r["replay_bytes_per_1m_transitions_gb"] == pytest.approx(r["replay_bytes_per_agent_transition"] / 1e3)
         # an agent transition stores at least its own obs and next obs as float32 (2 x 91 x 4 B)
         assert 2 * 91 * 4 <= r["replay_bytes_per_agent_transition"] <= 1000

@@ -78,8 +78,13 @@ def time_updates(method: Method, repeats: int = 20) -> dict[str, float]:
             torch.cuda.synchronize()
         dt = (time.perf_counter() - t0) * 1e3
         all_.append(dt)
-        (with_actor if "actor_loss" in stats and delay > 1 else critic_only).append(dt)
-    out = {"mean_ms": statistics.fmean(all_), "median_ms": statistics.median(all_), "repeats": repeats}
+        # TD3Core carries the latest actor step's stats on every update, so "actor_loss" in stats says nothing
+        # about this call: a TD3Core-like method's update counter does (a plugin without one falls back on it)
+        n = getattr(method, "n_updates", None)
+        actor_due = (n % delay == 0) if isinstance(n, int) else "actor_loss" in stats
+        (with_actor if actor_due and delay > 1 else critic_only).append(dt)
+    out = {"mean_ms": statistics.fmean(all_), "median_ms": statistics.median(all_), "repeats": repeats,
+           "critic_only_calls": len(critic_only), "with_actor_calls": len(with_actor)}
     if critic_only:
         out["critic_only_ms"] = statistics.median(critic_only)
     if with_actor:
