@@ -15,7 +15,8 @@ Conventions (all dense, padded, masked):
   * attention scores use the additive form a_src . Wh_i + a_dst . Wh_j (two [B, n] vectors; the
     [B, n, n, 2H] concatenation is never built);
   * the second graph layer is only evaluated for the ego's row (the critic reads h^(2)_i only);
-  * the twin heads Q^G_1, Q^G_2 run as one batched ("parallel") network with a leading head dim;
+  * the twin heads Q^G_1, Q^G_2 (and V^b) are independent GraphHeads over the same node inputs, run one
+    after the other (running them as one batched network was measured no faster: the work is arithmetic);
   * ego-only terms of first layers are computed once per ego, not once per pair.
 - Padding never changes a result: padded nodes are zeroed, get attention exactly 0 (exp(-inf)) and
   are excluded from every mean and every loss.
@@ -248,8 +249,8 @@ class GATAttention(torch.autograd.Function):
 
     Eager torch runs this as five [B, n, n] passes forward (add, LeakyReLU, masked fill, softmax, ...)
     and as many backward, each slow on rows of only n = 40; the numba kernels make one pass each way.
-    Measured at B = 256, n = 40, 1 thread: forward + backward 1.9 ms (eager 5.3 ms); the whole COIN
-    update 119 ms (eager 132 ms). CPU float32 only (:func:`gat_attention` falls back to the eager form elsewhere).
+    The measured gain against the eager form is in the README (Method costs). CPU float32 only
+    (:func:`gat_attention` falls back to the eager form elsewhere).
     """
 
     @staticmethod

@@ -1,8 +1,8 @@
 """The multi-agent driving environment: a PettingZoo ParallelEnv over SUMO.
 
-Every vehicle is an agent. The env integrates the vehicle model itself (numpy, all agents at once),
+Every vehicle is an agent. The env integrates the vehicle model itself (numba-compiled, all agents at once),
 pushes every pose into SUMO each step, and computes outcomes, observations and rewards from the
-network geometry with compiled kernels (DESIGN.md sections 2-6).
+network geometry with compiled kernels (docs/design.md sections 2-4).
 
 Agents appear and leave: a vehicle that ends (success, collision, off-road, timeout) ends its agent
 on that step; a crashed or off-road vehicle stays as a static wreck for 25 steps; new agents respawn
@@ -559,7 +559,7 @@ class CoinDrivingEnv(ParallelEnv):
         return self.geo.route_edges[self.route[self.slot_of[agent]]]
 
     def episode_metrics(self) -> dict[str, float]:
-        """The six metrics of DESIGN.md section 6 over the agents that finished so far."""
+        """The six metrics of docs/design.md section 4.7 over the agents that finished so far."""
         outcomes = [o for o, _ in self.finished.values()]
         n = len(outcomes)
         succ = outcomes.count("success")
