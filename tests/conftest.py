@@ -35,3 +35,15 @@ def make():
     yield _make
     for env in envs:
         env.close()
+
+
+@pytest.fixture(autouse=True)
+def _isolated_method_registry():
+    """Plugins a test registers at run time (``--plugin``, ``register``) stay in that test: without this, a
+    test's throw-away plugin is listed by every later test in the same process."""
+    from coin_sumo.methods import registry
+
+    saved = dict(registry._RUNTIME)
+    yield
+    registry._RUNTIME.clear()
+    registry._RUNTIME.update(saved)

@@ -43,8 +43,7 @@ class KnobITD3(ITD3):
 
     @dataclasses.dataclass
     class Config(ITD3.Config):
-        #: a field added after the run config's key check was written
-        my_new_knob: int = 1
+        my_new_knob: int = 1  #: a field added after the run config's key check was written
 '''
 
 
