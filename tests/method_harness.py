@@ -29,12 +29,44 @@ MethodFactory = Callable[..., Method]
 FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions=64, learning_starts=64)
 
 #: the small learning task: one agent on the 100 m "straight" road, episodes of <= 100 steps (no respawn).
-#: TD3 settings tuned for a 5000-step budget (more exploration, faster learning rates than the paper's
-#: 1M-step defaults); reached 100% success on every seed tried (0-3) in about 30 s here.
+#: Success needs about full throttle from the first slots (91 m in 10 s) and the lane kept to +-0.8 m, so
+#: the policy must steer back, not just hold the wheel: a constant steering of 0.02 of lock leaves the
+#: road within 50 m. What made about half the seeds fail with the earlier settings (exploration noise
+#: 0.3, actor lr 1e-3, PyTorch's default output init): the untrained actor steers a constant few tenths of
+#: lock, every early trajectory ends off the road (-5) while standing still earns 0, so the critic prefers
+#: braking, and the actor runs into its tanh's saturation (Adam rescales the vanishing gradient there) and
+#: stays: failing seeds gave the SAME action on all six test episodes (e.g. full brake and full lock, or
+#: 0.02 of lock at 0.7 throttle), a policy that no longer reads its observation. The fixes: the actor's
+#: output layer starts near 0 (``actor_init_scale``, DDPG's 3e-3), so it first drives straight; noise 0.1
+#: (0.3 of lock, the old noise, leaves the lane in about 2 s); a slower actor (3e-4) and the paper's
+#: target noise (0.1). Per-seed results in tests/test_learning.py.
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
-                 policy_delay=2, actor_lr=1e-3, critic_lr=1e-3, exploration_noise=0.3, target_noise=0.2)
+                 policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.1, target_noise=0.1,
+                 actor_init_scale=3e-3)
 LEARN_STEPS = 5000
 LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
+#: COIN's learning test keeps the narrow widths explicitly (the paper's 256 would only slow it down)
+LEARN_COIN = dict(LEARN_TD3, local_hidden=32, gat_dim=64, gat_mlp_hidden=32, node_feat_dim=128)
+#: the same road for the PPO family, with 15 s instead of 10 s to reach its end (a policy that drives
+#: straight but not yet at full throttle still counts; the untrained one does not move). PPO settings for
+#: a small budget: 200-step rollouts, 10 epochs at lr 1e-3, no value clip, a smaller initial std (0.37)
+#: and a shorter horizon (gamma 0.95, lambda 0.9); CoPO's 1M-step defaults would barely move here.
+#: What made seeds fail before: 8000 steps (40 updates) were too few (the policies still steered a
+#: constant 0.02-0.08 of lock off the road while their training success was rising), and without the
+#: KL penalty (kl_coeff 0) 10 epochs at lr 1e-3 let the policy collapse late in training (MFPO seed 1
+#: reached 53% training success, then its mean steering ran to 0.86 of lock: 0% at the end). With
+#: RLlib's adaptive KL penalty (CoPO's default, 0.2 towards KL 0.01) kept, those seeds learn.
+LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
+                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9)
+LEARN_PPO_STEPS = 16_000
+LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
+#: every method's learning test: name -> (config, env steps, env overrides); the seeds each one trains
+LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
+    "itd3": (LEARN_TD3, LEARN_STEPS, LEARN_ENV), "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV),
+    "coin": (LEARN_COIN, LEARN_STEPS, LEARN_ENV),
+    **{name: (LEARN_PPO, LEARN_PPO_STEPS, LEARN_ENV_PPO) for name in ("ippo", "cppo", "mfpo", "copo")},
+}
+LEARN_SEEDS = (0, 1, 2)
 
 
 # ---- a constructed env with respawning agents ---------------------------------------------------
@@ -234,17 +266,34 @@ def _modules(m: Method) -> list[torch.nn.Module]:
 
 
 def untrained_and_trained_success(make: MethodFactory, train_steps: int, eval_seeds: list[int],
-                                  tmp: Path, env_overrides: dict[str, Any] | None = None) -> tuple[float, float]:
-    """Success rate (%) on "straight" of an untrained policy and of the same policy after ``train_steps``."""
+                                  tmp: Path, env_overrides: dict[str, Any] | None = None,
+                                  seed: int = 0) -> tuple[float, float]:
+    """Success rate (%) on "straight" of an untrained policy and of the same policy after ``train_steps``
+    (``seed`` is both the method's seed and the train seed)."""
     from coin_sumo.evaluate import evaluate
     from coin_sumo.train import train
 
-    m = make(0)
+    m = make(seed)
     before = evaluate(copy.deepcopy(m), "straight", eval_seeds, env_overrides=env_overrides, record_trajectories=False)
-    train(m, "straight", train_steps, seed=0, out_dir=tmp, env_overrides=env_overrides, checkpoint_every=10**9)
+    train(m, "straight", train_steps, seed=seed, out_dir=tmp, env_overrides=env_overrides, checkpoint_every=10**9)
     after = evaluate(m, "straight", eval_seeds, env_overrides=env_overrides, record_trajectories=False)
 
     def mean_success(ev: dict[str, Any]) -> float:
         return float(np.mean([r["success_rate"] for r in ev["episodes"]]))
 
     return mean_success(before), mean_success(after)
+
+
+def learn_straight(name: str, seed: int, config: dict[str, Any], train_steps: int, env_overrides: dict[str, Any],
+                   threads: int = 1, eval_seeds: tuple[int, ...] = tuple(range(100, 106))) -> tuple[float, float]:
+    """One seed of a learning test, runnable in a worker process: (success before, after) in %.
+
+    ``threads`` sizes torch's pool AND numba's (COIN's parallel GAT kernels): with numba's default of a
+    thread per core, two COIN workers on 2 cores ran several times slower."""
+    from coin_sumo.methods.registry import make_method
+    from coin_sumo.threads import set_threads
+
+    set_threads(threads)
+    with tempfile.TemporaryDirectory() as d:
+        return untrained_and_trained_success(lambda s: make_method(name, device="cpu", seed=s, **config), train_steps,
+                                             list(eval_seeds), Path(d), env_overrides, seed=seed)

@@ -1,6 +1,6 @@
 """COIN and every registered variant, in the style of Stable-Baselines3's method tests: trains on each
 scenario without error, save/load gives identical actions, the same seed gives identical first
-updates, the Method contract holds; and COIN learns the small "straight" task.
+updates, the Method contract holds (COIN's learning test is in test_learning.py).
 
 Budgets are tiny (small widths, batch 16, few hundred env steps) so that all variants stay fast.
 """
@@ -16,14 +16,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from method_harness import (  # noqa: E402
     FAST_TD3,
-    LEARN_ENV,
-    LEARN_STEPS,
-    LEARN_TD3,
     check_same_seed_same_updates,
     check_save_load_same_actions,
     check_trains_on_scenario,
     feed_random_frames,
-    untrained_and_trained_success,
 )
 
 from coin_sumo.coin import VARIANTS  # noqa: E402
@@ -148,18 +144,6 @@ def test_stored_next_actions_follow_algorithm_1():
     with torch.no_grad():
         expect = m.actor(torch.from_numpy(m.replay.next_obs[rows].astype(np.float32))).numpy()
     np.testing.assert_allclose(m.next_actions[rows], expect, atol=1e-6)
-
-
-def test_coin_learns_straight(tmp_path):
-    """Single agent on the 100 m straight road: the success rate after a short budget is well above untrained.
-
-    The harness's small-task TD3 settings (more exploration, faster learning rates than the paper's
-    1M-step defaults) with small COIN widths; reached 100% on all 6 test seeds (and 67% after 3000 steps)."""
-    make = factory("coin", **LEARN_TD3, local_hidden=16, node_feat_dim=32, gat_dim=32, gat_mlp_hidden=16, latent_dim=20)
-    before, after = untrained_and_trained_success(make, LEARN_STEPS, list(range(100, 106)), tmp_path,
-                                                  env_overrides=LEARN_ENV)
-    assert before <= 20.0
-    assert after >= 80.0 and after >= before + 60.0, (before, after)
 
 
 def test_update_timing_report_structure_and_units():

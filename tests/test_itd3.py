@@ -1,12 +1,12 @@
-"""ITD3: SB3-style checks (runs on every scenario, save/load, determinism, learns the straight road) and
-the TD3 equations on hand-set tiny networks."""
+"""ITD3: SB3-style checks (runs on every scenario, save/load, determinism) and the TD3 equations on
+hand-set tiny networks (its learning test is in test_learning.py)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-from method_harness import (FAST_TD3, LEARN_ENV, LEARN_STEPS, LEARN_TD3, check_same_seed_same_updates, check_save_load_same_actions,
-                            check_trains_on_scenario, untrained_and_trained_success)
+from method_harness import (FAST_TD3, check_same_seed_same_updates, check_save_load_same_actions,
+                            check_trains_on_scenario)
 
 from baselines.itd3 import ITD3, ITD3Config
 from coin_sumo.methods.registry import make_method
@@ -30,15 +30,6 @@ def test_save_load_gives_identical_actions():
 
 def test_same_seed_gives_identical_first_updates():
     check_same_seed_same_updates(make)
-
-
-def test_learns_the_straight_road(tmp_path):
-    """A single agent on the 100 m straight road: success rate well above the untrained policy's."""
-    before, after = untrained_and_trained_success(
-        lambda s: make_method("itd3", device="cpu", seed=s, **LEARN_TD3), LEARN_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=LEARN_ENV)
-    assert before <= 20.0
-    assert after >= 80.0 and after >= before + 60.0, (before, after)
 
 
 # ---- the TD3 equations on hand-set tiny networks -------------------------------------------------

@@ -223,16 +223,7 @@ def test_bad_input_gives_clear_errors(name):
 # ---- settings the per-method test files share ---------------------------------------------------
 #: small-but-real budgets for the smoke checks (updates happen within 200 env steps)
 FAST_PPO = dict(hidden=64, batch_size=64, minibatch_size=256, num_epochs=2)
-#: the "straight" learning task: PPO settings for a small budget: short rollouts (40 updates), no KL
-#: penalty or value clip, a smaller initial std (steering is sensitive: 0.05 of lock leaves the road
-#: in 3 s at full throttle) and a shorter horizon (gamma 0.95, lambda 0.9). CoPO's 1M-step defaults
-#: would barely move in this budget. The road is the harness's, with 15 s instead of 10 s to reach its
-#: end (a policy that drives straight but not yet fast still counts; the untrained one does not move).
-#: With these, seed 0 reached 67-100% (all four) here, from 0% untrained.
-LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
-                 kl_coeff=0.0, vf_clip=0.0, gamma=0.95, lam=0.9)
-LEARN_PPO_STEPS = 8000
-LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
+#: (the "straight" learning settings are ``LEARN_PPO`` in method_harness.py, used by test_learning.py)
 
 
 def test_ppo_perf_reports_env_steps_per_second_per_method_and_scenario():

@@ -1,12 +1,11 @@
 """SB3-style checks of the four PPO methods: each runs on every scenario, save/load gives identical
-actions, the same seed gives identical first updates, and it learns the straight road."""
+actions, the same seed gives identical first updates (their learning tests are in test_learning.py)."""
 from __future__ import annotations
 
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import (check_same_seed_same_updates, check_save_load_same_actions,
-                            check_trains_on_scenario, untrained_and_trained_success)
+from method_harness import check_same_seed_same_updates, check_save_load_same_actions, check_trains_on_scenario
 
 from coin_sumo.methods.registry import make_method
 
@@ -39,12 +38,3 @@ def test_save_load_gives_identical_actions(name):
 def test_same_seed_gives_identical_first_updates(name):
     check_same_seed_same_updates(factory(name))
 
-
-@pytest.mark.parametrize("name", PPO_FAMILY)
-def test_learns_the_straight_road(name, tmp_path):
-    """A single agent on the 100 m straight road: success rate well above the untrained policy's."""
-    before, after = untrained_and_trained_success(
-        lambda s: make_method(name, device="cpu", seed=s, **common.LEARN_PPO), common.LEARN_PPO_STEPS,
-        eval_seeds=list(range(100, 106)), tmp=tmp_path, env_overrides=common.LEARN_ENV_PPO)
-    assert before <= 20.0
-    assert after >= 50.0 and after >= before + 40.0, (before, after)

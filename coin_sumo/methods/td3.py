@@ -49,10 +49,23 @@ class TD3Config:
     update_schedule: str = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
+    actor_init_scale: float = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
 
 
 #: the update schedules of :class:`TD3Config` (see ``update_schedule``)
 UPDATE_SCHEDULES = ("per_env_step", "per_agent")
+
+
+def init_output_layer(module: nn.Module, scale: float) -> None:
+    """Weights and bias of ``module``'s last Linear uniform in +-scale: outputs start near 0 (DDPG, Lillicrap et al.).
+
+    With PyTorch's default init the actor's first steering is a few tenths of lock, a constant bias
+    that leaves a 3.5 m lane within about 2 s; see tests/test_learning.py for what that does to learning.
+    """
+    last = [m for m in module.modules() if isinstance(m, nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.uniform_(-scale, scale)
+        last.bias.uniform_(-scale, scale)
 
 
 def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
@@ -81,6 +94,8 @@ class TD3Core(Method):
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
+            if cfg.actor_init_scale > 0:
+                init_output_layer(self.actor, cfg.actor_init_scale)
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.actor_target = freeze(copy.deepcopy(self.actor))
