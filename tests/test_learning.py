@@ -11,14 +11,14 @@ CPU's rounding path rather than the method: at the old settings about half the s
 The seeds run two at a time in worker processes (2 cores; each worker uses one torch and one numba
 thread). Why the settings are what they are: the comments at ``LEARN_TD3`` and ``LEARN_PPO`` in
 method_harness.py. Results at these settings (success % after training per seed, untrained 0% on every
-seed; t1 / t2 = ``torch.set_num_threads(1)`` / ``(2)``, which gave bit-identical runs for these small
-networks, so the seeds, not the thread counts, are what varies the rounding here):
+seed; t1 / t2 = ``torch.set_num_threads(1)`` / ``(2)``: identical runs for ITD3's small networks, a
+different run for IPPO seed 0, so the thread count does change the rounding of some of them):
 
     method  settings                      seed 0   seed 1   seed 2   seed 3   notes
     itd3    LEARN_TD3, 5000 steps         100/100  100/100  100/100  0/-      seed 3 stands still (full brake)
     traco   LEARN_TD3, 5000 steps         0        100      50       -        today's TraCo (being rewritten)
-    coin    LEARN_COIN, 5000 steps        100      0        -        -        seed 2 not finished in time
-    ippo    LEARN_PPO, 16000 steps        67       83       100      100
+    coin    LEARN_COIN, 5000 steps        100      0        100      -
+    ippo    LEARN_PPO, 16000 steps        67/83    83/83    100      100
     cppo    LEARN_PPO, 16000 steps        83       50       100      -
     mfpo    LEARN_PPO, 16000 steps        100      100      100      -
     copo    LEARN_PPO, 16000 steps        100      67       100      -
@@ -28,17 +28,19 @@ networks, so the seeds, not the thread counts, are what varies the rounding here
 0, 0, 0 (off the road; timeouts); the same with noise 0.1: 100, 0, 0 (standing still; a constant 0.02
 of lock off the road); noise 0.05: 0, 0, 0 (full brake and full lock on all three); LEARN_TD3 but with
 PyTorch's output init: 83, 0, 100 (seed 1 steered a constant 0.24 of lock off the road); LEARN_TD3 with
-noise 0.15 or 0.2: seed 0 50% (seed 3 100%); LEARN_TD3 at 8000 steps: seed 3 still 0. PPO without the KL penalty at 16000 steps: IPPO 67, 100, 50 (seed 3: 50),
-CPPO 100, 83, 100, MFPO 100, 0, 100, CoPO 0, 50, 100; at 8000 steps CPPO 0-17% on seeds 0-2.
+noise 0.15 or 0.2: seed 0 50% (seed 3 100%); LEARN_TD3 at 8000 steps: seed 3 still 0. PPO without
+the KL penalty at 16000 steps: IPPO 67, 100, 50 (seed 3: 50), CPPO 100, 83, 100, MFPO 100, 0, 100,
+CoPO 0, 50, 100; at 8000 steps CPPO 0-17% on seeds 0-2.
 
-Where a seed fails, it fails one way: the TD3 family stands still (the policy brakes from the start:
-all early driving ended off the road, so the critic prefers standing, and the actor saturates there),
-the PPO family drives well from one lane and leaves the road from the other (50%: the three test
-episodes that start in the left lane, or the three in the right one). The observation's lateral
-offset is measured from the route's lane (the right one on this road), so from the left lane it reads
-1 (clipped) for the whole episode and the policy has only the edge distances (/18 m) to keep that lane:
-with obs[8] measured from the current lane instead (a local experiment, not the env's code), IPPO seed 2
-reached 100% where it reaches 50%.
+The failures looked at: ITD3 seed 3 had a few successful training episodes, then its policy went to
+full brake and stayed there (standing still earns 0, and the actor saturated at the brake end); the
+PPO runs at 50% drove well from one lane and left the road from the other (the three test episodes
+that start in the left lane, or the three in the right one). The observation's lateral offset is
+measured from the route's lane (the right one on this road), so from the left lane it reads 1
+(clipped) for the whole episode and the policy has only the edge distances (/18 m) to keep that lane:
+with it measured from the current lane instead (a local experiment wrapping the env, not the env's
+code), IPPO seed 2 without the KL penalty went from 50% to 100% and MFPO seed 1 from 0% to 50%.
+TraCo seeds 0 and 2 and COIN seed 1 were not diagnosed.
 """
 from __future__ import annotations
 
@@ -57,7 +59,7 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
     "itd3": (2, 0.0),
     # today's TraCo learned on 1 of 3 seeds (its model is being rewritten; its engineer re-checks this)
     "traco": (1, 0.0),
-    # COIN (the same TD3 settings, narrow widths) learned on 1 of the seeds tried
+    # COIN (the same TD3 settings, narrow widths) learned on 2 of the 3 seeds tried: 1 must
     "coin": (1, 0.0),
     # the PPO family: every seed solves at least one lane (>= 50%), 2 of 3 seeds both (>= 80%)
     **{name: (2, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},

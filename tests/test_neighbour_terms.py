@@ -54,7 +54,7 @@ def pair_frame(k: int, obs: np.ndarray, actions: np.ndarray, distance: float, re
 # ---- CPPO and MFPO: the centralised / mean-field critic takes the neighbour's share of the reward ----------
 def own_plus_neighbour_advantages(name: str, distance: float, updates: int = 20, seed: int = 0
                                   ) -> tuple[float, float]:
-    """Train on r_i = throttle_i + throttle_j; return corr(A_i, throttle_i), corr(A_i, throttle_j) on a fresh rollout."""
+    """Train on r_i = throttle_i + throttle_j; corr(A_i, throttle_i) and corr(A_i, throttle_j) on a fresh rollout."""
     m = make_method(name, device="cpu", seed=seed, **PPO_SMALL)
     rng = np.random.default_rng(seed)
     k = 0
