@@ -20,8 +20,8 @@ different run for IPPO seed 0, so the thread count does change the rounding of s
     coin    LEARN_COIN, 5000 steps        100      0        100      -
     ippo    LEARN_PPO, 16000 steps        67/83    83/83    100/100  100
     cppo    LEARN_PPO, 16000 steps        83/83    50/50    100/100  -
-    mfpo    LEARN_PPO, 16000 steps        100/100  100/67   100      -
-    copo    LEARN_PPO, 16000 steps        100      67       100      -
+    mfpo    LEARN_PPO, 16000 steps        100/100  100/67   100/100  -
+    copo    LEARN_PPO, 16000 steps        100/100  67       100      -
 
 (t1 only where one number is given.) The same seeds at other settings, for comparison, ITD3 seeds
 0-2 at t1: the earlier settings (noise 0.3, actor lr 1e-3, target noise 0.2, PyTorch's output init)
