@@ -3,9 +3,11 @@
 A method is ONE class. It declares what it needs from the training loop (on- or off-policy,
 centralised states, neighbour information), and it provides:
 
-- ``act(obs, agent_ids, states, deterministic)``: actions from local observations (execution is
-  decentralised: ``states`` and ``agent_ids`` are given so a method can keep per-agent bookkeeping,
-  e.g. CoPO's per-agent LCF, never to see other agents at execution time);
+- ``act(obs, agent_ids, states, deterministic)``: actions for every live agent of the step. Execution is
+  decentralised by default: ``states`` and ``agent_ids`` are given so a method can keep per-agent
+  bookkeeping (e.g. CoPO's per-agent LCF), not to see other agents. A method whose acting policy is
+  defined over its neighbours (TraCo's coordinator) declares ``acts_on_neighbours = True`` and may read
+  the other agents' observations and states of the same step;
 - ``observe(frame)``: one env step's :class:`JointFrame` (the loop builds it; a method never steps the env);
 - ``update_due(env_steps)`` / ``update()``: the method's own update schedule;
 - ``state_dict()`` / ``load_state_dict()``: plain tensors and python scalars only, so a checkpoint
