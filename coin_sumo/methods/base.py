@@ -103,6 +103,7 @@ class Method(abc.ABC):
     on_policy: ClassVar[bool] = False  #: True for PPO-style methods (rollouts, not replay)
     needs_state: ClassVar[bool] = False  #: uses the centralised world-frame states during training
     needs_neighbours: ClassVar[bool] = False  #: uses other agents in the same frame during training
+    acts_on_neighbours: ClassVar[bool] = False  #: its acting policy reads other agents' obs/states (TraCo)
 
     def __init__(self, obs_dim: int = OBS_DIM, state_dim: int = STATE_DIM, act_dim: int = ACT_DIM,
                  config: Any = None, device: str | torch.device = "auto", seed: int = 0) -> None:
