@@ -455,7 +455,7 @@ def cli_train(args: Any) -> int:
         set_threads(args.torch_threads)
     for path in args.plugin:
         load_plugin(path)
-    from coin_sumo.bench.config import nearest
+    from coin_sumo.names import nearest
     from coin_sumo.methods.registry import get_method
 
     method_set = _parse_kv(args.set)

@@ -11,6 +11,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from coin_sumo.names import nearest
+
 PROFILE_DIR = Path(__file__).with_name("profiles")
 PROFILES = ("smoke", "quick", "paper")
 MAX_SEED = 2**31 - 1  #: seeds are 0..MAX_SEED (SUMO takes 31-bit seeds)
@@ -35,12 +37,6 @@ class ConfigError(ValueError):
     """A profile or override that cannot be used (the message says which and why)."""
 
 
-def nearest(name: str, valid: list[str] | tuple[str, ...] | set[str]) -> str:
-    """' (did you mean X?)' for the closest valid name, or '' when none is close: a typo names its fix."""
-    import difflib
-
-    close = difflib.get_close_matches(str(name), sorted(valid), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]}?)" if close else ""
 
 
 def load_profile(name_or_path: str) -> dict[str, Any]:

@@ -20,6 +20,7 @@ from pettingzoo import ParallelEnv
 
 from coin_sumo.env import kernels
 from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
+from coin_sumo.names import nearest
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
 from coin_sumo.sim.sumo import SimulationInUseError, SumoSimulation
@@ -84,11 +85,6 @@ _FIELD_RANGES: dict[str, tuple[float | None, float | None]] = {
     "jitter_long": (0, None), "jitter_lat": (0, None)}
 
 
-def _nearest(name: str, valid: list[str]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(str(name), valid, n=1, cutoff=0.6)
-    return f" (did you mean {close[0]}?)" if close else ""
 
 
 def _is_int(v: Any) -> bool:
@@ -107,7 +103,7 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
     valid = [f.name for f in fields(EnvConfig)]
     for key in overrides:
         if key not in valid:
-            raise TypeError(f"unknown env override {key!r}{_nearest(key, valid)}; valid: {', '.join(valid)}")
+            raise TypeError(f"unknown env override {key!r}{nearest(key, valid)}; valid: {', '.join(valid)}")
     defaults = EnvConfig()
     for key, v in overrides.items():
         default = getattr(defaults, key)
@@ -222,7 +218,7 @@ class CoinDrivingEnv(ParallelEnv):
             raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
         for key in options:
             if key != "spawns":
-                near = _nearest(key, ["spawns"])
+                near = nearest(key, ["spawns"])
                 if near:  # a typo of "spawns" would silently lose the layout: refuse it
                     raise ValueError(f"unknown reset option {key!r}{near}; valid: spawns")
                 # other keys are ignored, as PettingZoo's parallel_api_test requires (it resets with

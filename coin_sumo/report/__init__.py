@@ -61,7 +61,7 @@ def _check_args(args: argparse.Namespace) -> str:
     """
     import math
 
-    from coin_sumo.bench.config import nearest
+    from coin_sumo.names import nearest
     from coin_sumo.report.data import known_method_names
 
     if not (math.isfinite(args.alpha) and 0 < args.alpha < 1):
