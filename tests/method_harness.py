@@ -173,6 +173,19 @@ def check_frame_pairing(frame: JointFrame) -> None:
     np.testing.assert_allclose(frame.next_obs[:, 2:4], frame.actions, atol=1e-7)
 
 
+def csv_rows(path: Path, drop: tuple[str, ...] = ("wall_s",)) -> list[dict[str, str]]:
+    """The rows of a store CSV as dicts of strings, without the columns that differ between identical runs
+    (wall time), so two runs' files compare with ``==``."""
+    import csv
+
+    with open(path) as fh:
+        out = list(csv.DictReader(fh))
+    for r in out:
+        for k in drop:
+            r.pop(k, None)
+    return out
+
+
 # ---- SB3-style checks, reusable for any method -----------------------------------------------
 def tiny_env_overrides(scenario: str) -> dict[str, Any]:
     """Short episodes for smoke runs on the real scenarios."""

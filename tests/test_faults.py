@@ -7,7 +7,6 @@ latents) and a full disk (a 1 MB tmpfs when the machine lets us mount one).
 """
 from __future__ import annotations
 
-import csv
 import errno
 import json
 import os
@@ -21,6 +20,8 @@ import numpy as np
 import pytest
 
 import coin_sumo
+from method_harness import csv_rows
+
 from coin_sumo.cli import main
 from coin_sumo.env import ActionError
 
@@ -56,14 +57,6 @@ def run_cli(capsys, *args: str) -> tuple[int, str]:
     """coin-bench in this process (validation only: nothing here starts a simulation)."""
     code = main(list(args))
     return code, capsys.readouterr().err
-
-
-def rows(path: Path) -> list[dict[str, str]]:
-    with open(path) as fh:
-        out = list(csv.DictReader(fh))
-    for r in out:
-        r.pop("wall_s", None)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -328,10 +321,10 @@ def test_corrupt_checkpoint_is_moved_aside_and_the_job_restarts(store, tmp_path)
     assert "training this job from scratch" in res.stderr
     assert "weights_only=False" not in res.stderr and "Traceback" not in res.stderr
     assert (job / "checkpoint.pt.corrupt").exists() and (job / "result.json").exists()
-    log = rows(job / "train_log.csv")
+    log = csv_rows(job / "train_log.csv")
     assert [int(r["episode"]) for r in log] == list(range(len(log)))  # from episode 0, none twice
     # from scratch with the same seed: the test episodes of the uninterrupted run, exactly
-    assert rows(job / "test_episodes.csv") == rows(store / "jobs" / JOB1 / "test_episodes.csv")
+    assert csv_rows(job / "test_episodes.csv") == csv_rows(store / "jobs" / JOB1 / "test_episodes.csv")
 
 
 def test_loading_random_bytes_names_the_file_and_never_advises_unsafe_loading(tmp_path):

@@ -1,7 +1,6 @@
 """`coin-bench run`: the protocol end to end on small runs, resume after SIGKILL, failures, pairing, Ray."""
 from __future__ import annotations
 
-import csv
 import importlib.util
 import json
 import os
@@ -9,10 +8,11 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import torch
+
+from method_harness import csv_rows
 
 from coin_sumo.bench.jobs import paired_env_seed
 
@@ -47,14 +47,6 @@ def cli(*args, timeout=900, env=None):
                           timeout=timeout, env=env)
 
 
-def episodes(path: Path) -> list[dict[str, str]]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
-    for r in rows:
-        r.pop("wall_s", None)
-    return rows
-
-
 @pytest.fixture(scope="module")
 def reference_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "store"
@@ -74,10 +66,10 @@ def test_run_writes_a_complete_store(reference_run):
         for name in ("config.json", "train_log.csv", "checkpoint.pt", "test_episodes.csv", "trajectories.json",
                      "collisions.csv", "sweep.csv", "result.json"):
             assert (d / name).exists(), (jid, name)
-        rows = episodes(d / "test_episodes.csv")
+        rows = csv_rows(d / "test_episodes.csv")
         assert [(r["train_seed"], r["test_seed"]) for r in rows] == [("0", "0"), ("0", "1")]
         assert all(0 <= float(r["success_rate"]) <= 100 for r in rows)
-        sweep = episodes(d / "sweep.csv")
+        sweep = csv_rows(d / "sweep.csv")
         assert [r["initial_agents"] for r in sweep] == ["8"]
     assert not list(out.rglob("*.tmp"))
 
@@ -111,11 +103,6 @@ def test_changed_config_is_refused(reference_run):
     assert (reference_run / "manifest.json").read_text() == manifest  # nothing lost
 
 
-def log_rows(path: Path) -> list[dict[str, str]]:
-    with open(path) as fh:
-        return list(csv.DictReader(fh))
-
-
 def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(reference_run, tmp_path):
     """SIGKILL after a mid-run checkpoint; the rerun resumes from it (does not redo its steps) and ends where the
     uninterrupted reference run ends.
@@ -128,7 +115,7 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(refer
     """
     args = ["--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY]
     jid = "itd3__bottleneck__seed0"
-    ref_log = log_rows(reference_run / "jobs" / jid / "train_log.csv")
+    ref_log = csv_rows(reference_run / "jobs" / jid / "train_log.csv", drop=())
     assert len(ref_log) >= 4  # several training episodes
 
     out = tmp_path / "killed"
@@ -147,12 +134,12 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(refer
     assert 0 < int(ckpt["env_steps"]) < 150, "killed after training had finished: not a mid-run kill"
     assert not (out / "jobs" / jid / "result.json").exists()
     assert not (out / "jobs" / "traco__bottleneck__seed0" / "result.json").exists()
-    before_kill = log_rows(out / "jobs" / jid / "train_log.csv")[:k]
+    before_kill = csv_rows(out / "jobs" / jid / "train_log.csv", drop=())[:k]
     assert [int(r["episode"]) for r in before_kill] == list(range(k))
 
     res = cli("run", *args, "--out", str(out))
     assert res.returncode == 0, res.stderr
-    log = log_rows(out / "jobs" / jid / "train_log.csv")
+    log = csv_rows(out / "jobs" / jid / "train_log.csv", drop=())
     assert log[:k] == before_kill  # not rewritten
     strip = lambda rows: [{c: v for c, v in r.items() if c != "wall_s"} for r in rows]  # noqa: E731
     assert strip(log) == strip(ref_log)  # the same episodes, returns, metrics, losses and update counts
@@ -161,8 +148,8 @@ def test_sigkill_mid_run_then_resume_continues_and_gives_identical_results(refer
     assert result["resumed_from_env_steps"] == int(ckpt["env_steps"])  # trained only the steps after it
     assert json.loads((reference_run / "jobs" / jid / "result.json").read_text())["resumed_from_env_steps"] == 0
     for j in (jid, "traco__bottleneck__seed0"):
-        assert episodes(out / "jobs" / j / "test_episodes.csv") == \
-            episodes(reference_run / "jobs" / j / "test_episodes.csv"), j
+        assert csv_rows(out / "jobs" / j / "test_episodes.csv") == \
+            csv_rows(reference_run / "jobs" / j / "test_episodes.csv"), j
 
 
 def test_failing_job_is_retried_then_reported(tmp_path):
@@ -224,5 +211,5 @@ def test_ray_executor_matches_local(reference_run, tmp_path):
               "--executor", "ray", "--workers", "2")
     assert res.returncode == 0, res.stderr
     for jid in ("itd3__bottleneck__seed0", "traco__bottleneck__seed0"):
-        assert episodes(out / "jobs" / jid / "test_episodes.csv") == \
-            episodes(reference_run / "jobs" / jid / "test_episodes.csv"), jid
+        assert csv_rows(out / "jobs" / jid / "test_episodes.csv") == \
+            csv_rows(reference_run / "jobs" / jid / "test_episodes.csv"), jid
