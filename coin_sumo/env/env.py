@@ -23,7 +23,7 @@ from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.names import nearest
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
-from coin_sumo.sim.sumo import SimulationInUseError, SumoSimulation
+from coin_sumo.sim.sumo import SumoSimulation
 
 OBS_DIM = 91
 STATE_DIM = 10
