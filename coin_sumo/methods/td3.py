@@ -25,6 +25,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
+from coin_sumo.precision import resolve_precision
 
 
 @dataclass
@@ -50,6 +51,7 @@ class TD3Config:
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
     actor_init_scale: float = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
+    precision: str = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
 
 
 #: the update schedules of :class:`TD3Config` (see ``update_schedule``)
@@ -91,6 +93,8 @@ class TD3Core(Method):
                  config: Any = None, device: str | torch.device = "auto", seed: int = 0) -> None:
         super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
         cfg = self.config
+        #: "fp32" or "bf16": ``config.precision`` resolved for this device ("auto" decided here, once)
+        self.precision = resolve_precision(cfg.precision, self.device)
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
