@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from coin_sumo.methods.neighbours import within_radius
 from coin_sumo.methods.nets import TwinQ, ego_frame, mlp, neighbour_matrix, normalise_state
 from coin_sumo.methods.replay import ReplayBatch
 from coin_sumo.methods.td3 import TD3Config, TD3Core, mse, td_target
@@ -62,9 +63,8 @@ class TraCoConfig(TD3Config):
 
 def neighbour_mask(ego_states: torch.Tensor, other_states: torch.Tensor, valid: torch.Tensor,
                    radius: float) -> torch.Tensor:
-    """[B, M] True for real others whose position is within ``radius`` metres of the ego."""
-    d2 = ((other_states[..., :2] - ego_states[:, None, :2]) ** 2).sum(-1)
-    return valid & (d2 < radius * radius)
+    """[B, M] True for real others whose position is within ``radius`` metres of the ego (the shared strict test)."""
+    return valid & within_radius(ego_states[:, None, :2], other_states[..., :2], radius)[:, 0]
 
 
 class CrossAttention(nn.Module):
@@ -104,9 +104,10 @@ class CrossAttention(nn.Module):
         h = self.encode(self.neighbour_features(ego_states[ib], nb_states, nb_obs))
         k, v = (h @ torch.cat([self.key.weight, self.value.weight]).t()).view(-1, 2, self.heads, self.dh).unbind(1)
         # scores of the real pairs, softmax over each ego's slots (padding at -1e9), context summed back per ego
-        s = (q[ib] * k).sum(-1) / math.sqrt(self.dh)  # [P, heads]
+        # (scores, softmax and the context sum in float32: under bf16 autocast only the Linear layers run in bf16)
+        s = (q[ib] * k).float().sum(-1) / math.sqrt(self.dh)  # [P, heads]
         attn = torch.softmax(s.new_full((b, m, self.heads), -1e9).index_put((ib, im), s), dim=1)
-        ctx = q.new_zeros(b, self.heads, self.dh).index_add_(0, ib, attn[ib, im][..., None] * v).reshape(b, -1)
+        ctx = s.new_zeros(b, self.heads, self.dh).index_add_(0, ib, attn[ib, im][..., None] * v.float()).reshape(b, -1)
         has = mask.any(dim=1, keepdim=True).to(ctx.dtype)
         attn = attn.transpose(1, 2) * mask[:, None, :]
         return self.out(ctx) * has, attn

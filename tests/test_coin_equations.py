@@ -6,6 +6,7 @@ at tiny widths and at the paper's (node MLP 256 -> 128, GAT 256).
 """
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 
@@ -394,26 +395,23 @@ def test_latents_give_every_ordered_pair():
 @pytest.mark.parametrize("widths", ["tiny", "paper"])
 @pytest.mark.parametrize("sparse", [False, True])
 def test_fused_cpu_kernels_match_eager_float32(sparse, widths):
-    """The numba kernels (layer-1 attention forward/backward, EgoReadout's backward) give the eager
-    formulation's values and gradients (float32), with padding and with a radius graph."""
-    import coin_sumo.coin.networks as nets
-
+    """The numba kernels (layer-1 attention forward/backward, EgoReadout's backward: the float32 CPU path)
+    give the eager formulation's values and gradients (the path float64 takes), with padding and with a
+    radius graph."""
     torch.manual_seed(5)
     heads = GraphHeads(1, ST + ACT, OBS, graph="gat", **HEAD_WIDTHS[widths])
     obs, node_s, node_a, mask = random_graph(b=9, n=7, seed=8)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
     x = torch.cat([node_s, node_a], -1)
     res = {}
-    for fused in (True, False):
-        nets.FUSED_CPU_BACKWARD = nets.FUSED_CPU_ATTENTION = fused
-        try:
-            xr = x.clone().requires_grad_(True)
-            out, atts = heads(obs, xr, mask, adj, return_attention=True)
-            res[fused] = (out, atts[0][0]) + torch.autograd.grad(out.sum(), [xr] + list(heads.parameters()))
-        finally:
-            nets.FUSED_CPU_BACKWARD = nets.FUSED_CPU_ATTENTION = True
-    for a, b in zip(res[True], res[False], strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    for dtype in (torch.float32, torch.float64):
+        h = copy.deepcopy(heads).to(dtype)
+        xr = x.to(dtype).requires_grad_(True)
+        out, atts = h(obs.to(dtype), xr, mask, adj, return_attention=True)
+        res[dtype] = (out, atts[0][0]) + torch.autograd.grad(out.sum(), [xr] + list(h.parameters()))
+    for a, b in zip(res[torch.float32], res[torch.float64], strict=True):
+        assert a.dtype == torch.float32
+        torch.testing.assert_close(a.double(), b, rtol=1e-4, atol=1e-5)
 
 
 def test_fused_attention_survives_underflow_and_matches_softmax():

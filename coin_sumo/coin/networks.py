@@ -31,12 +31,6 @@ import torch.nn.functional as F
 from numba import njit, prange
 from torch import nn
 
-#: use the numba kernels in EgoReadout's backward on CPU (float32); A/B on this machine: about the same
-#: CPU time as the eager path (within noise); kept because it was what the final timings ran with
-FUSED_CPU_BACKWARD = True
-#: compute layer-1 GAT attention (scores -> LeakyReLU -> masked softmax, and back) with the numba kernels on CPU
-#: float32 (A/B at batch 256, N = 40, 1 thread: see :class:`GATAttention`)
-FUSED_CPU_ATTENTION = True
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 
@@ -44,9 +38,15 @@ LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 # ---------------------------------------------------------------------------------------------
 # building blocks
 # ---------------------------------------------------------------------------------------------
+def f32(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in float32 if it is in a lower precision (bf16 from autocast), else unchanged (float64 stays)."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
 def masked_softmax(scores: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
-    """Softmax over the last dim where ``allowed``; disallowed entries get exactly 0."""
-    return torch.softmax(scores.masked_fill(~allowed, float("-inf")), dim=-1)
+    """Softmax over the last dim where ``allowed``; disallowed entries get exactly 0 (in float32 at least:
+    under bf16 autocast the scores are upcast, as exponentials and their sums need fp32)."""
+    return torch.softmax(f32(scores).masked_fill(~allowed, float("-inf")), dim=-1)
 
 
 def gaussian_kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -55,9 +55,9 @@ def gaussian_kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 
 
 def radius_adjacency(pos: torch.Tensor, mask: torch.Tensor, radius: float) -> torch.Tensor:
-    """[B, n, n] bool: j and k both present and within ``radius`` metres (positions in metres)."""
-    d2 = (pos[:, :, None, :] - pos[:, None, :, :]).pow(2).sum(-1)
-    return (d2 <= radius * radius) & mask[:, :, None] & mask[:, None, :]
+    """[B, n, n] bool: j and k both present and closer than ``radius`` metres (positions in metres; the
+    shared strict test of :mod:`coin_sumo.methods.neighbours`; j == k is always in: distance 0)."""
+    return within_radius(pos, pos, radius) & mask[:, :, None] & mask[:, None, :]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -117,10 +117,10 @@ class LocalCVAE(nn.Module):
             z_sel = z.gather(1, idx.expand(-1, -1, z.shape[-1]))
             w = mask.gather(1, pairs).float()
         y_hat = self.decode(ego, node_sel, z_sel)
-        sq = 0.5 * (y_hat - y[:, None, :]).pow(2).sum(-1)
+        sq = 0.5 * (f32(y_hat) - y[:, None, :]).pow(2).sum(-1)
         recon = (sq * w).sum() / w.sum().clamp_min(1.0)
         maskf = mask.float()
-        kl = (gaussian_kl(mu, logvar) * maskf).sum() / maskf.sum().clamp_min(1.0)
+        kl = (gaussian_kl(f32(mu), f32(logvar)) * maskf).sum() / maskf.sum().clamp_min(1.0)
         return {"loss": recon + kl_weight * kl, "recon": recon, "kl": kl}
 
 
@@ -249,8 +249,9 @@ class GATAttention(torch.autograd.Function):
 
     Eager torch runs this as five [B, n, n] passes forward (add, LeakyReLU, masked fill, softmax, ...)
     and as many backward, each slow on rows of only n = 40; the numba kernels make one pass each way.
-    The measured gain against the eager form is in the README (Method costs). CPU float32 only
-    (:func:`gat_attention` falls back to the eager form elsewhere).
+    The measured gain against the eager form is in the README (Method costs). CPU float32 only:
+    :func:`gat_attention` casts bf16 scores to float32 at the boundary, and uses the eager form
+    elsewhere (CUDA, float64).
     """
 
     @staticmethod
@@ -273,7 +274,8 @@ class GATAttention(torch.autograd.Function):
 
 def gat_attention(s: torch.Tensor, allowed: torch.Tensor, slope: float) -> torch.Tensor:
     """alpha [B, n, n] from additive scores ``s`` [B, n, 2] (source, destination) over ``allowed`` [B, n, n]."""
-    if FUSED_CPU_ATTENTION and s.device.type == "cpu" and s.dtype == torch.float32:
+    s = f32(s)  # bf16 scores (autocast) enter the kernels in float32; alpha is float32
+    if s.device.type == "cpu" and s.dtype == torch.float32:
         return GATAttention.apply(s, allowed, slope)
     e = F.leaky_relu(s[:, :, 0:1] + s[:, None, :, 1], slope)  # [B, n(i), n(j)]
     return masked_softmax(e, allowed)
@@ -285,14 +287,19 @@ class EgoReadout(torch.autograd.Function):
     forward: h1 = ReLU(agg @ Wf^T (+ bf)) [B*n, F] (``bf`` may be None); t = h1 @ w_att^T (w_att = [a_src; a_dst]^T W, [2, F]);
     e_0j = LeakyReLU(t_0,src + t_j,dst); alpha = softmax_j over ``allowed_ego``; out = sum_j alpha_j h1_j [B, F].
     Why hand-written: autograd would materialise three [B*n, F] gradients of h1 (from the scores, from
-    the aggregation, and their sum); here one batched rank-2 product gives it, then the ReLU mask.
+    the aggregation, and their sum); here one batched rank-2 product gives it, then the ReLU mask. On
+    CPU float32 two numba kernels make each [B*n, F] pass once (measured faster than the eager form:
+    README, Method costs); elsewhere the eager form.
+    Precision: under bf16 autocast the two large products (h1 = agg W^T and, backward, its input and
+    weight gradients) run in bf16; the scores, the softmax and everything between them in float32, so
+    the numba kernels always see float32 (h1 and g_out are upcast at their boundary).
     ``tests/test_coin_equations.py`` checks values and gradients against the naive formulation.
     """
 
     @staticmethod
     def forward(ctx, agg, wf, bf, w_att, allowed_ego, slope, b, n):
-        h1 = (agg @ wf.t() if bf is None else torch.addmm(bf, agg, wf.t())).relu_()  # [P, F]
-        t = F.linear(h1, w_att).reshape(b, n, 2)
+        h1 = (agg @ wf.t() if bf is None else torch.addmm(bf, agg, wf.t())).relu_()  # [P, F]; bf16 under autocast
+        t = f32(F.linear(h1, w_att)).reshape(b, n, 2)
         x = t[:, 0:1, 0] + t[:, :, 1]  # [B, n] pre-LeakyReLU scores of the ego row
         alpha = masked_softmax(F.leaky_relu(x, slope), allowed_ego)
         out = torch.bmm(alpha[:, None, :], h1.reshape(b, n, -1)).squeeze(1)
@@ -303,11 +310,14 @@ class EgoReadout(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g_out, _g_alpha):
-        agg, wf, w_att, h1, x, alpha = ctx.saved_tensors
+        agg, wf, w_att, h1_lp, x, alpha = ctx.saved_tensors
         b, n, slope = ctx.b, ctx.n, ctx.slope
+        lp = h1_lp.dtype  # the large products' dtype: bf16 under autocast, else h1's own
+        h1 = f32(h1_lp)  # everything between the two large products in float32 (float64 stays)
+        w_att = f32(w_att.detach())
         h1v = h1.reshape(b, n, -1)
-        g_out = g_out.contiguous()
-        fused = FUSED_CPU_BACKWARD and h1.device.type == "cpu" and h1.dtype == torch.float32
+        g_out = f32(g_out).contiguous()
+        fused = h1.device.type == "cpu" and h1.dtype == torch.float32
         if fused:  # numba: each [B*n, F] pass once instead of 3-4 eager passes
             d_alpha = torch.empty(b * n, dtype=h1.dtype)
             _row_dot(h1.numpy(), g_out.numpy(), n, d_alpha.numpy())
@@ -321,7 +331,7 @@ class EgoReadout(torch.autograd.Function):
         if fused:
             g_pre = torch.empty_like(h1)
             _readout_grad(h1.numpy(), alpha.contiguous().reshape(-1).numpy(), d_x.contiguous().reshape(-1).numpy(),
-                          g_out.numpy(), w_att[1].detach().contiguous().numpy(), w_att[0].detach().contiguous().numpy(),
+                          g_out.numpy(), w_att[1].contiguous().numpy(), w_att[0].contiguous().numpy(),
                           d_src.contiguous().numpy(), n, g_pre.numpy())
         else:
             left = torch.stack([alpha, d_x], dim=-1)  # [B, n, 2]
@@ -329,8 +339,9 @@ class EgoReadout(torch.autograd.Function):
             g_h1 = torch.bmm(left, right)
             g_h1[:, 0] += d_src[:, None] * w_att[0]
             g_pre = torch.ops.aten.threshold_backward(g_h1.reshape(b * n, -1), h1, 0)  # ReLU mask
-        g_agg = g_pre @ wf if ctx.needs_input_grad[0] else None
-        g_wf = g_pre.t() @ agg if ctx.needs_input_grad[1] else None
+        g_lp = g_pre.to(lp)
+        g_agg = g_lp @ wf.to(lp) if ctx.needs_input_grad[0] else None
+        g_wf = g_lp.t() @ agg.to(lp) if ctx.needs_input_grad[1] else None
         g_bf = g_pre.sum(0) if ctx.needs_input_grad[2] else None
         g_watt = None
         if ctx.needs_input_grad[3]:
@@ -390,7 +401,7 @@ class GraphHead(nn.Module):
         allowed_ego = allowed[:, 0, :]
         if self.graph == "gat":
             # scores a.(W h0) without building Wh: two [B, n] vectors, additive form, a folded into W
-            # (F.linear with a contiguous [2, D] weight: the skinny product is ~4x faster than h @ [D, 2] on CPU)
+            # (F.linear with a contiguous [2, D] weight: the skinny product measured several times faster than h @ [D, 2] on CPU)
             s = F.linear(h02, self.att1.t() @ self.g1.weight).reshape(b, n, 2)
             alpha1 = gat_attention(s, allowed, self.slope)  # [B, n(i), n(j)]
             agg = torch.bmm(alpha1, h0).reshape(b * n, f0)  # aggregate h^(0) (128-d), then apply W
@@ -400,7 +411,7 @@ class GraphHead(nn.Module):
             h2 = F.relu(self.g2(agg2))
             att = (alpha1, alpha2)
         elif self.graph == "gcn":
-            a = allowed.to(h0.dtype)
+            a = allowed.to(torch.promote_types(h0.dtype, torch.float32))  # degrees and norms in fp32 at least
             deg = a.sum(-1)  # includes the self loop
             norm = a * torch.rsqrt(deg[:, :, None] * deg[:, None, :])  # D^-1/2 A D^-1/2
             agg = torch.bmm(norm, h0).reshape(b * n, f0)  # A_hat h0 W^T = (A_hat h0) W^T
@@ -410,7 +421,8 @@ class GraphHead(nn.Module):
             att = (norm, norm[:, 0, :])
         elif self.graph == "sage":
             nei = allowed & ~torch.eye(n, dtype=torch.bool, device=h0.device)  # neighbours exclude self
-            mean_op = nei.to(h0.dtype) / nei.sum(-1, keepdim=True).clamp_min(1).to(h0.dtype)  # no neighbours -> 0
+            ft = torch.promote_types(h0.dtype, torch.float32)
+            mean_op = nei.to(ft) / nei.sum(-1, keepdim=True).clamp_min(1).to(ft)  # no neighbours -> 0
             # h1 = ReLU(S h0_i + b_S + N mean_j h0_j), (S, N) applied to [h0_i, mean_j h0_j] as one matrix
             agg = torch.bmm(mean_op, h0).reshape(b * n, f0)
             w_cat = torch.cat([self.s1_self.weight, self.s1_nei.weight], dim=1)
@@ -419,10 +431,11 @@ class GraphHead(nn.Module):
             h2 = F.relu(self.s2_self(h1[:, 0]) + self.s2_nei(m2))
             att = (mean_op, mean_op[:, 0, :])
         else:  # "mean": no graph, masked mean of h^(0) over present agents
-            w = mask.to(h0.dtype) / mask.to(h0.dtype).sum(-1, keepdim=True)  # [B, n]
+            ft = torch.promote_types(h0.dtype, torch.float32)
+            w = mask.to(ft) / mask.to(ft).sum(-1, keepdim=True)  # [B, n]
             h2 = torch.bmm(w[:, None, :], h0).squeeze(1)
             att = (None, w)
-        v = self.out(torch.cat([h2, self.obs_mlp(obs)], dim=-1)).squeeze(-1)
+        v = f32(self.out(torch.cat([h2, self.obs_mlp(obs)], dim=-1)).squeeze(-1))  # values in fp32 (losses)
         return (v, att) if return_attention else v
 
 
@@ -495,8 +508,8 @@ class CentralCritic(nn.Module):
         if self.local == "cvae":
             mu, logvar = self.cvae.encode(ego, node, need_logvar=sample)  # no sampling: the means alone
             if sample:
-                eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=mu.dtype)
-                z = mu + eps * torch.exp(0.5 * logvar)
+                eps = torch.randn(mu.shape, generator=generator, device=mu.device, dtype=f32(mu).dtype)
+                z = mu + eps * torch.exp(0.5 * f32(logvar))
             else:
                 z = mu
             out.update(mu=mu, logvar=logvar, z=z)

@@ -25,7 +25,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
-from coin_sumo.precision import resolve_precision
+from coin_sumo.precision import autocast, resolve_precision
 
 
 @dataclass
@@ -72,8 +72,11 @@ def init_output_layer(module: nn.Module, scale: float) -> None:
 
 def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
               gamma: float) -> torch.Tensor:
-    """Clipped double-Q target y = r + gamma (1 - d) min(Q1', Q2'); d = terminated only (truncation bootstraps)."""
-    return reward + gamma * (1.0 - terminated) * torch.minimum(next_q1, next_q2)
+    """Clipped double-Q target y = r + gamma (1 - d) min(Q1', Q2'); d = terminated only (truncation bootstraps).
+
+    Always float32 (or wider): under bf16 autocast the critics' outputs are upcast before the target is formed."""
+    q = torch.minimum(next_q1, next_q2)
+    return reward + gamma * (1.0 - terminated) * (q.float() if q.dtype == torch.bfloat16 else q)
 
 
 class TD3Core(Method):
@@ -104,8 +107,8 @@ class TD3Core(Method):
         self.critic.to(self.device)
         self.actor_target = freeze(copy.deepcopy(self.actor))
         self.critic_target = freeze(copy.deepcopy(self.critic))
-        # fused Adam (one kernel over all parameters): COIN's critic has 68 tensors, and its step measured
-        # 1.5 ms fused vs 4.1 ms multi-tensor (foreach) on this CPU (1 thread)
+        # fused Adam (one kernel over all parameters): COIN's critic has 68 tensors, and the fused step was
+        # measured faster than the multi-tensor (foreach) one (README, Method costs)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
@@ -135,7 +138,7 @@ class TD3Core(Method):
     @torch.no_grad()
     def smoothed_target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
         """a' = clip(mu_targ(o') + clip(eps, -c, c), -1, 1), eps ~ N(0, target_noise) (paper Eq. 8)."""
-        a = self.actor_target(next_obs)
+        a = self.actor_target(next_obs).float()  # float32 even under bf16 autocast (the noise is drawn in float32)
         eps = torch.randn(a.shape, generator=self.gen, device=a.device, dtype=a.dtype) * self.config.target_noise
         eps = eps.clamp(-self.config.target_noise_clip, self.config.target_noise_clip)
         return (a + eps).clamp(-1.0, 1.0)
@@ -175,6 +178,15 @@ class TD3Core(Method):
             return cfg.gradient_steps * max(self.last_frame_agents, 1)
         return cfg.gradient_steps
 
+    def precision_context(self):
+        """The context the losses' forward passes run in: bf16 autocast where ``self.precision`` is "bf16".
+
+        Why autocast rather than bf16 copies of the networks: the parameters, their gradients and the
+        Adam state stay float32 (bf16 master weights would lose Polyak's tau = 0.005 steps and small
+        Adam updates), and autocast runs exactly the matrix products in bf16. Backward runs outside it,
+        as autocast wants; losses, targets and reductions are float32 (``mse``, ``td_target``)."""
+        return autocast(self.precision, self.device)
+
     def update(self) -> dict[str, float]:
         """``gradient_steps_due()`` critic steps, each with the delayed actor and target step every
         ``policy_delay``-th critic step; the stats of the last step, and ``gradient_steps`` taken."""
@@ -185,7 +197,8 @@ class TD3Core(Method):
             batch = self.replay.sample(cfg.batch_size, self.device, others=self.sample_others,
                                        others_next_obs=self.sample_others_next_obs)
             self.n_updates += 1
-            loss, cst = self.critic_loss(batch)
+            with self.precision_context():
+                loss, cst = self.critic_loss(batch)
             self.critic_opt.zero_grad(set_to_none=True)
             loss.backward()
             self.critic_opt.step()
@@ -195,7 +208,8 @@ class TD3Core(Method):
                 for p in critic_params:  # the actor step needs no critic weight gradients: skip computing them
                     p.requires_grad_(False)
                 try:
-                    aloss, ast = self.actor_loss(batch)
+                    with self.precision_context():
+                        aloss, ast = self.actor_loss(batch)
                     self.actor_opt.zero_grad(set_to_none=True)
                     aloss.backward()
                     self.actor_opt.step()
@@ -241,6 +255,9 @@ class TD3Core(Method):
 
 
 def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean squared error in float32 at least (bf16 predictions from autocast are upcast first)."""
+    if x.dtype == torch.bfloat16:
+        x = x.float()
     return F.mse_loss(x, y)
 
 
