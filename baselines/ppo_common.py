@@ -34,6 +34,8 @@ import torch
 from torch import nn
 
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
+from coin_sumo.methods.neighbours import neighbour_matrix, squared_distances, within
+from coin_sumo.methods.nets import diag_gaussian_kl
 
 
 @dataclass
@@ -116,12 +118,10 @@ def standardise(x: torch.Tensor) -> torch.Tensor:
 
 
 def neighbour_mask(positions: np.ndarray, radius: float) -> np.ndarray:
-    """[N, N] bool: j is a neighbour of i (j != i, distance < radius metres), from the frame's positions."""
-    p = np.asarray(positions, np.float64)[:, :2]
-    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
-    mask = d2 < radius * radius
-    np.fill_diagonal(mask, False)
-    return mask
+    """[N, N] bool: j is a neighbour of i (j != i, distance < radius metres), from the frame's positions.
+
+    CoPO's neighbour rewards and MFPO's mean field; distances in float64 (see :mod:`coin_sumo.methods.neighbours`)."""
+    return neighbour_matrix(positions, radius, np.float64)
 
 
 def neighbour_mean(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -135,9 +135,10 @@ def nearest_neighbours(positions: np.ndarray, radius: float, k: int) -> tuple[np
     """Each agent's up to ``k`` nearest others within ``radius``: (index [N, k], valid [N, k]), nearest first."""
     p = np.asarray(positions, np.float64)[:, :2]
     n = len(p)
-    d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
-    d[np.arange(n), np.arange(n)] = np.inf
-    d[d >= radius] = np.inf
+    d2 = squared_distances(p, p)
+    inside = within(d2, radius)  # the one radius test (strict), self excluded next
+    inside[np.arange(n), np.arange(n)] = False
+    d = np.where(inside, np.sqrt(d2), np.inf)
     kk = min(k, max(n - 1, 0))
     idx = np.zeros((n, k), np.int64)
     valid = np.zeros((n, k), bool)
@@ -182,12 +183,6 @@ class GaussianPolicy(nn.Module):
 
 def gaussian_log_prob(mu: torch.Tensor, log_std: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
     return (-0.5 * ((a - mu) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-
-
-def gaussian_kl(mu0: torch.Tensor, log_std0: torch.Tensor, mu1: torch.Tensor, log_std1: torch.Tensor) -> torch.Tensor:
-    """KL(N0 || N1) per sample, summed over action dims (RLlib's DiagGaussian.kl)."""
-    var0, var1 = (2 * log_std0).exp(), (2 * log_std1).exp()
-    return (log_std1 - log_std0 + (var0 + (mu0 - mu1) ** 2) / (2 * var1) - 0.5).sum(-1)
 
 
 class ValueNet(nn.Module):
@@ -463,7 +458,7 @@ class PPOCore(Method):
         mu, log_std = self.policy(batch.pol_in[idx])
         ratio = (gaussian_log_prob(mu, log_std, batch.actions[idx]) - batch.logp_old[idx]).exp()
         surr = clipped_surrogate(ratio, batch.pol_adv[idx], self.config.clip)
-        kl = gaussian_kl(batch.mu_old[idx], batch.log_std_old[idx], mu, log_std).mean()
+        kl = diag_gaussian_kl(batch.mu_old[idx], batch.log_std_old[idx], mu, log_std).mean()
         entropy = (log_std + 0.5 * math.log(2 * math.pi * math.e)).sum(-1).mean()
         return surr, kl, entropy
 
@@ -536,5 +531,5 @@ class PPOCore(Method):
 
 
 __all__ = ["GaussianPolicy", "PPOBatch", "PPOConfig", "PPOCore", "Rollout", "ValueNet", "clipped_surrogate", "gae",
-           "gaussian_kl", "gaussian_log_prob", "layer_init", "nearest_neighbours", "neighbour_mask", "neighbour_mean",
+           "gaussian_log_prob", "layer_init", "nearest_neighbours", "neighbour_mask", "neighbour_mean",
            "standardise", "tanh_mlp", "value_loss"]

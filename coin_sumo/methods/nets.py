@@ -10,6 +10,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from coin_sumo.methods import neighbours
+
 #: scale of each of the 10 state entries: x, y /100 m; cos, sin as is; vx, vy /22.2 m/s (80 km/h);
 #: the two checkpoint vectors (dx, dy) /50 m (the observation's navigation cap)
 STATE_SCALE = np.array([100.0, 100.0, 1.0, 1.0, 22.2, 22.2, 50.0, 50.0, 50.0, 50.0], np.float32)
@@ -25,14 +27,22 @@ def normalise_state(states: np.ndarray | torch.Tensor) -> np.ndarray | torch.Ten
 def neighbour_matrix(states: np.ndarray, radius: float) -> np.ndarray:
     """[N, N] bool: agent j is closer than ``radius`` metres to agent i (j != i), from one frame's states [N, 10].
 
-    TraCo's execution-time domain (40 m) uses it; the PPO family has its own ``neighbour_mask`` and
-    ``nearest_neighbours`` in ``baselines/ppo_common.py`` (the same strict ``<``).
+    TraCo's execution-time domain (40 m); distances in float32. The comparison is
+    :mod:`coin_sumo.methods.neighbours`' (the one every method uses).
     """
-    p = np.asarray(states, np.float32)[:, :2]
-    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(-1)
-    out = d2 < radius * radius
-    np.fill_diagonal(out, False)
-    return out
+    return neighbours.neighbour_matrix(states, radius, np.float32)
+
+
+def diag_gaussian_kl(mu0: torch.Tensor, log_std0: torch.Tensor, mu1: torch.Tensor, log_std1: torch.Tensor
+                     ) -> torch.Tensor:
+    """KL( N(mu0, diag exp(log_std0)^2) || N(mu1, diag exp(log_std1)^2) ), summed over the last dim.
+
+    The one diagonal-Gaussian KL of the package: PPO's KL penalty (behaviour policy against the
+    current one; RLlib's DiagGaussian.kl) and COIN's CVAE term (against the standard normal:
+    ``coin.networks.kl_to_standard_normal``). Per dim: log(s1/s0) + (s0^2 + (mu0 - mu1)^2) / (2 s1^2) - 1/2.
+    """
+    var0, var1 = (2 * log_std0).exp(), (2 * log_std1).exp()
+    return (log_std1 - log_std0 + (var0 + (mu0 - mu1) ** 2) / (2 * var1) - 0.5).sum(-1)
 
 
 def ego_frame(ego_states: torch.Tensor, other_states: torch.Tensor) -> torch.Tensor:
@@ -118,6 +128,6 @@ def num_params(modules: Iterable[nn.Module]) -> int:
     return sum(p.numel() for m in modules for p in m.parameters())
 
 
-__all__ = ["STATE_SCALE", "Actor", "TwinQ", "ego_frame", "freeze", "hard_update", "mlp", "neighbour_matrix",
+__all__ = ["STATE_SCALE", "Actor", "TwinQ", "diag_gaussian_kl", "ego_frame", "freeze", "hard_update", "mlp", "neighbour_matrix",
            "normalise_state",
            "num_params", "soft_update"]
