@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
+from coin_sumo.bench.perf.frames import feed_synthetic_frames
+from coin_sumo.methods.base import OBS_DIM, STATE_DIM, JointFrame, Method
 
 MethodFactory = Callable[..., Method]
 
@@ -214,25 +215,9 @@ def check_trains_on_scenario(make: MethodFactory, scenario: str, steps: int = 20
 
 
 def feed_random_frames(method: Method, n_frames: int = 40, n_agents: int = 5, seed: int = 0) -> None:
-    """Observe synthetic frames with plausible states (a constructed stream, for unit-level checks)."""
-    rng = np.random.default_rng(seed)
-    for t in range(n_frames):
-        n = int(rng.integers(1, n_agents + 1))
-        states = np.zeros((n, STATE_DIM), np.float32)
-        states[:, :2] = rng.uniform(-30, 30, (n, 2))
-        h = rng.uniform(-np.pi, np.pi, n)
-        states[:, 2], states[:, 3] = np.cos(h), np.sin(h)
-        states[:, 4:6] = rng.normal(0, 5, (n, 2))
-        states[:, 6:] = rng.normal(0, 20, (n, 4))
-        nstates = states.copy()
-        nstates[:, :2] += states[:, 4:6] * 0.1
-        frame = JointFrame(
-            ids=[f"f{t}_{i}" for i in range(n)], obs=rng.uniform(0, 1, (n, OBS_DIM)).astype(np.float32),
-            states=states, actions=rng.uniform(-1, 1, (n, ACT_DIM)).astype(np.float32),
-            rewards=rng.normal(0, 1, n).astype(np.float32), global_reward=float(rng.normal()),
-            terminated=rng.uniform(size=n) < 0.1, truncated=np.zeros(n, bool),
-            next_obs=rng.uniform(0, 1, (n, OBS_DIM)).astype(np.float32), next_states=nstates)
-        method.observe(frame)
+    """Observe synthetic frames of 1..``n_agents`` agents with plausible states (a constructed stream, for
+    unit-level checks): the perf harness's generator, with this harness's spread (30 m) and 10% endings."""
+    feed_synthetic_frames(method, n_frames, n_agents, seed, min_agents=1)
 
 
 def check_save_load_same_actions(make: MethodFactory) -> None:

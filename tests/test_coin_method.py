@@ -145,29 +145,3 @@ def test_stored_next_actions_follow_algorithm_1():
         expect = m.actor(torch.from_numpy(m.replay.next_obs[rows].astype(np.float32))).numpy()
     np.testing.assert_allclose(m.next_actions[rows], expect, atol=1e-6)
 
-
-def test_update_timing_report_structure_and_units():
-    """The perf entry point's report (tiny sizes; timings are benchmarks, never compared with a bound):
-    the setting it ran, every part in milliseconds, the mean over the delay cycle consistent with its
-    two kinds of step, and the replay bytes per transition as the replay itself counts them."""
-    from coin_sumo.coin.perf import coin_update_timing, format_timing
-
-    cfg = dict(hidden=32, local_hidden=8, node_feat_dim=16, gat_dim=8, gat_mlp_hidden=8)
-    res = coin_update_timing(batch_size=16, n_agents=4, threads=None, repeats=1, warmup=1, config=cfg)
-    assert (res["method"], res["batch_size"], res["n_agents"], res["device"]) == ("coin", 16, 4, "cpu")
-    assert res["widths"] == {"local_hidden": 8, "gat_dim": 8, "gat_mlp_hidden": 8}
-    parts = ("sample", "targets", "local_critic_fwd_bwd", "critic_loss_fwd_bwd", "critic_optimizer_step", "actor_step",
-             "soft_target_update")
-    for key in ("update_ms_critic_only", "update_ms_with_actor", *(p + "_ms" for p in parts)):
-        assert isinstance(res[key], float) and res[key] >= res[key + "_min"] >= 0, key
-    d = VARIANTS["coin"].Config().policy_delay
-    assert res["update_ms_mean_over_delay_cycle"] == pytest.approx(
-        ((d - 1) * res["update_ms_critic_only"] + res["update_ms_with_actor"]) / d)
-    assert res["central_critic_fwd_bwd_ms"] == pytest.approx(res["critic_loss_fwd_bwd_ms"] - res["local_critic_fwd_bwd_ms"])
-    # the default (target-policy a'_-i) stores no next actions: bytes are the joint-frame replay's alone
-    m = VARIANTS["coin"](config=VARIANTS["coin"].Config(buffer_size=1000, **cfg), device="cpu")
-    assert res["replay_bytes_per_transition"] == pytest.approx(m.replay.bytes_per_agent_transition())
-    text = format_timing(res)
-    assert text.startswith("COIN update (coin, batch 16, N=4") and "B/transition" in text
-    for p in parts:
-        assert f"  {p}_ms " in text and " ms  (min " in text

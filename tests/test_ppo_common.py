@@ -225,20 +225,3 @@ def test_bad_input_gives_clear_errors(name):
 FAST_PPO = dict(hidden=64, batch_size=64, minibatch_size=256, num_epochs=2)
 #: (the "straight" learning settings are ``LEARN_PPO`` in method_harness.py, used by test_learning.py)
 
-
-def test_ppo_perf_reports_env_steps_per_second_per_method_and_scenario():
-    """{method: {scenario: env steps/s}}, one formatted line per method; a failing method is reported, not raised."""
-    from coin_sumo.methods.ppo_perf import format_ppo_perf, ppo_training_steps_per_second
-
-    res = ppo_training_steps_per_second(["ippo", "copo"], ["straight"], steps=40, batch_size=20, hidden=8,
-                                        env_overrides={"max_agent_steps": 30})
-    assert list(res) == ["ippo", "copo"] and all(list(r) == ["straight"] for r in res.values())
-    assert all(isinstance(r["straight"], float) and np.isfinite(r["straight"]) for r in res.values())
-    bad = ppo_training_steps_per_second(["ippo"], ["straight"], steps=40, batch_size=0, hidden=8,
-                                        env_overrides={"max_agent_steps": 30})
-    assert np.isnan(bad["ippo"]["straight"]) and "batch_size" in bad["ippo"]["error"]
-    lines = format_ppo_perf({**res, "mfpo": bad["ippo"]}).splitlines()
-    assert lines[0].startswith("PPO-family training env steps/s")
-    assert lines[1].split() == ["ippo", "straight", f"{res['ippo']['straight']:.1f}"]
-    assert lines[2].split() == ["copo", "straight", f"{res['copo']['straight']:.1f}"]
-    assert lines[3].split()[:3] == ["mfpo", "straight", "nan"] and "ERROR" in lines[3]

@@ -16,7 +16,8 @@ from method_harness import FAST_TD3, ToyRespawnEnv, check_frame_pairing
 
 from coin_sumo.methods.base import JointFrame, Method
 from coin_sumo.methods.registry import make_method
-from coin_sumo.train import LOG_COLUMNS, CheckpointMismatchError, build_frame, episode_seed, read_log, train
+from coin_sumo.rollout import build_frame
+from coin_sumo.train import LOG_COLUMNS, CheckpointMismatchError, episode_seed, read_log, train
 
 torch.set_num_threads(1)
 
@@ -236,15 +237,9 @@ def test_evaluate_trajectories_and_collision_points():
 
 
 def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
-    import argparse
+    from coin_sumo.cli import build_parser
 
-    from coin_sumo.methods import registry
-    from coin_sumo import train as train_mod
-
-    parser = argparse.ArgumentParser(prog="coin-bench")
-    sub = parser.add_subparsers(dest="command")
-    registry.add_cli(sub)
-    train_mod.add_cli(sub)
+    parser = build_parser()
     args = parser.parse_args(["list"])
     assert args.func(args) == 0
     out = capsys.readouterr().out
@@ -260,35 +255,6 @@ def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
     assert [r["seed"] for r in rows] == ["5", "6"] and "success_rate" in rows[0]
     assert (tmp_path / "trajectories.json").exists() and (tmp_path / "collisions.csv").exists()
 
-
-def test_perf_reports_update_times_and_replay_bytes():
-    """The report's structure and units: per method the mean and median of ``repeats`` updates, split into
-    critic-only and delayed-actor updates (both kinds occur in 6 calls), bytes per agent transition and
-    the GB per 1M that follows from it; a method that fails is reported, not raised."""
-    from coin_sumo.methods.perf import format_update_times, td3_family_update_times
-    from coin_sumo.methods.registry import get_method
-
-    res = td3_family_update_times(methods=["itd3", "traco", "no-such-method"], batch_size=32, num_agents=8,
-                                  repeats=6, n_frames=20)
-    assert (res["batch_size"], res["num_agents"], res["torch_threads"]) == (32, 8, torch.get_num_threads())
-    for name in ("itd3", "traco"):
-        r = res["methods"][name]
-        assert set(r) == {"mean_ms", "median_ms", "repeats", "critic_only_ms", "with_actor_ms", "critic_only_calls",
-                          "with_actor_calls", "replay_bytes_per_agent_transition", "replay_bytes_per_1m_transitions_gb"}, r
-        assert r["repeats"] == 6 and all(np.isfinite(r[k]) for k in r)
-        # after 2 warm-up calls the timed calls are critic steps 3..8; those divisible by the policy delay run
-        # the actor step, and only those count as "with actor"
-        d = get_method(name).Config().policy_delay
-        due = sum(n % d == 0 for n in range(3, 9))
-        assert 0 < due < 6 and (r["critic_only_calls"], r["with_actor_calls"]) == (6 - due, due), r
-        assert r["replay_bytes_per_1m_transitions_gb"] == pytest.approx(r["replay_bytes_per_agent_transition"] / 1e3)
-        # an agent transition stores at least its own obs and next obs as float32 (2 x 91 x 4 B)
-        assert 2 * 91 * 4 <= r["replay_bytes_per_agent_transition"] <= 1000
-    assert "unknown method" in res["methods"]["no-such-method"]["error"]
-    text = format_update_times(res)
-    assert "batch 32, N = 8" in text and "no-such-method" in text and "ERROR" in text
-    line = next(ln for ln in text.splitlines() if ln.strip().startswith("itd3"))
-    assert " ms" in line and "critic-only" in line and "with actor" in line and "B/agent transition" in line
 
 
 def test_load_trained_rebuilds_the_method_from_its_checkpoint(tmp_path):

@@ -1,58 +1,38 @@
-"""Benchmarks of the TD3 family for ``coin-bench perf`` (benchmarks, not timed tests).
+"""One update of every TD3-family method, timed for ``coin-bench perf`` (benchmarks, not timed tests).
 
-- :func:`td3_family_update_times`: one update per method at batch 256 (N agents per frame), split
-  into critic-only updates and updates that also carry the delayed actor step, plus the replay's
-  bytes per agent transition.
-- :func:`training_steps_per_second`: env steps per second of the whole training loop (env + act +
-  observe + one update per env step) per method and scenario.
+:func:`td3_family_update_times` times updates at batch 256 (N agents per synthetic frame), split into
+critic-only updates and updates that also carry the delayed actor step, with the replay's bytes per
+agent transition.
 """
 from __future__ import annotations
 
+import dataclasses
 import statistics
-import tempfile
 import time
 from typing import Any
 
-import numpy as np
 import torch
 
-from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
+from coin_sumo.bench.perf.frames import BENCH_FRAMES, synthetic_frames
+from coin_sumo.methods.base import Method
 
 
-def synthetic_frames(n_frames: int, num_agents: int, seed: int = 0, spread_m: float = 60.0) -> list[JointFrame]:
-    """Frames of ``num_agents`` agents spread over a +-spread_m square (so some, not all, are within 40 m)."""
-    rng = np.random.default_rng(seed)
-    frames = []
-    for t in range(n_frames):
-        n = num_agents
-        st = np.zeros((n, STATE_DIM), np.float32)
-        st[:, :2] = rng.uniform(-spread_m, spread_m, (n, 2))
-        h = rng.uniform(-np.pi, np.pi, n)
-        st[:, 2], st[:, 3] = np.cos(h), np.sin(h)
-        st[:, 4:6] = np.stack([np.cos(h), np.sin(h)], 1) * rng.uniform(0, 15, (n, 1))
-        st[:, 6:] = rng.normal(0, 20, (n, 4))
-        nst = st.copy()
-        nst[:, :2] += st[:, 4:6] * 0.1
-        frames.append(JointFrame(
-            ids=[f"p{t}_{i}" for i in range(n)], obs=rng.uniform(0, 1, (n, OBS_DIM)).astype(np.float32),
-            states=st, actions=rng.uniform(-1, 1, (n, ACT_DIM)).astype(np.float32),
-            rewards=rng.normal(0, 1, n).astype(np.float32), global_reward=float(rng.normal()),
-            terminated=rng.uniform(size=n) < 0.02, truncated=np.zeros(n, bool),
-            next_obs=rng.uniform(0, 1, (n, OBS_DIM)).astype(np.float32), next_states=nst))
-    return frames
-
-
-def _make(name: str, device: str, seed: int, **overrides: Any) -> Method:
+def make_with(name: str, device: str, seed: int, **overrides: Any) -> Method:
     """Build a method with the overrides its Config has (others are skipped: not every method has them)."""
-    import dataclasses
-
     from coin_sumo.methods.registry import get_method, make_method
 
     fields = {f.name for f in dataclasses.fields(get_method(name).Config)}
     return make_method(name, device=device, seed=seed, **{k: v for k, v in overrides.items() if k in fields})
 
 
-def _td3_family_names() -> list[str]:
+def precision_of(m: Any) -> str:
+    """The precision a method's updates run in: its resolved setting, "fp32" where it has none."""
+    p = getattr(m, "precision", None) or getattr(getattr(m, "config", None), "precision", None) or "fp32"
+    return str(p)
+
+
+def td3_family_names() -> list[str]:
+    """The registered off-policy methods with a policy delay (ITD3, COIN and its variants, TraCo, plugins)."""
     from coin_sumo.methods.registry import get_method, list_methods
 
     names = []
@@ -94,23 +74,24 @@ def time_updates(method: Method, repeats: int = 20) -> dict[str, float]:
 
 def td3_family_update_times(methods: list[str] | None = None, batch_size: int = 256, num_agents: int = 40,
                             repeats: int = 20, device: str = "cpu", n_frames: int = 200,
-                            seed: int = 0) -> dict[str, Any]:
+                            seed: int = 0, precision: str | None = None) -> dict[str, Any]:
     """One update's time per TD3-family method (paper defaults, batch ``batch_size``, ``num_agents`` per frame).
 
-    :return: ``{"device", "batch_size", "num_agents", "torch_threads", "methods": {name: {"mean_ms",
+    :param precision: "fp32" | "bf16" | "auto" for the methods whose Config has ``precision`` (None = their default).
+    :return: ``{"device", "batch_size", "num_agents", "torch_threads", "methods": {name: {"precision", "mean_ms",
         "median_ms", "critic_only_ms", "with_actor_ms", "replay_bytes_per_agent_transition",
         "replay_bytes_per_1m_transitions_gb"}}}``; a method that fails gets ``{"error": "..."}``.
     """
-    frames = synthetic_frames(n_frames, num_agents, seed)
+    frames = list(synthetic_frames(n_frames, num_agents, seed, **BENCH_FRAMES))
     res: dict[str, Any] = {"device": device, "batch_size": batch_size, "num_agents": num_agents,
                            "torch_threads": torch.get_num_threads(), "methods": {}}
-    for name in methods or _td3_family_names():
+    for name in methods or td3_family_names():
         try:
-            m = _make(name, device, seed, batch_size=batch_size, buffer_size=max(n_frames * num_agents, 10_000),
-                      learning_starts=batch_size)
+            m = make_with(name, device, seed, batch_size=batch_size, buffer_size=max(n_frames * num_agents, 10_000),
+                          learning_starts=batch_size, **({"precision": precision} if precision else {}))
             for f in frames:
                 m.observe(f)
-            row = time_updates(m, repeats)
+            row: dict[str, Any] = {"precision": precision_of(m), **time_updates(m, repeats)}
             if hasattr(m, "replay_bytes_per_agent_transition"):
                 b = float(m.replay_bytes_per_agent_transition())
                 row["replay_bytes_per_agent_transition"] = b
@@ -119,28 +100,6 @@ def td3_family_update_times(methods: list[str] | None = None, batch_size: int = 
         except Exception as exc:  # noqa: BLE001 - one broken method must not hide the others' numbers
             res["methods"][name] = {"error": f"{type(exc).__name__}: {exc}"}
     return res
-
-
-def training_steps_per_second(methods: list[str] | None = None, scenarios: tuple[str, ...] = (
-        "intersection", "roundabout", "bottleneck"), steps: int = 200, device: str = "cpu",
-        seed: int = 0) -> dict[str, dict[str, float]]:
-    """Env steps per second of the training loop (one update per env step after a short warm-up).
-
-    Uses the paper's default networks and batch; learning starts after ``batch_size`` transitions so
-    that almost every timed step includes an update. Episodes are cut at ``steps`` env steps.
-    """
-    from coin_sumo.train import train
-
-    out: dict[str, dict[str, float]] = {}
-    for name in methods or _td3_family_names():
-        out[name] = {}
-        for scenario in scenarios:
-            m = _make(name, device, seed, buffer_size=100_000, learning_starts=256, warmup_transitions=256)
-            with tempfile.TemporaryDirectory() as d:
-                t0 = time.perf_counter()
-                res = train(m, scenario, steps, seed, d, checkpoint_every=10**9)
-                out[name][scenario] = res["env_steps"] / (time.perf_counter() - t0)
-    return out
 
 
 def format_update_times(res: dict[str, Any]) -> str:
@@ -159,9 +118,8 @@ def format_update_times(res: dict[str, Any]) -> str:
         if "replay_bytes_per_agent_transition" in r:
             parts.append(f"replay {r['replay_bytes_per_agent_transition']:.0f} B/agent transition "
                          f"({r['replay_bytes_per_1m_transitions_gb']:.2f} GB per 1M)")
-        lines.append(f"  {name:<20} " + ", ".join(parts))
+        lines.append(f"  {name:<20} {r.get('precision', 'fp32'):<5} " + ", ".join(parts))
     return "\n".join(lines)
 
 
-__all__ = ["format_update_times", "synthetic_frames", "td3_family_update_times", "time_updates",
-           "training_steps_per_second"]
+__all__ = ["format_update_times", "make_with", "precision_of", "td3_family_names", "td3_family_update_times", "time_updates"]

@@ -1,4 +1,4 @@
-"""`coin-bench perf`: env throughput against raw libsumo, measured in one run (targets: docs/design.md section 9).
+"""Env throughput against raw libsumo, measured in one run (targets: docs/design.md section 9).
 
 For each scenario at its default agent count the env runs with random actions and with the
 scripted driver; the random run's libsumo commands are recorded and replayed with bare libsumo
@@ -6,9 +6,7 @@ calls, so the ratio compares the env against exactly the same moves.
 """
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,6 +32,8 @@ def _run(env, steps: int, seed: int, policy) -> tuple[float, int, int]:
 
 
 def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) -> list[dict[str, Any]]:
+    """Per scenario: agent-steps/s with random actions, the scripted driver and every agent at rest, and the
+    random run's ms per env step beside raw libsumo replaying the same recorded calls."""
     rows = []
     for scenario in scenarios:
         env = coin_sumo.make_env(scenario, horizon=10**6)  # keep traffic dense for the whole run
@@ -84,38 +84,4 @@ def format_env_rows(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def write_json(data: dict[str, Any], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
-def methods_perf(print_fn=print, train_steps: int = 200, ppo_steps: int = 1024,
-                 scenarios=BENCHMARK_SCENARIOS) -> dict[str, Any]:
-    """Method costs: COIN's whole update and its parts (batch 256, N = 40), one update of every
-    TD3-family method with its replay bytes per agent transition, and training env steps per second
-    of every method on each scenario (env + act + observe + updates, default configs)."""
-    import torch
-
-    from coin_sumo.coin.perf import coin_update_timing, format_timing
-    from coin_sumo.methods.perf import format_update_times, td3_family_update_times, training_steps_per_second
-    from coin_sumo.methods.ppo_perf import format_ppo_perf, ppo_training_steps_per_second
-
-    out: dict[str, Any] = {}
-    coin = coin_update_timing(threads=None)
-    print_fn(format_timing(coin))
-    out["coin_update"] = coin
-    torch.set_num_threads(1)
-    td3 = td3_family_update_times()
-    print_fn(format_update_times(td3))
-    out["td3_family_update"] = td3
-    steps = training_steps_per_second(scenarios=tuple(scenarios), steps=train_steps)
-    print_fn("TD3-family training env steps/s (env + act + observe + updates, paper configs):")
-    for name, row in steps.items():
-        print_fn(f"  {name:<18} " + ", ".join(f"{sc} {v:7.1f}" for sc, v in row.items()))
-    out["td3_family_training_env_steps_per_s"] = steps
-    ppo = ppo_training_steps_per_second(scenarios=tuple(scenarios), steps=ppo_steps)
-    print_fn(format_ppo_perf(ppo))
-    out["ppo_family_training_env_steps_per_s"] = ppo
-    return out
+__all__ = ["env_perf", "format_env_rows"]
