@@ -45,7 +45,14 @@ def _cmd_perf(args: argparse.Namespace) -> int:
         print(perf.format_env_rows(rows))
         result["env"] = rows
     if "methods" in parts:
-        result["methods"] = perf.methods_perf(print_fn=print, **({"scenarios": scenarios} if args.scenarios else {}))
+        from coin_sumo.bench import cost
+
+        methods = [m.strip() for m in args.methods.split(",")] if args.methods else None
+        result["methods"] = perf.methods_perf(print_fn=print, methods=methods,
+                                              **({"scenarios": scenarios} if args.scenarios else {}))
+        cal = cost.calibration_from_perf(result["methods"])
+        cost.write_calibration(cal, Path(args.calibration))
+        print(f"wrote the run-cost calibration ({len(cal['rates'])} rates, {cal['cpu']}) to {args.calibration}")
     if args.json:
         perf.write_json(result, Path(args.json))
         print(f"wrote {args.json}")
@@ -69,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the figures to this JSON file")
+    p.add_argument("--methods", help="comma list of methods for --only methods (default every TD3-family method "
+                   "and the PPO family)")
+    p.add_argument("--calibration", default="results/calibration.json",
+                   help="where --only methods writes the training rates `coin-bench run --dry-run` estimates from")
     p.set_defaults(func=_cmd_perf)
 
     # subcommands contributed by other modules (each has add_cli(subparsers))

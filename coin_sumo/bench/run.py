@@ -279,6 +279,9 @@ def cli_run(args: argparse.Namespace) -> int:
     jobs = plan_jobs(resolved, out.resolve())
     print(describe(resolved, jobs))
     if args.dry_run:
+        from coin_sumo.bench.cost import dry_run_cost
+
+        print(dry_run_cost(jobs, resolved["methods"], args.calibration, args.executor, args.workers, args.device))
         return 0
     t0 = time.time()
     manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
@@ -309,5 +312,7 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--plugin", action="append", help="load a method from this .py file")
-    p.add_argument("--dry-run", action="store_true", help="print the job plan and its size, run nothing")
+    p.add_argument("--dry-run", action="store_true", help="print the job plan, its size and estimated cost, run nothing")
+    p.add_argument("--calibration", help="training rates for --dry-run's estimate (default results/calibration.json "
+                   "if present, else the built-in one)")
     p.set_defaults(func=cli_run)

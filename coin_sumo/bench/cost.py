@@ -1,0 +1,222 @@
+"""What a run will cost, before it runs: CPU hours and wall time from measured training rates.
+
+``coin-bench perf`` measures each method's training env steps per second (env + act + observe +
+updates, one process, the jobs' one thread) per scenario and precision, and writes them with the
+CPU they came from to a *calibration file* (:func:`calibration_from_perf`, :func:`write_calibration`).
+``coin-bench run --dry-run`` reads it (or the built-in default, ``calibration_default.json``, measured
+on this project's 2-core machine) and estimates every job's training time: ``train_env_steps / rate``
+for the job's method, scenario, precision and (COIN family) width preset. Jobs are then laid out on
+the executor's workers in plan order, each taking the next free worker, as the executors do.
+
+What the estimate leaves out, and says so: the test episodes (no updates; their env step count is
+printed), start-up, and checkpoints. A method or setting with no calibrated rate is named and left
+out of the totals rather than guessed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+DEFAULT_CALIBRATION = Path(__file__).with_name("calibration_default.json")
+#: the calibration file ``coin-bench perf`` writes and ``coin-bench run --dry-run`` reads, when present
+USER_CALIBRATION = Path("results") / "calibration.json"
+FORMAT = "coin-bench calibration 1"
+
+
+class CalibrationError(ValueError):
+    """A calibration file that cannot be read or does not hold rates (one line, naming the file)."""
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else the platform's processor string)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") and ":" in line:
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def calibration_from_perf(methods: dict[str, Any], device: str = "cpu") -> dict[str, Any]:
+    """The calibration of one ``methods_perf`` result: one row per method x scenario x precision (x widths)."""
+    rows = []
+    for key in ("td3_family_training_env_steps_per_s", "ppo_family_training_env_steps_per_s"):
+        by_precision = methods.get(key, {})
+        if key.startswith("ppo"):
+            by_precision = {"fp32": by_precision}
+        for requested, table in by_precision.items():
+            for name, row in table.items():
+                name, widths = name.split("@", 1) if "@" in name else (name, None)
+                for scenario, rate in row.items():
+                    if scenario in ("precision", "error") or not isinstance(rate, float) or not rate > 0:
+                        continue
+                    rows.append({"method": name, "scenario": scenario, "precision": row.get("precision", requested),
+                                 "widths": widths, "env_steps_per_s": round(rate, 3)})
+    return {"format": FORMAT, "cpu": cpu_model(), "cpu_count": os.cpu_count(), "device": device,
+            "torch_threads": 1, "measured": time.strftime("%Y-%m-%d %H:%M"),
+            "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+            "env_steps_per_measurement": {"td3_family": methods.get("train_env_steps"),
+                                          "ppo_family": methods.get("ppo_env_steps")}, "rates": rows}
+
+
+def write_calibration(cal: dict[str, Any], path: Path) -> None:
+    from coin_sumo.bench.store import atomic_write_text
+
+    atomic_write_text(Path(path), json.dumps(cal, indent=1) + "\n")
+
+
+def load_calibration(path: Path | str | None = None) -> tuple[dict[str, Any], Path]:
+    """The calibration at ``path`` (None: ``results/calibration.json`` if present, else the built-in one).
+
+    :raises CalibrationError: one line naming the file and what is wrong with it.
+    """
+    p = Path(path) if path is not None else (USER_CALIBRATION if USER_CALIBRATION.is_file() else DEFAULT_CALIBRATION)
+    try:
+        cal = json.loads(p.read_text())
+    except OSError as exc:
+        raise CalibrationError(f"calibration file {p}: cannot read it ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise CalibrationError(f"calibration file {p} is not valid JSON ({exc}); rerun `coin-bench perf "
+                               "--only methods` to write a new one") from None
+    if not isinstance(cal, dict) or cal.get("format") != FORMAT or not isinstance(cal.get("rates"), list):
+        raise CalibrationError(f"calibration file {p} is not a coin-bench calibration (needs format {FORMAT!r} "
+                               "and a list of rates)")
+    for i, r in enumerate(cal["rates"]):
+        ok = (isinstance(r, dict) and all(isinstance(r.get(k), str) for k in ("method", "scenario", "precision"))
+              and isinstance(r.get("env_steps_per_s"), (int, float)) and r["env_steps_per_s"] > 0)
+        if not ok:
+            raise CalibrationError(f"calibration file {p}: rate {i} is not {{method, scenario, precision, "
+                                   f"env_steps_per_s > 0}}: {r!r}")
+    return cal, p
+
+
+def job_setting(method_cls: type, method_config: dict[str, Any], device: str) -> tuple[str, str | None]:
+    """(precision, widths) a job of this method will run at: the run's method_config where the Config has
+    the field, else the Config's default; precision resolved for ``device`` ("auto" on this machine)."""
+    from coin_sumo.precision import resolve_precision
+
+    fields = {f.name: f for f in dataclasses.fields(method_cls.Config)}
+
+    def value(name: str) -> Any:
+        if name not in fields:
+            return None
+        return method_config.get(name, getattr(method_cls.Config(), name))
+
+    precision = value("precision")
+    dev = "cpu" if device in ("auto", "cpu") else device
+    precision = resolve_precision(precision, dev) if precision is not None else "fp32"
+    return precision, value("widths")
+
+
+def _rate(cal: dict[str, Any], method: str, scenario: str, precision: str, widths: str | None) -> float | None:
+    for r in cal["rates"]:
+        if (r["method"], r["scenario"], r["precision"], r.get("widths")) == (method, scenario, precision, widths):
+            return float(r["env_steps_per_s"])
+    return None
+
+
+def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str, Any], executor: str = "local",
+             workers: int = 1, device: str = "auto") -> dict[str, Any]:
+    """Per method and in total: jobs, training env steps, CPU hours; the wall time on ``workers`` workers.
+
+    Each job runs on one core at the calibrated rate (the jobs' one thread). ``local``: at most
+    ``min(workers, cores)`` jobs at once (more workers than cores share them); ``ray``: ``workers`` cores of
+    the calibration's CPU speed.
+    """
+    per: dict[str, dict[str, Any]] = {}
+    durations: list[float] = []
+    missing: list[str] = []
+    for j in jobs:
+        m = per.setdefault(j["method"], {"jobs": 0, "env_steps": 0, "cpu_s": 0.0, "missing": []})
+        precision, widths = job_setting(classes[j["method"]], j["method_config"], device)
+        m["precision"], m["widths"] = precision, widths
+        rate = _rate(cal, j["method"], j["scenario"], precision, widths)
+        m["jobs"] += 1
+        m["env_steps"] += j["train_env_steps"]
+        if rate is None:
+            what = f"{j['method']} on {j['scenario']} ({precision}" + (f", {widths} widths)" if widths else ")")
+            if what not in m["missing"]:
+                m["missing"].append(what)
+                missing.append(what)
+            continue
+        m["cpu_s"] += j["train_env_steps"] / rate
+        durations.append(j["train_env_steps"] / rate)
+    cores = os.cpu_count() or 1
+    slots = min(workers, cores) if executor == "local" else workers
+    return {"methods": per, "cpu_hours": sum(m["cpu_s"] for m in per.values()) / 3600,
+            "wall_hours": makespan(durations, slots) / 3600, "slots": slots, "workers": workers,
+            "executor": executor, "missing": missing,
+            "test_env_steps": sum(_test_steps(j) for j in jobs)}
+
+
+def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: str | Path | None = None,
+                 executor: str = "local", workers: int = 1, device: str = "auto") -> str:
+    """The lines ``coin-bench run --dry-run`` prints about cost (a note where no calibration exists at all)."""
+    from coin_sumo.methods.registry import get_method
+
+    if calibration is None and not USER_CALIBRATION.is_file() and not DEFAULT_CALIBRATION.is_file():
+        return "  estimated cost: no calibration file; `coin-bench perf --only methods` writes one"
+    cal, path = load_calibration(calibration)
+    est = estimate(jobs, {m: get_method(m) for m in methods}, cal, executor, workers, device)
+    return format_estimate(est, cal, path)
+
+
+def makespan(durations: list[float], slots: int) -> float:
+    """Wall time of jobs taken in order, each by the next free one of ``slots`` workers."""
+    free = [0.0] * max(1, slots)
+    for d in durations:
+        i = free.index(min(free))
+        free[i] += d
+    return max(free)
+
+
+def _test_steps(job: dict[str, Any]) -> int:
+    """Env steps of a job's test episodes (at most the test env's horizon each)."""
+    horizon = int(job.get("test_env", {}).get("horizon", 1000))
+    n = len(job["test_seeds"]) + len(job["sweep_counts"]) * len(job["sweep_test_seeds"])
+    return n * horizon
+
+
+def format_estimate(est: dict[str, Any], cal: dict[str, Any], path: Path) -> str:
+    """The dry run's cost lines: one per method, then the total with the executor's assumption."""
+    lines = [f"  estimated cost (training only, from {path}: {cal.get('cpu', '?')}, "
+             f"{cal.get('torch_threads', 1)} thread per job, measured {cal.get('measured', '?')}):"]
+    for name, m in est["methods"].items():
+        setting = m["precision"] + (f", {m['widths']} widths" if m["widths"] else "")
+        line = (f"    {name:<18} {m['jobs']:>3} jobs, {m['env_steps']:,} env steps ({setting}): "
+                f"{m['cpu_s'] / 3600:,.2f} CPU hours")
+        if m["missing"]:
+            line += "; not estimated (no calibrated rate): " + ", ".join(m["missing"])
+        lines.append(line)
+    if est["executor"] == "local":
+        how = (f"local executor, {est['workers']} workers on {est['slots']} of this machine's "
+               f"{os.cpu_count()} cores, one job per core at the calibrated speed")
+    else:
+        how = (f"ray executor, {est['workers']} workers, assumed one core each at the calibrated CPU's speed "
+               "(the cluster's own CPUs may be faster or slower)")
+    lines.append(f"    total: {est['cpu_hours']:,.2f} CPU hours; wall time about {est['wall_hours']:,.2f} h "
+                 f"({how})" + (" (excluding the settings not estimated)" if est["missing"] else ""))
+    lines.append(f"    not included: {est['test_env_steps']:,} env steps of test episodes (no updates), start-up, "
+                 "checkpoints")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "DEFAULT_CALIBRATION",
+    "USER_CALIBRATION",
+    "CalibrationError",
+    "calibration_from_perf",
+    "cpu_model",
+    "estimate",
+    "format_estimate",
+    "job_setting",
+    "load_calibration",
+    "makespan",
+    "write_calibration",
+]

@@ -1,0 +1,100 @@
+"""`coin-bench run --dry-run`'s cost estimate (coin_sumo/bench/cost.py): per-method and total lines whose
+numbers follow, by hand, from a constructed calibration file; the precision and widths the run will use
+pick the rates; a corrupt calibration file is one clear line."""
+from __future__ import annotations
+
+import json
+import os
+import re
+
+import pytest
+
+from coin_sumo.bench import cost
+from coin_sumo.cli import main
+
+#: constructed rates (env steps per second) on the bottleneck; 36,000 env steps per job below
+RATES = [("itd3", "fp32", None, 10.0), ("itd3", "bf16", None, 20.0), ("coin", "fp32", "narrow", 4.0),
+         ("coin", "bf16", "narrow", 8.0), ("coin", "fp32", "paper", 1.0), ("ippo", "fp32", None, 20.0)]
+
+
+def write_cal(path, rates=RATES, **extra):
+    path.write_text(json.dumps({"format": cost.FORMAT, "cpu": "Test CPU 9000", "torch_threads": 1,
+                                "measured": "2026-01-01 00:00", **extra,
+                                "rates": [{"method": m, "scenario": "bottleneck", "precision": p, "widths": w,
+                                           "env_steps_per_s": r} for m, p, w, r in rates]}))
+    return path
+
+
+def dry_run(capsys, cal, *extra: str) -> tuple[int, str, str]:
+    code = main(["run", "--profile", "smoke", "--methods", "itd3,coin,ippo", "--scenarios", "bottleneck",
+                 "--set", "protocol.train_env_steps=36000", "--dry-run", "--calibration", str(cal), *extra])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def method_line(out: str, name: str) -> str:
+    return next(ln for ln in out.splitlines() if ln.split()[:1] == [name])
+
+
+def test_dry_run_prints_per_method_and_total_cost_from_the_calibration(tmp_path, capsys):
+    """Smoke profile (2 train seeds, COIN at the narrow widths, fp32): itd3 2 x 36,000 / 10 s = 2 CPU hours,
+    coin 2 x 36,000 / 4 s = 5, ippo 2 x 36,000 / 20 s = 1: 8 in all. Two local workers take the jobs in plan
+    order (itd3 1 h + 1 h side by side, then coin 2.5 h each, then ippo 0.5 h each): 4 h."""
+    code, out, err = dry_run(capsys, write_cal(tmp_path / "cal.json"), "--workers", "2")
+    assert code == 0, err
+    assert "from " + str(tmp_path / "cal.json") + ": Test CPU 9000" in out
+    assert "2 jobs, 72,000 env steps (fp32): 2.00 CPU hours" in method_line(out, "itd3")
+    assert "2 jobs, 72,000 env steps (fp32, narrow widths): 5.00 CPU hours" in method_line(out, "coin")
+    assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
+    total = method_line(out, "total:").strip()
+    wall = 4.0 if (os.cpu_count() or 1) >= 2 else 8.0
+    assert total.startswith(f"total: 8.00 CPU hours; wall time about {wall:.2f} h (local executor, 2 workers")
+    # the test episodes are counted, not estimated: 2 test seeds + 2 sweep counts x 1 seed, 100 steps each
+    assert re.search(r"not included: 2,400 env steps of test episodes", out)
+
+
+def test_dry_run_uses_the_precision_and_widths_the_run_will_use_and_the_ray_assumption(tmp_path, capsys):
+    """bf16 for the methods that have the setting (itd3 1 h, coin 2.5 h), fp32 for ippo (1 h); on 64 Ray
+    workers every job runs at once: the wall time is the longest job, 1.25 h. COIN at the paper widths has
+    no bf16 rate here: named and left out of the totals (itd3 1 h + ippo 1 h)."""
+    cal = write_cal(tmp_path / "cal.json")
+    code, out, err = dry_run(capsys, cal, "--set", "method_config.precision=bf16", "--executor", "ray",
+                             "--workers", "64")
+    assert code == 0, err
+    assert "(bf16): 1.00 CPU hours" in method_line(out, "itd3")
+    assert "(bf16, narrow widths): 2.50 CPU hours" in method_line(out, "coin")
+    assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
+    total = method_line(out, "total:").strip()
+    assert total.startswith("total: 4.50 CPU hours; wall time about 1.25 h (ray executor, 64 workers, assumed one core")
+    code, out, err = dry_run(capsys, cal, "--set", "method_config.precision=bf16", "--set",
+                             "method_config.widths=paper")
+    assert code == 0, err
+    assert "not estimated (no calibrated rate): coin on bottleneck (bf16, paper widths)" in method_line(out, "coin")
+    assert "total: 2.00 CPU hours" in out and "(excluding the settings not estimated)" in out
+
+
+@pytest.mark.parametrize("content, says", [
+    ("{not json", "is not valid JSON"),
+    (json.dumps({"format": "something else", "rates": []}), "is not a coin-bench calibration"),
+    (json.dumps({"format": cost.FORMAT, "rates": [{"method": "itd3", "scenario": "bottleneck",
+                                                   "precision": "fp32", "env_steps_per_s": -1}]}), "rate 0 is not"),
+])
+def test_a_corrupt_calibration_file_is_one_clear_line(tmp_path, capsys, content, says):
+    bad = tmp_path / "cal.json"
+    bad.write_text(content)
+    code, out, err = dry_run(capsys, bad)
+    assert code != 0 and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and says in lines[0], err
+
+
+def test_a_missing_calibration_file_is_one_clear_line(tmp_path, capsys):
+    code, out, err = dry_run(capsys, tmp_path / "nope.json")
+    assert code != 0 and len(err.strip().splitlines()) == 1 and "cannot read it" in err
+
+
+def test_makespan_takes_jobs_in_order_on_the_next_free_worker():
+    """Hand-checked: [3, 1, 1, 1] on 2 workers: 3 | 1+1+1 -> 3; [1, 1, 3] on 2 -> 1+3 = 4; on 1 worker the sum."""
+    assert cost.makespan([3, 1, 1, 1], 2) == 3
+    assert cost.makespan([1, 1, 3], 2) == 4
+    assert cost.makespan([1, 1, 3], 1) == 5
