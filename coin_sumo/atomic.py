@@ -93,7 +93,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 
 def _jsonable(v: Any) -> Any:
-    if hasattr(v, "item"):
+    """numpy (and torch) scalars and one-element arrays as numbers, larger arrays as lists."""
+    if hasattr(v, "item") and getattr(v, "size", 1) == 1:
         return v.item()
     if hasattr(v, "tolist"):
         return v.tolist()

@@ -6,10 +6,10 @@ traceback (set COIN_BENCH_DEBUG=1 to see the traceback of an unexpected error).
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def _cmd_networks(args: argparse.Namespace) -> int:
@@ -59,6 +59,185 @@ def _cmd_perf(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- coin-bench list ---------------------------------------------------------------------------------------
+def _add_list(sub: Any) -> None:
+    p = sub.add_parser("list", help="list the registered methods, one line each")
+    p.add_argument("--plugin", action="append", default=[], help="also load a method from this .py file")
+    p.set_defaults(func=_cmd_list)
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from coin_sumo.methods.registry import list_methods, load_plugin
+
+    for path in getattr(args, "plugin", []) or []:
+        load_plugin(path)
+    rows = list_methods()
+    width = max((len(n) for n, _ in rows), default=4)
+    for name, summary in rows:
+        print(f"{name:<{width}}  {summary}")
+    return 0
+
+
+# ---- coin-bench train --------------------------------------------------------------------------------------
+def _add_train(sub: Any) -> None:
+    p = sub.add_parser("train", help="train one method on one scenario and seed, then evaluate it")
+    p.add_argument("--method", required=True, help="registered method name (see `coin-bench list`)")
+    p.add_argument("--scenario", required=True, help="intersection | roundabout | bottleneck (or straight)")
+    p.add_argument("--steps", type=int, default=100_000, help="total env steps")
+    p.add_argument("--seed", type=int, default=0, help="train seed")
+    p.add_argument("--out", required=True, help="output folder (resumes if it holds a checkpoint)")
+    p.add_argument("--num-agents", type=int, default=None, help="initial agents (default: the scenario's)")
+    p.add_argument("--device", default="auto", help="auto | cpu | cuda")
+    p.add_argument("--plugin", action="append", default=[], help="load a method from this .py file")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="method config override")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="make_env override")
+    p.add_argument("--checkpoint-every", type=int, default=50_000, help="env steps between checkpoints")
+    p.add_argument("--test-seeds", default="", help="comma-separated test seeds to evaluate on after training")
+    p.add_argument("--no-trajectories", action="store_true", help="do not record test trajectories")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch CPU threads (default 1: jobs run as parallel processes; more threads oversubscribe)")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    """One job (method x scenario x seed): train, checkpoint, then test on ``--test-seeds`` (the env seeds)."""
+    import dataclasses
+    import json
+
+    from coin_sumo.bench.config import MAX_SEED, check_device, parse_kv
+    from coin_sumo.bench.run import _int_list
+    from coin_sumo.env.env import check_env_args
+    from coin_sumo.evaluate import evaluate, write_evaluation
+    from coin_sumo.methods.registry import get_method, load_plugin, make_method
+    from coin_sumo.names import nearest
+    from coin_sumo.scenarios import get_scenario
+    from coin_sumo.train import train
+
+    # every argument is checked before anything is built, trained or written
+    if args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps} (an untrained checkpoint is no use)")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed {args.seed} is out of range (accepted: 0..{MAX_SEED})")
+    get_scenario(args.scenario)
+    check_device(args.device)
+    seeds = _int_list(args.test_seeds, "--test-seeds") if args.test_seeds.strip() else []
+    env_over = parse_kv(args.env, "--env")
+    check_env_args(args.scenario, args.num_agents, env_over)
+    if args.torch_threads and args.torch_threads > 0:
+        from coin_sumo.threads import set_threads
+
+        set_threads(args.torch_threads)
+    for path in args.plugin:
+        load_plugin(path)
+    method_set = parse_kv(args.set, "--set")
+    fields = [f.name for f in dataclasses.fields(get_method(args.method).Config)]
+    for key in method_set:
+        if key not in fields:
+            raise ValueError(f"--set {key}: {args.method}'s config has no such field{nearest(key, fields)}")
+    method = make_method(args.method, device=args.device, seed=args.seed, **method_set)
+
+    def show(row: dict[str, Any]) -> None:
+        print(f"episode {row['episode']:>4}  steps {row['env_steps']:>8}  return {row['mean_return']:8.2f}  "
+              f"success {row['success_rate']:6.2f}%  collision {row['collision_rate']:6.2f}%", flush=True)
+
+    res = train(method, args.scenario, args.steps, args.seed, args.out, num_agents=args.num_agents,
+                env_overrides=env_over, checkpoint_every=args.checkpoint_every, progress=show)
+    print(json.dumps({k: v for k, v in res.items() if k != "last_stats"}))
+    if seeds:
+        ev = evaluate(method, args.scenario, seeds, num_agents=args.num_agents, env_overrides=env_over,
+                      record_trajectories=not args.no_trajectories)
+        write_evaluation(ev, args.out, train_seed=args.seed)
+        for r in ev["episodes"]:
+            print(json.dumps(r))
+    return 0
+
+
+# ---- coin-bench report -------------------------------------------------------------------------------------
+def _add_report(sub: Any) -> None:
+    p = sub.add_parser("report", help="tables, paired t-tests and figures of a results store",
+                       description="Write STORE/report/: table1.tex, ablation/appendix tables, stats.csv/.tex, "
+                                   "summary.csv, figures (PNG+PDF) and index.html.")
+    p.add_argument("store", help="results store folder written by coin-bench run (results/<name>)")
+    p.add_argument("--out", help="report folder (default STORE/report)")
+    p.add_argument("--reference", metavar="FILE",
+                   help="CSV of published numbers (method, scenario, metric, mean, std), "
+                        "e.g. data/coin_paper_table1.csv; "
+                        "typeset beside the run's rows, marked, excluded from the statistics")
+    p.add_argument("--reference-label", default="paper", help="how reference rows are labelled (default: paper)")
+    p.add_argument("--method", default="coin", help="the method tested against the baselines (default coin)")
+    p.add_argument("--against", default="copo,traco",
+                   help="comma list of baselines, or 'all' for every other method "
+                        "(default copo,traco: the paper's 18 tests)")
+    p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level (default 0.01)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap, the t-SNE and k-means (default 0)")
+    p.add_argument("--bootstrap-resamples", type=int, default=10_000, help="bootstrap resamples (default 10000)")
+    p.add_argument("--tsne-pairs", type=int, default=1500, help="latent pairs per scenario in the t-SNE (default 1500)")
+    p.add_argument("--no-figures", action="store_true", help="tables and statistics only")
+    p.set_defaults(func=_cmd_report)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    import warnings
+
+    from coin_sumo.report.build import build_report
+    from coin_sumo.report.data import ReportError
+
+    problem = _check_report_args(args)
+    if problem:
+        print(f"coin-bench report: error: {problem}", file=sys.stderr)
+        return 2
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numeric warnings of degenerate data; what matters is reported
+            rep = build_report(args.store, args.out, args.reference, args.reference_label, args.method, args.against,
+                               args.alpha, args.seed, args.bootstrap_resamples, not args.no_figures, args.tsne_pairs,
+                               say=lambda s: print(s, file=sys.stderr))
+    except ReportError as exc:
+        print(f"coin-bench report: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {rep.out}/index.html ({len(rep.files)} files)")
+    return 0
+
+
+def _check_report_args(args: argparse.Namespace) -> str:
+    """The first bad argument as one line ('' when all are fine), before the store is read.
+
+    A --method / --against name that no registered method has is a typo and refused with the closest
+    name; a registered method that is not in this run only gets a warning in the report.
+    """
+    import json
+    import math
+
+    from coin_sumo.names import nearest
+    from coin_sumo.report.data import known_method_names
+
+    if not (math.isfinite(args.alpha) and 0 < args.alpha < 1):
+        return f"--alpha must be in (0, 1), not {args.alpha}"
+    if args.bootstrap_resamples < 1:
+        return f"--bootstrap-resamples must be at least 1, got {args.bootstrap_resamples}"
+    if args.tsne_pairs < 2:
+        return f"--tsne-pairs must be at least 2, got {args.tsne_pairs}"
+    if args.seed < 0:
+        return f"--seed must be 0 or more, got {args.seed}"
+    known = set(known_method_names())
+    plugins = set()
+    try:  # the run's own methods (plugins included) count as known
+        plugins = set(json.loads((Path(args.store) / "run.json").read_text()).get("methods", []))
+    except (OSError, ValueError, AttributeError):
+        pass
+    names = [("--method", args.method)]
+    if args.against.strip() != "all":
+        names += [("--against", m.strip()) for m in args.against.split(",")]
+        if not any(m.strip() for m in args.against.split(",")):
+            return "--against is empty: give baselines (a,b) or all"
+    for flag, name in names:
+        if name and name not in known | plugins:
+            return f"{flag} {name!r} is not a registered method" + nearest(name, known | plugins)
+    return ""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coin-bench", description="The COIN multi-agent driving benchmark on SUMO.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -82,17 +261,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where --only methods writes the training rates `coin-bench run --dry-run` estimates from")
     p.set_defaults(func=_cmd_perf)
 
-    # subcommands contributed by other modules (each has add_cli(subparsers))
-    for module in ("coin_sumo.methods.registry", "coin_sumo.train", "coin_sumo.bench.run", "coin_sumo.report",
-                   "coin_sumo.fcd"):
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name and module.startswith(exc.name):
-                continue  # not built yet
-            raise
-        if hasattr(mod, "add_cli"):
-            mod.add_cli(sub)
+    _add_list(sub)
+    _add_train(sub)
+    from coin_sumo.bench import run as bench_run
+
+    bench_run.add_cli(sub)
+    _add_report(sub)
+    from coin_sumo import fcd
+
+    fcd.add_cli(sub)  # `coin-bench replay`
     return parser
 
 

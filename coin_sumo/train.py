@@ -1,12 +1,13 @@
 """The one training loop every method runs under.
 
-The loop owns the environment: it steps it with its changing set of agents, turns each step into a
-:class:`~coin_sumo.methods.base.JointFrame` (the agents that acted, with THEIR OWN next obs/states:
-an agent that spawns during a step only enters the next frame, and a respawned vehicle is a new id),
-hands the frame to the method, calls ``method.update()`` whenever ``method.update_due(env_steps)``,
-logs one CSV row per episode (mean per-agent return and the six metrics), and writes checkpoints
-atomically at episode ends. Run it again with the same ``out_dir`` and it resumes from the last
-checkpoint. The same code path runs on CPU and CUDA (the method owns its device).
+The loop owns the environment: it steps it through :class:`coin_sumo.rollout.Rollout` (which turns
+each step into a :class:`~coin_sumo.methods.base.JointFrame`: the agents that acted, with THEIR OWN
+next obs/states; an agent that spawns during a step only enters the next frame, and a respawned
+vehicle is a new id), hands the frame to the method, calls ``method.update()`` whenever
+``method.update_due(env_steps)``, logs one CSV row per episode (mean per-agent return and the six
+metrics), and writes checkpoints atomically at episode ends. Run it again with the same ``out_dir``
+and it resumes from the last checkpoint. The same code path runs on CPU and CUDA (the method owns
+its device). ``coin-bench train`` (in ``cli.py``) is this loop followed by ``evaluate``.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import io
 import math
 import os
 import random
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,12 +26,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from coin_sumo.methods.base import JointFrame, Method
+from coin_sumo.atomic import atomic_torch_save, atomic_write_text
+from coin_sumo.methods.base import Method
+from coin_sumo.rollout import METRIC_KEYS, Rollout, method_act
 
 LOG_NAME = "train_log.csv"
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
-METRIC_KEYS = ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency", "avg_travel_steps")
 LOG_COLUMNS = ("episode", "env_steps", "episode_steps", "episode_seed", "agents", "mean_return",
                *METRIC_KEYS, "complete", "updates", "critic_loss", "actor_loss", "wall_s")
 
@@ -65,50 +68,6 @@ def episode_seed(train_seed: int, episode: int) -> int:
     return int(np.random.SeedSequence([int(train_seed), int(episode), 0xC011]).generate_state(1)[0])
 
 
-# ---- frames ------------------------------------------------------------------------------------
-def stack_rows(d: dict[str, Any], ids: list[str], what: str, width: int | None = None) -> np.ndarray:
-    """Stack d[a] for a in ids (float32), naming the first missing id if any."""
-    try:
-        rows = [d[a] for a in ids]
-    except KeyError as exc:
-        raise RuntimeError(f"env step returned no {what} for agent {exc.args[0]!r} that acted") from None
-    if not rows:
-        return np.zeros((0, width or 0), np.float32)
-    return np.asarray(np.stack(rows), np.float32)
-
-
-def agent_states(infos: dict[str, dict], ids: list[str], state_dim: int = 10) -> np.ndarray:
-    """The agents' 10-float world-frame states from ``infos[a]["state"]``."""
-    try:
-        return stack_rows({a: infos[a]["state"] for a in ids}, ids, "state", state_dim)
-    except KeyError as exc:
-        raise RuntimeError(f"env info of agent {exc.args[0]!r} has no 'state'") from None
-
-
-def build_frame(ids: list[str], obs: np.ndarray, states: np.ndarray, actions: np.ndarray,
-                step_out: tuple[dict, dict, dict, dict, dict], step: int = 0, episode: int = 0) -> JointFrame:
-    """The JointFrame of one env step: rows = ``ids`` (the agents that acted), next values looked up BY ID.
-
-    ``step_out`` is env.step's (obs, rewards, terminated, truncated, infos). Agents in those dicts
-    that did not act (spawned this step) are ignored here: they enter the next frame.
-    """
-    nobs_d, rew_d, term_d, trunc_d, info_d = step_out
-    next_obs = stack_rows(nobs_d, ids, "observation", obs.shape[1] if obs.ndim == 2 else 0)
-    next_states = agent_states(info_d, ids, states.shape[1] if states.ndim == 2 else 10)
-    rewards = np.array([rew_d[a] for a in ids], np.float32)
-    terminated = np.array([bool(term_d[a]) for a in ids], bool)
-    truncated = np.array([bool(trunc_d[a]) for a in ids], bool)
-    g = [info_d[a].get("global_reward") for a in ids]
-    global_reward = float(g[0]) if g and g[0] is not None else float(rewards.mean()) if len(ids) else 0.0
-    outcomes = [info_d[a].get("outcome") for a in ids]
-    frame = JointFrame(ids=list(ids), obs=obs, states=states, actions=np.asarray(actions, np.float32),
-                       rewards=rewards, global_reward=global_reward, terminated=terminated,
-                       truncated=truncated, next_obs=next_obs, next_states=next_states, step=step,
-                       episode=episode, outcomes=outcomes)
-    frame.check()
-    return frame
-
-
 # ---- checkpoints -------------------------------------------------------------------------------
 def _rng_state() -> dict[str, Any]:
     np_state = np.random.get_state(legacy=False)
@@ -131,49 +90,6 @@ def _set_rng_state(s: dict[str, Any]) -> None:
     torch.set_rng_state(s["torch"])
     if s.get("cuda") and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(s["cuda"])
-
-
-def atomic_torch_save(obj: Any, path: Path) -> None:
-    """Write via a temporary file and os.replace, so a crash never leaves a half-written checkpoint."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    writer = None
-    try:
-        with open(tmp, "wb") as fh:
-            writer = _RecordingWriter(fh)
-            torch.save(obj, writer)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except (OSError, RuntimeError) as exc:  # a full disk: no temporary file left behind, the path named
-        tmp.unlink(missing_ok=True)
-        # torch's zip writer turns a failed write into "RuntimeError: unexpected pos": report the OSError
-        err = exc if isinstance(exc, OSError) else writer.error if writer is not None else None
-        if err is not None:
-            raise OSError(err.errno, err.strerror, str(path)) from None
-        raise
-
-
-class _RecordingWriter:
-    """A file wrapper for torch.save that keeps the OSError of a failed write (ENOSPC) for the message."""
-
-    def __init__(self, fh: Any):
-        self.fh = fh
-        self.error: OSError | None = None
-
-    def write(self, data: bytes) -> int:
-        try:
-            return self.fh.write(data)
-        except OSError as exc:
-            self.error = exc
-            raise
-
-    def flush(self) -> None:
-        try:
-            self.fh.flush()
-        except OSError as exc:
-            self.error = exc
-            raise
 
 
 def save_checkpoint(path: Path, method: Method, scenario: str, env_steps: int, episode: int,
@@ -248,13 +164,7 @@ def _truncate_log(log_path: Path, keep_before_episode: int) -> None:
                 w.writerow(r)
         except ValueError:
             continue
-    tmp = log_path.with_suffix(".csv.tmp")
-    try:
-        tmp.write_text(buf.getvalue())
-        os.replace(tmp, log_path)
-    except OSError as exc:  # a full disk: the log stays as it was, no temporary file left
-        tmp.unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror, str(log_path)) from None
+    atomic_write_text(log_path, buf.getvalue())  # a full disk: the log stays as it was
 
 
 def read_log(out_dir: str | Path) -> list[dict[str, str]]:
@@ -264,6 +174,49 @@ def read_log(out_dir: str | Path) -> list[dict[str, str]]:
 
 
 # ---- the loop ----------------------------------------------------------------------------------
+def _seed_and_resume(method: Method, scenario: str, seed: int, log_path: Path, ckpt_path: Path,
+                     resume: bool) -> tuple[int, int, int]:
+    """Seed python/numpy/torch; load ``ckpt_path`` when resuming; leave a log holding only the kept rows.
+
+    :return: (env steps, next episode, updates) to go on from: zeros for a fresh run. A checkpoint
+        that does not load is moved aside (rerunning would fail alike) and the job trains from scratch.
+    """
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    ckpt = None
+    if resume and ckpt_path.exists():
+        try:
+            ckpt = load_checkpoint(ckpt_path, method, scenario)
+        except CheckpointLoadError as exc:  # nothing was loaded into the method: it is still freshly built
+            aside = ckpt_path.with_name(ckpt_path.name + ".corrupt")
+            os.replace(ckpt_path, aside)
+            print(f"coin-bench: warning: {exc}; moved to {aside}, training this job from scratch",
+                  file=sys.stderr, flush=True)
+    start = (0, 0, 0)
+    if ckpt is not None:  # the log's update count goes on from the checkpoint's
+        start = (int(ckpt["env_steps"]), int(ckpt["episode"]), int(ckpt.get("updates", 0)))
+        _set_rng_state(ckpt["rng"])
+        _truncate_log(log_path, start[1])
+    elif log_path.exists():
+        log_path.unlink()  # a fresh run: no stale rows
+    if not log_path.exists():
+        with open(log_path, "w", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=LOG_COLUMNS).writeheader()
+    return start
+
+
+def _log_row(ep: Rollout, episode: int, env_steps: int, updates: int, stats: dict[str, float],
+             wall_s: float) -> dict[str, Any]:
+    """The ``train_log.csv`` row of a finished (or budget-cut) training episode."""
+    metrics = ep.metrics()
+    return {"episode": episode, "env_steps": env_steps, "episode_steps": ep.steps, "episode_seed": ep.seed,
+            "agents": len(ep.returns), "mean_return": ep.mean_return(),
+            **{k: metrics.get(k, float("nan")) for k in METRIC_KEYS}, "complete": int(ep.complete),
+            "updates": updates, "critic_loss": stats.get("critic_loss"), "actor_loss": stats.get("actor_loss"),
+            "wall_s": round(wall_s, 3)}
+
+
 def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, out_dir: str | Path,
           num_agents: int | None = None, env_overrides: dict[str, Any] | None = None,
           log_every: int = 1, checkpoint_every: int = 50_000, resume: bool = True,
@@ -296,81 +249,33 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log_path, ckpt_path = out / LOG_NAME, out / CHECKPOINT_NAME
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
     if int(total_env_steps) < 1:
         raise ValueError(f"total_env_steps must be at least 1, got {total_env_steps}")
-    env_steps, episode, updates = 0, 0, 0
-    ckpt = None
-    if resume and ckpt_path.exists():
-        try:
-            ckpt = load_checkpoint(ckpt_path, method, scenario)
-        except CheckpointLoadError as exc:  # move it aside and train from scratch: rerunning would fail alike
-            aside = ckpt_path.with_name(ckpt_path.name + ".corrupt")
-            os.replace(ckpt_path, aside)
-            import sys
-
-            print(f"coin-bench: warning: {exc}; moved to {aside}, training this job from scratch",
-                  file=sys.stderr, flush=True)
-            ckpt = None  # nothing was loaded into the method: it is still freshly built
-    if ckpt is not None:
-        env_steps, episode = int(ckpt["env_steps"]), int(ckpt["episode"])
-        updates = int(ckpt.get("updates", 0))  # the log's update count goes on from the checkpoint's
-        _set_rng_state(ckpt["rng"])
-        _truncate_log(log_path, episode)
-    elif log_path.exists():
-        log_path.unlink()  # a fresh run: no stale rows
-    if not log_path.exists():
-        with open(log_path, "w", newline="") as fh:
-            csv.DictWriter(fh, fieldnames=LOG_COLUMNS).writeheader()
-
-    if env_fn is not None:
-        env = env_fn()
-    else:
+    env_steps, episode, updates = _seed_and_resume(method, scenario, seed, log_path, ckpt_path, resume)
+    if env_fn is None:
         from coin_sumo import make_env
 
-        env = make_env(scenario, num_agents=num_agents, seed=seed, **(env_overrides or {}))
+        env_fn = lambda: make_env(scenario, num_agents=num_agents, seed=seed, **(env_overrides or {}))  # noqa: E731
+    env = env_fn()
     t0 = time.perf_counter()
     last_ckpt_step = resumed_from = env_steps
-    last_stats: dict[str, float] = {}
+    stats: dict[str, float] = {}
     stopped_early = False
+    act = method_act(method, deterministic=False)
     try:
         while env_steps < total_env_steps and not stopped_early:
-            ep_seed = episode_seed(seed, episode)
-            obs_d, info_d = env.reset(seed=ep_seed)
-            returns: dict[str, float] = {a: 0.0 for a in env.agents}
-            t = 0
-            while env.agents and env_steps < total_env_steps:
-                ids = list(env.agents)
-                obs = stack_rows(obs_d, ids, "observation")
-                states = agent_states(info_d, ids)
-                actions = method.act(obs, ids, states, deterministic=False)
-                step_out = env.step({a: actions[i] for i, a in enumerate(ids)})
-                frame = build_frame(ids, obs, states, actions, step_out, step=t, episode=episode)
-                method.observe(frame)
-                for a, r in zip(ids, frame.rewards.tolist(), strict=True):
-                    returns[a] = returns.get(a, 0.0) + r
+            ep = Rollout(env, act, episode_seed(seed, episode), episode=episode)
+            for step in ep:
+                method.observe(step.frame)
                 env_steps += 1
-                t += 1
                 if method.update_due(env_steps):
-                    last_stats = method.update()
+                    stats = method.update()
                     updates += 1
-                obs_d, info_d = step_out[0], step_out[4]
-                for a in env.agents:  # spawned this step: acted for from the next step on
-                    returns.setdefault(a, 0.0)
-                if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s:
-                    stopped_early = True
+                stopped_early = max_wall_s is not None and time.perf_counter() - t0 > max_wall_s
+                if env_steps >= total_env_steps or stopped_early:
                     break
-            complete = not env.agents
             method.end_episode()
-            metrics = env.episode_metrics() if hasattr(env, "episode_metrics") else {}
-            row = {"episode": episode, "env_steps": env_steps, "episode_steps": t, "episode_seed": ep_seed,
-                   "agents": len(returns), "mean_return": float(np.mean(list(returns.values()))) if returns else 0.0,
-                   **{k: metrics.get(k, float("nan")) for k in METRIC_KEYS}, "complete": int(complete),
-                   "updates": updates, "critic_loss": last_stats.get("critic_loss"),
-                   "actor_loss": last_stats.get("actor_loss"), "wall_s": round(time.perf_counter() - t0, 3)}
+            row = _log_row(ep, episode, env_steps, updates, stats, time.perf_counter() - t0)
             episode += 1
             done = env_steps >= total_env_steps or stopped_early
             if (episode % max(log_every, 1) == 0) or done:
@@ -384,102 +289,9 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     finally:
         env.close()
     return {"env_steps": env_steps, "resumed_from_env_steps": resumed_from, "episodes": episode, "updates": updates,
-            "log": str(log_path),
-            "checkpoint": str(ckpt_path), "wall_s": time.perf_counter() - t0, "last_stats": last_stats}
+            "log": str(log_path), "checkpoint": str(ckpt_path), "wall_s": time.perf_counter() - t0,
+            "last_stats": stats}
 
 
-# ---- CLI ---------------------------------------------------------------------------------------
-def _parse_kv(items: list[str] | None) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for it in items or []:
-        if "=" not in it:
-            raise ValueError(f"expected KEY=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            out[k] = int(v)
-        except ValueError:
-            try:
-                out[k] = float(v)
-            except ValueError:
-                out[k] = {"true": True, "false": False}.get(v.lower(), v)
-    return out
-
-
-def add_cli(subparsers: Any) -> None:
-    """Add ``coin-bench train``: one job (method x scenario x seed): train, checkpoint, then evaluate."""
-    p = subparsers.add_parser("train", help="train one method on one scenario and seed, then evaluate it")
-    p.add_argument("--method", required=True, help="registered method name (see `coin-bench list`)")
-    p.add_argument("--scenario", required=True, help="intersection | roundabout | bottleneck (or straight)")
-    p.add_argument("--steps", type=int, default=100_000, help="total env steps")
-    p.add_argument("--seed", type=int, default=0, help="train seed")
-    p.add_argument("--out", required=True, help="output folder (resumes if it holds a checkpoint)")
-    p.add_argument("--num-agents", type=int, default=None, help="initial agents (default: the scenario's)")
-    p.add_argument("--device", default="auto", help="auto | cpu | cuda")
-    p.add_argument("--plugin", action="append", default=[], help="load a method from this .py file")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="method config override")
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="make_env override")
-    p.add_argument("--checkpoint-every", type=int, default=50_000, help="env steps between checkpoints")
-    p.add_argument("--test-seeds", default="", help="comma-separated test seeds to evaluate on after training")
-    p.add_argument("--no-trajectories", action="store_true", help="do not record test trajectories")
-    p.add_argument("--torch-threads", type=int, default=1,
-                   help="torch CPU threads (default 1: jobs run as parallel processes; more threads oversubscribe)")
-    p.set_defaults(func=cli_train)
-
-
-def cli_train(args: Any) -> int:
-    import json
-
-    from coin_sumo.evaluate import evaluate, write_evaluation
-    from coin_sumo.methods.registry import load_plugin, make_method
-
-    from coin_sumo.bench.config import MAX_SEED, check_device
-    from coin_sumo.bench.run import _int_list
-    from coin_sumo.env.env import check_env_args
-    from coin_sumo.scenarios import get_scenario
-
-    # every argument is checked before anything is built, trained or written
-    if args.steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {args.steps} (an untrained checkpoint is no use)")
-    if args.checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be at least 1, got {args.checkpoint_every}")
-    if not 0 <= args.seed <= MAX_SEED:
-        raise ValueError(f"--seed {args.seed} is out of range (accepted: 0..{MAX_SEED})")
-    get_scenario(args.scenario)
-    check_device(args.device)
-    seeds = _int_list(args.test_seeds, "--test-seeds") if args.test_seeds.strip() else []
-    env_over = _parse_kv(args.env)
-    check_env_args(args.scenario, args.num_agents, env_over)
-    if args.torch_threads and args.torch_threads > 0:
-        from coin_sumo.threads import set_threads
-
-        set_threads(args.torch_threads)
-    for path in args.plugin:
-        load_plugin(path)
-    from coin_sumo.names import nearest
-    from coin_sumo.methods.registry import get_method
-
-    method_set = _parse_kv(args.set)
-    fields = [f.name for f in dataclasses.fields(get_method(args.method).Config)]
-    for key in method_set:
-        if key not in fields:
-            raise ValueError(f"--set {key}: {args.method}'s config has no such field{nearest(key, fields)}")
-    method = make_method(args.method, device=args.device, seed=args.seed, **method_set)
-
-    def show(row: dict[str, Any]) -> None:
-        print(f"episode {row['episode']:>4}  steps {row['env_steps']:>8}  return {row['mean_return']:8.2f}  "
-              f"success {row['success_rate']:6.2f}%  collision {row['collision_rate']:6.2f}%", flush=True)
-
-    res = train(method, args.scenario, args.steps, args.seed, args.out, num_agents=args.num_agents,
-                env_overrides=env_over, checkpoint_every=args.checkpoint_every, progress=show)
-    print(json.dumps({k: v for k, v in res.items() if k != "last_stats"}))
-    if seeds:
-        ev = evaluate(method, args.scenario, seeds, num_agents=args.num_agents, env_overrides=env_over,
-                      record_trajectories=not args.no_trajectories)
-        write_evaluation(ev, args.out)
-        for r in ev["episodes"]:
-            print(json.dumps(r))
-    return 0
-
-
-__all__ = ["CHECKPOINT_NAME", "LOG_COLUMNS", "LOG_NAME", "CheckpointMismatchError", "add_cli", "build_frame",
-           "cli_train", "episode_seed", "load_checkpoint", "load_trained", "read_log", "save_checkpoint", "train"]
+__all__ = ["CHECKPOINT_NAME", "LOG_COLUMNS", "LOG_NAME", "CheckpointLoadError", "CheckpointMismatchError",
+           "episode_seed", "load_checkpoint", "load_trained", "read_log", "save_checkpoint", "train"]

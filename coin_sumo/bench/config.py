@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -200,22 +201,45 @@ def check_device(device: str) -> None:
         raise ConfigError(f"--device {device!r}: use auto, cpu or cuda")
 
 
-def _parse_value(text: str) -> Any:
+def parse_value(text: str) -> Any:
+    """A KEY=VALUE value, typed: TOML syntax first (``3``, ``2.5``, ``1e-3``, ``true``, ``[0, 1]``, ``"x"``),
+    then Python's own numbers (``.5``), then true/false in any case; anything else is the bare string."""
+    text = text.strip()
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        return text  # a bare string
+        pass
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def parse_kv(items: Iterable[str] | None, flag: str, dotted: bool = False) -> dict[str, Any]:
+    """``KEY=VALUE`` items (``--set``, ``--env``) -> {KEY: typed value (:func:`parse_value`)}; a later item wins.
+
+    :param flag: the option the items came from, for the message of a bad one.
+    :param dotted: KEY must be ``section.key`` (``coin-bench run --set``).
+    :raises ConfigError: one line naming the first item that is not KEY=VALUE.
+    """
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key = item.split("=", 1)[0]
+        if "=" not in item or not key or (dotted and "." not in key):
+            raise ConfigError(f"override {item!r} must look like section.key=value" if dotted
+                              else f"{flag} {item!r} must look like KEY=VALUE")
+        out[key] = parse_value(item.split("=", 1)[1])
+    return out
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply `section.key=value` overrides (values in TOML syntax: 3, [0, 1], true, "x")."""
     out = copy.deepcopy(data)
-    for item in overrides:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise ConfigError(f"override {item!r} must look like section.key=value")
-        dotted, text = item.split("=", 1)
+    for dotted, value in parse_kv(overrides, "--set", dotted=True).items():
         section, key = dotted.split(".", 1)
-        out.setdefault(section, {})[key] = _parse_value(text.strip())
+        out.setdefault(section, {})[key] = value
     validate(out, "--set")
     return out
 

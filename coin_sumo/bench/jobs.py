@@ -6,16 +6,15 @@ written atomically; `result.json` is written last and marks the job finished.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import os
 import time
 import traceback
 from pathlib import Path
 from typing import Any
 
-from coin_sumo.bench.store import atomic_write_json, atomic_write_text, oserror_line
+from coin_sumo.atomic import atomic_write_json, atomic_write_text
+from coin_sumo.bench.store import oserror_line
 from coin_sumo.threads import set_threads
 
 
@@ -66,17 +65,6 @@ def build_method(spec: dict[str, Any]):
     return make_method(cls, device=spec.get("device", "auto"), seed=spec["train_seed"], **overrides), overrides
 
 
-def _csv_text(rows: list[dict[str, Any]]) -> str:
-    cols: list[str] = []
-    for r in rows:
-        cols += [k for k in r if k not in cols]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    return buf.getvalue()
-
-
 def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
     set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
@@ -113,7 +101,7 @@ class JobLock:
 def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     import json
 
-    from coin_sumo.evaluate import evaluate
+    from coin_sumo.evaluate import episode_rows, evaluate, write_episodes, write_evaluation
     from coin_sumo.train import train
 
     t0 = time.time()
@@ -131,42 +119,31 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     k = spec["train_seed"]
     seeds = [paired_env_seed(k, j) for j in spec["test_seeds"]]
     result = evaluate(method, spec["scenario"], seeds, env_overrides=spec["test_env"], record_trajectories=True)
-    rows = []
-    for j, row in zip(spec["test_seeds"], result["episodes"]):
-        rows.append({"method": spec["method"], "scenario": spec["scenario"], "train_seed": k, "test_seed": j,
-                     **{key: v for key, v in row.items() if key not in ("method", "scenario")}})
-    atomic_write_text(out / "test_episodes.csv", _csv_text(rows))
-    test_of = dict(zip(seeds, spec["test_seeds"]))
-    collisions = [{"test_seed": test_of[c["seed"]], **c} for c in result["collisions"]]
-    atomic_write_text(out / "collisions.csv",
-                      _csv_text(collisions) if collisions else "test_seed,seed,agent,step,x,y\n")
-    atomic_write_json(out / "trajectories.json", {str(test_of[s]): t for s, t in result["trajectories"].items()})
+    write_evaluation(result, out, k, spec["test_seeds"])
 
     sweep_rows = []
     for count in spec["sweep_counts"]:
         sw = evaluate(method, spec["scenario"], [paired_env_seed(k, j) for j in spec["sweep_test_seeds"]],
                       num_agents=count, env_overrides=spec["test_env"], record_trajectories=False)
-        for j, row in zip(spec["sweep_test_seeds"], sw["episodes"]):
-            sweep_rows.append({"method": spec["method"], "scenario": spec["scenario"], "train_seed": k,
-                               "test_seed": j, **{key: v for key, v in row.items() if key not in ("method", "scenario")},
-                               "initial_agents": count})
+        sweep_rows += episode_rows(sw, k, spec["sweep_test_seeds"])
     if sweep_rows:
-        atomic_write_text(out / "sweep.csv", _csv_text(sweep_rows))
+        write_episodes(out / "sweep.csv", sweep_rows)
 
     from coin_sumo.methods.base import Method
 
     if type(method).latents is not Method.latents:  # COIN-style z_ij for the report's t-SNE (one extra episode)
-        from coin_sumo.report.latents import collect_latents
+        from coin_sumo.bench.latents import LATENTS_NAME, collect_latents
 
         try:
-            collect_latents(method, spec["scenario"], seeds[0], out / "latents.npz", env_overrides=spec["test_env"],
+            collect_latents(method, spec["scenario"], seeds[0], out / LATENTS_NAME, env_overrides=spec["test_env"],
                             meta={"method": spec["method"], "train_seed": k, "test_seed": spec["test_seeds"][0]})
         except Exception:  # noqa: BLE001 - an analysis extra must not fail a trained job; the report notes it
             atomic_write_text(out / "latents_error.txt", traceback.format_exc())
 
     summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
                "resumed_from_env_steps": trained["resumed_from_env_steps"],
-               "test_episodes": len(rows), "sweep_episodes": len(sweep_rows), "wall_s": round(time.time() - t0, 2)}
+               "test_episodes": len(result["episodes"]), "sweep_episodes": len(sweep_rows),
+               "wall_s": round(time.time() - t0, 2)}
     atomic_write_text(out / "result.json", json.dumps(summary, indent=1))
     return summary
 

@@ -1,8 +1,8 @@
 """The results store: `results/<name>/` with run.toml, manifest.json and one folder per job.
 
-Every file is written atomically (a temporary file in the same folder, then os.replace), so a killed
-run never leaves a half-written file, and a failed write (a full disk) removes its temporary file;
-the manifest is written only by the parent process.
+Every file is written atomically through ``coin_sumo.atomic`` (a temporary file in the same folder,
+fsync, then os.replace), so a killed run never leaves a half-written file, and a failed write (a full
+disk) removes its temporary file; the manifest is written only by the parent process.
 
 The store never mixes two configs: a run is checked against `run.json` (or `run.toml` when that is
 gone) AND against every job folder's own `config.json`, so deleting the top-level files cannot slip a
@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+from coin_sumo.atomic import _jsonable, atomic_write_json, atomic_write_text
 from coin_sumo.bench.config import diff, dump_toml
 
 MANIFEST = "manifest.json"
@@ -41,35 +42,6 @@ def oserror_line(exc: OSError, path: Path | str | None = None) -> str:
     """'cannot write PATH: No space left on device': the path and the reason, one line."""
     where = path or exc.filename or "?"
     return f"cannot write {where}: {exc.strerror or exc}"
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write via a temporary file + os.replace; on failure the temporary file is removed and an
-    OSError naming `path` is raised."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-
-
-def atomic_write_json(path: Path, data: Any) -> None:
-    atomic_write_text(path, json.dumps(data, indent=1, sort_keys=True, default=_jsonable))
-
-
-def _jsonable(v: Any) -> Any:
-    if hasattr(v, "item"):
-        return v.item()
-    if hasattr(v, "tolist"):
-        return v.tolist()
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
 def job_id(method: str, scenario: str, train_seed: int) -> str:

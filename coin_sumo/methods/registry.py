@@ -177,22 +177,5 @@ def make_method(name_or_cls: str | type, config: Any = None, device: str = "auto
     return cls(obs_dim or OBS_DIM, state_dim or STATE_DIM, act_dim or ACT_DIM, config, device, seed)
 
 
-def add_cli(subparsers: Any) -> None:
-    """Add ``coin-bench list`` to an argparse subparsers object (the handler is set as ``func``)."""
-    p = subparsers.add_parser("list", help="list the registered methods, one line each")
-    p.add_argument("--plugin", action="append", default=[], help="also load a method from this .py file")
-    p.set_defaults(func=cli_list)
-
-
-def cli_list(args: Any) -> int:
-    for path in getattr(args, "plugin", []) or []:
-        load_plugin(path)
-    rows = list_methods()
-    width = max((len(n) for n, _ in rows), default=4)
-    for name, summary in rows:
-        print(f"{name:<{width}}  {summary}")
-    return 0
-
-
-__all__ = ["GROUP", "PluginError", "UnknownMethodError", "add_cli", "cli_list", "get_method", "list_methods",
-           "load_plugin", "make_method", "register", "registered_names"]
+__all__ = ["GROUP", "PluginError", "UnknownMethodError", "get_method", "list_methods", "load_plugin", "make_method",
+           "register", "registered_names"]
