@@ -33,7 +33,7 @@ def main() -> None:
                 max_wall_s=args.minutes * 60)
     seeds = [int(s) for s in args.test_seeds.split(",")]
     ev = evaluate(method, args.scenario, seeds, record_trajectories=False)
-    write_evaluation(ev, args.out)
+    write_evaluation(ev, args.out, train_seed=args.seed)
     log = read_log(args.out)
     summary = {"method": args.method, "scenario": args.scenario, "env_steps": res["env_steps"],
                "episodes": res["episodes"], "updates": res["updates"], "wall_s": round(res["wall_s"], 1),
