@@ -238,6 +238,34 @@ def _check_report_args(args: argparse.Namespace) -> str:
     return ""
 
 
+# ---- coin-bench replay -------------------------------------------------------------------------------------
+def _add_replay(sub: Any) -> None:
+    """`coin-bench replay <job folder> [--test-seed K] [--out DIR]`."""
+    p = sub.add_parser("replay", help="write SUMO's FCD of a recorded test episode and a .sumocfg for sumo-gui")
+    p.add_argument("job", help="a job folder of `coin-bench run` (results/<name>/jobs/<method>__<scenario>__seed<k>)")
+    p.add_argument("--test-seed", type=int, default=None, help="which test episode (default: the job's first test seed)")
+    p.add_argument("--out", default=None, help="output folder (default: <job>/replay/test_seed_<K>)")
+    p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from coin_sumo.fcd import replay_job
+
+    res = replay_job(args.job, args.test_seed, args.out)
+    if res["approximate"]:
+        print(f"wrote {res['fcd']} ({res['steps']} steps, approximate: the job has no checkpoint, so the FCD is "
+              "rebuilt from trajectories.json's centre positions, headings from the motion, no wrecks)")
+    else:
+        print(f"wrote {res['fcd']} (SUMO's FCD of the episode, {res['steps']} steps)")
+    print(f"wrote {res['sumocfg']}: sumo-gui -c {os.path.relpath(res['sumocfg'])}")
+    if res["matches_recorded"] is False:
+        print("warning: the re-run differs from the recorded episode in test_episodes.csv "
+              "(another library version or device?)")
+    elif res["matches_recorded"]:
+        print("the re-run gave the recorded episode (length and outcome counts as in test_episodes.csv)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coin-bench", description="The COIN multi-agent driving benchmark on SUMO.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -267,9 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench_run.add_cli(sub)
     _add_report(sub)
-    from coin_sumo import fcd
-
-    fcd.add_cli(sub)  # `coin-bench replay`
+    _add_replay(sub)
     return parser
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -245,28 +244,3 @@ def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Pat
     cfg = write_sumocfg(out_dir, name, fcd, net_file, comment)
     return {"fcd": str(fcd), "sumocfg": str(cfg), "steps": ep["row"]["steps"], "env_seed": seed,
             "matches_recorded": matches, "approximate": False}
-
-
-def cli_replay(args: Any) -> int:
-    res = replay_job(args.job, args.test_seed, args.out)
-    if res["approximate"]:
-        print(f"wrote {res['fcd']} ({res['steps']} steps, approximate: the job has no checkpoint, so the FCD is "
-              "rebuilt from trajectories.json's centre positions, headings from the motion, no wrecks)")
-    else:
-        print(f"wrote {res['fcd']} (SUMO's FCD of the episode, {res['steps']} steps)")
-    print(f"wrote {res['sumocfg']}: sumo-gui -c {os.path.relpath(res['sumocfg'])}")
-    if res["matches_recorded"] is False:
-        print("warning: the re-run differs from the recorded episode in test_episodes.csv "
-              "(another library version or device?)")
-    elif res["matches_recorded"]:
-        print("the re-run gave the recorded episode (length and outcome counts as in test_episodes.csv)")
-    return 0
-
-
-def add_cli(subparsers: Any) -> None:
-    """`coin-bench replay <job folder> [--test-seed K] [--out DIR]`."""
-    p = subparsers.add_parser("replay", help="write SUMO's FCD of a recorded test episode and a .sumocfg for sumo-gui")
-    p.add_argument("job", help="a job folder of `coin-bench run` (results/<name>/jobs/<method>__<scenario>__seed<k>)")
-    p.add_argument("--test-seed", type=int, default=None, help="which test episode (default: the job's first test seed)")
-    p.add_argument("--out", default=None, help="output folder (default: <job>/replay/test_seed_<K>)")
-    p.set_defaults(func=cli_replay)
