@@ -63,14 +63,15 @@ def test_ego_features_on_a_constructed_pose(straight, dy, h, action):
     assert np.all((o >= 0) & (o <= 1))
 
 
-def test_lateral_offset_is_measured_from_the_routes_lane(straight):
-    """Over the lane line into lane 1 the edge distances are still the road's; the lateral offset is measured
-    from the centre of the lane the route follows (lane 0), so 3.9 m to its left reads 1 (clipped)."""
+@pytest.mark.parametrize("dy, lat_in_lane", [(1.6, 1.6), (1.9, 1.9 - LANE_W), (LANE_W + 0.4, 0.4), (-0.5, -0.5)])
+def test_lateral_offset_is_measured_from_the_lane_the_car_is_in(straight, dy, lat_in_lane):
+    """MetaDrive's feature 8 (``ego.lane``): past the lane line into lane 1 the offset is from lane 1's centre
+    (1.9 m left of lane 0's centre is 1.6 m right of lane 1's); the edge distances stay the road's."""
     env, a = straight
-    _, (x, y, h, v), o, _ = step_from(env, a, 40.0, LANE0_Y + LANE_W + 0.4, 0.0, 0.0, (0.0, 0.0))
-    assert y == pytest.approx(-1.35)
-    assert o[8] == 1.0
-    assert o[0] == pytest.approx(1.35 / 18, abs=1e-5) and o[1] == pytest.approx(5.65 / 18, abs=1e-5)
+    _, (x, y, h, v), o, _ = step_from(env, a, 40.0, LANE0_Y + dy, 0.0, 0.0, (0.0, 0.0))
+    assert y == pytest.approx(LANE0_Y + dy)
+    assert o[8] == pytest.approx((lat_in_lane * 2 / 4.5 + 1) / 2, abs=1e-5)
+    assert o[0] == pytest.approx((LEFT_EDGE - y) / 18, abs=1e-5) and o[1] == pytest.approx((y - RIGHT_EDGE) / 18, abs=1e-5)
 
 
 def test_yaw_rate_at_full_lock_and_speed_at_the_80_kmh_cap(straight):

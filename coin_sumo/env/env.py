@@ -372,27 +372,35 @@ class CoinDrivingEnv(ParallelEnv):
         raise EnvUsageError("call reset() before the first step()")
 
     def step(self, actions: dict):
+        """One env step: move, judge, retire the ended agents, respawn, observe, answer in PettingZoo's dicts."""
         self._check_can_step()
         if self.config.ignore_ended_actions and self._just_ended and isinstance(actions, dict):
             actions = {a: v for a, v in actions.items() if a not in self._just_ended}
         acts = self._parse_actions(actions)
-        cfg = self.config
-        geo = self.geo
         acting = list(self.agents)
         idx = np.array([self.slot_of[a] for a in acting], np.int64)
+        self._advance(idx, acts)
+        code, rewards = self._outcomes_and_rewards(idx)
+        ended_rows, leaving = self._retire(acting, idx, code)
+        self.env_step += 1
+        obs_arr, state_arr, new_agents = self._respawn_and_observe(idx, leaving)
+        for row in ended_rows:
+            del self.slot_of[acting[row]]
+        return self._answer(acting, new_agents, code, rewards, obs_arr, state_arr, ended_rows)
 
-        # vehicle model
+    def _advance(self, idx: np.ndarray, acts: np.ndarray) -> None:
+        """The vehicle model on the acting agents, then SUMO: every present vehicle is commanded every step."""
         self.prev_h[idx] = self.h[idx]
         nx, ny, nh, nv, steer = step_vehicles(self.x[idx], self.y[idx], self.h[idx], self.v[idx], acts)
         self.x[idx], self.y[idx], self.h[idx], self.v[idx], self.steer[idx] = nx, ny, nh, nv, steer
         self.last_action[idx] = acts
-
-        # SUMO: every present vehicle (agents and wrecks) is commanded every step
         present_idx = np.flatnonzero(self.kind != FREE)
         self.sim.move([self.name[i] for i in present_idx], self.x[present_idx], self.y[present_idx],
                       self.h[present_idx], self.v[present_idx])
 
-        # progress, collisions, off-road, success
+    def _outcomes_and_rewards(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Progress, collisions, off-road and success of the acting agents: their outcome codes and rewards."""
+        cfg, geo = self.config, self.geo
         s, vidx, hit, off, succ = kernels.assess(
             idx, self.x, self.y, self.h, self.hl, self.hw, self.kind != FREE, self.route, self.hint, geo.pts,
             geo.cum, geo.route_start, geo.route_end, geo.route_length, geo.seg_of_vertex, geo.seg_bits, geo.nseg,
@@ -401,7 +409,6 @@ class CoinDrivingEnv(ParallelEnv):
         self.s[idx] = s
         self.hint[idx] = vidx
         self.steps[idx] += 1
-
         # outcome codes, later ones win: timeout < off-road < collision < success
         code = np.where(self.steps[idx] >= cfg.max_agent_steps, TIMEOUT, NONE).astype(np.int8)
         code[off] = OFF_ROAD
@@ -410,9 +417,13 @@ class CoinDrivingEnv(ParallelEnv):
         dense = cfg.driving_reward * progress + cfg.speed_reward * self.v[idx] / MAX_SPEED
         rewards = np.choose(code, (dense, np.full_like(dense, cfg.success_reward), np.full_like(dense, cfg.collision_penalty),
                                    np.full_like(dense, cfg.off_road_penalty), dense))
-        global_reward = float(rewards.mean()) if len(acting) else 0.0
+        return code, rewards
 
-        # wrecks age; ended agents leave (successes and timeouts at once, others as wrecks)
+    def _retire(self, acting: list[str], idx: np.ndarray, code: np.ndarray) -> tuple[list[int], list[int]]:
+        """Wrecks age; ended agents leave (successes and timeouts at once, others as wrecks).
+
+        Returns the rows of ``acting`` that ended and the slots to free once they have been observed."""
+        cfg = self.config
         for i in np.flatnonzero(self.kind == WRECK):
             self.wreck_timer[i] -= 1
             if self.wreck_timer[i] <= 0:
@@ -432,8 +443,11 @@ class CoinDrivingEnv(ParallelEnv):
                 leaving.append(i)
         if ended_rows:
             self.agents = [a for a, c in zip(acting, code.tolist()) if c == NONE]
+        return ended_rows, leaving
 
-        self.env_step += 1
+    def _respawn_and_observe(self, idx: np.ndarray, leaving: list[int]) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Respawn, then observe the acting agents (last observations of the ended ones) and the new ones."""
+        cfg = self.config
         new_agents = self._respawn() if cfg.allow_respawn and self.env_step < cfg.horizon else []
         if not self.agents and not new_agents and cfg.allow_respawn:
             # nobody is left to act but the episode is not over: the world runs on (wrecks age and
@@ -452,9 +466,12 @@ class CoinDrivingEnv(ParallelEnv):
             obs_arr, state_arr = self._observe(obs_idx)
             for i in leaving:
                 self._free(i)
-        for row in ended_rows:
-            del self.slot_of[acting[row]]
+        return obs_arr, state_arr, new_agents
 
+    def _answer(self, acting: list[str], new_agents: list[str], code: np.ndarray, rewards: np.ndarray,
+                obs_arr: np.ndarray, state_arr: np.ndarray, ended_rows: list[int]):
+        """PettingZoo's five dicts: the acting agents' results, then the new agents' first observations."""
+        global_reward = float(rewards.mean()) if len(acting) else 0.0
         names = acting + new_agents
         obs = dict(zip(names, obs_arr))
         rew = dict(zip(acting, rewards.tolist()))
@@ -513,7 +530,7 @@ class CoinDrivingEnv(ParallelEnv):
             idx, self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route, self.hint,
             (self.kind == AGENT) | (self.kind == WRECK), self.hl, self.hw, g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right,
             g.seg_of_vertex, g.nseg, g.seg_end_xy, g.seg_bend, MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM,
-            N_BEAMS, LIDAR_RANGE)
+            N_BEAMS, LIDAR_RANGE, g.lane_width)
 
     # -- queries -------------------------------------------------------------------------------
     def route_points_ahead(self, agents: list[str], distances: np.ndarray) -> np.ndarray:

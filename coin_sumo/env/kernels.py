@@ -241,8 +241,12 @@ def off_road(x, y, h, hl, hw, route, vidx, seg_of_vertex, seg_bits, nseg, raster
 @njit(cache=True)
 def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, hl, hw,
             pts, cum, route_start, route_end, d_left, d_right, seg_of_vertex, nseg, seg_end_xy, seg_bend,
-            max_speed, dt, edge_norm, navi_dist, bend_norm, n_beams, lidar_range):
-    """[n, 91] observations and [n, 10] world-frame states (docs/design.md sections 4.3-4.4) in one pass."""
+            max_speed, dt, edge_norm, navi_dist, bend_norm, n_beams, lidar_range, lane_width):
+    """[n, 91] observations and [n, 10] world-frame states (docs/design.md sections 4.3-4.4) in one pass.
+
+    Feature 8 is the lateral offset from the centre of the lane the car is in (MetaDrive's ``ego.lane``):
+    the lanes beside the route's lane are counted from the edge distances (``lane_width`` each), and the
+    car's lane is the nearest of them."""
     n = idx.shape[0]
     obs = np.zeros((n, 19 + n_beams), np.float32)
     state = np.zeros((n, 10), np.float32)
@@ -270,7 +274,11 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
         obs[row, 6] = (last_action[i, 1] + 1) / 2
         dh = abs((h[i] - prev_h[i] + math.pi) % (2 * math.pi) - math.pi)
         obs[row, 7] = min(dh / dt / 10.0, 1.0)
-        obs[row, 8] = min(max((lat[row] * 2 / 4.5 + 1) / 2, 0.0), 1.0)
+        lanes_left = math.floor(dl / lane_width)
+        lanes_right = math.floor(dr / lane_width)
+        in_lane = min(max(round(lat[row] / lane_width), -lanes_right), lanes_left)
+        lat_lane = lat[row] - in_lane * lane_width
+        obs[row, 8] = min(max((lat_lane * 2 / 4.5 + 1) / 2, 0.0), 1.0)
         r = route[i]
         sg = seg_of_vertex[k]
         for c in range(2):
