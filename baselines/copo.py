@@ -70,6 +70,9 @@ class CoPO(PPOCore):
 
     name: ClassVar[str] = "copo"
     summary: ClassVar[str] = "CoPO: PPO with local coordination factors (neighbours within 40 m) and meta-learned LCF"
+    display_name: ClassVar[str] = "CoPO"
+    table_group: ClassVar[str] = "table1"
+    table_rank: ClassVar[int] = 3  #: row 4 of the paper's Table 1
     Config: ClassVar[type] = CoPOConfig
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True

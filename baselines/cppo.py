@@ -51,6 +51,9 @@ class CPPO(PPOCore):
 
     name: ClassVar[str] = "cppo"
     summary: ClassVar[str] = "PPO with a centralised critic over the agent and its 4 nearest neighbours within 40 m"
+    display_name: ClassVar[str] = "CPPO"
+    table_group: ClassVar[str] = "table1"
+    table_rank: ClassVar[int] = 2  #: row 3 of the paper's Table 1
     Config: ClassVar[type] = CPPOConfig
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True

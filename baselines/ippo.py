@@ -23,6 +23,9 @@ class IPPO(PPOCore):
 
     name: ClassVar[str] = "ippo"
     summary: ClassVar[str] = "PPO with parameter sharing, individual reward (CoPO's IPPO)"
+    display_name: ClassVar[str] = "IPPO"
+    table_group: ClassVar[str] = "table1"
+    table_rank: ClassVar[int] = 0  #: row 1 of the paper's Table 1
     Config: ClassVar[type] = IPPOConfig
     needs_state: ClassVar[bool] = False
     needs_neighbours: ClassVar[bool] = False

@@ -40,6 +40,9 @@ class MFPO(PPOCore):
 
     name: ClassVar[str] = "mfpo"
     summary: ClassVar[str] = "PPO with a mean-field critic: own obs + mean obs and action of neighbours within 10 m"
+    display_name: ClassVar[str] = "MFPO"
+    table_group: ClassVar[str] = "table1"
+    table_rank: ClassVar[int] = 1  #: row 2 of the paper's Table 1
     Config: ClassVar[type] = MFPOConfig
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True

@@ -2,17 +2,26 @@
 
 A route is named by (spawn edge, exit edge) and given as its list of normal edges; the lane-level
 path through junctions is resolved from the network's connections by `coin_sumo.sim.geometry`.
+The scenario layer is the first of the package: it imports nothing of coin_sumo, and the simulator
+layer (`sim.netgen`, which writes the networks, `sim.geometry`) reads the names it needs from here.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from coin_sumo.sim.netgen import RING_ORDER, networks_dir
+#: the roundabout's arms in ring order: counter-clockwise (right-hand traffic); its edge names and
+#: routes follow it (``sim.netgen`` builds the ring from it, :func:`_roundabout` routes along it)
+RING_ORDER = ("E", "N", "W", "S")
 
 BENCHMARK_SCENARIOS = ("intersection", "roundabout", "bottleneck")
 TEST_SCENARIOS = ("straight",)
 ALL_SCENARIOS = BENCHMARK_SCENARIOS + TEST_SCENARIOS
+
+
+def networks_dir() -> Path:
+    """The repository's `networks/` folder (the package is installed editable from the repo)."""
+    return Path(__file__).resolve().parents[1] / "networks"
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ class MyDDPGConfig:
 class MyDDPG(Method):
     name = "my-ddpg"
     summary = "example plugin: independent DDPG with parameter sharing"
+    display_name = "MyDDPG"  # its label in the report (default: name); a Table 1 row after the paper's methods
     Config = MyDDPGConfig
     on_policy = False  # learns from a replay buffer
     needs_state = False  # no centralised state in training

@@ -68,7 +68,8 @@ def test_table_marks_the_right_cells_for_every_direction():
     }
     s = summary_frame({(m, k): v[i] for m, v in vals.items() for i, k in enumerate(METRIC_KEYS)})
     tex = latex_table(s, [Block("intersection", "Intersection environment with 30 initialized agents",
-                                [Row("coin"), Row("itd3"), Row("traco")])], "cap", "tab:x")
+                                [Row("coin", label="COIN"), Row("itd3", label="ITD3"),
+                                 Row("traco", label="TraCo")])], "cap", "tab:x")
     coin, itd3, traco = row_cells(tex, "COIN"), row_cells(tex, "ITD3"), row_cells(tex, "TraCo")
     kind = lambda c: "b" if c.startswith("\\textbf") else "u" if c.startswith("\\underline") else "-"  # noqa: E731
     assert [kind(c) for c in coin] == ["b", "b", "b", "b", "b", "u"]
@@ -81,7 +82,8 @@ def test_table_marks_the_right_cells_for_every_direction():
 def test_reference_rows_are_marked_as_such_and_ranked_among_themselves():
     run = summary_frame({("coin", "success_rate"): 10.0, ("itd3", "success_rate"): 20.0})
     ref = summary_frame({("coin", "success_rate"): 88.78, ("itd3", "success_rate"): 72.66}, source="paper")
-    rows = [Row("coin"), Row("itd3"), Row("coin", "paper"), Row("itd3", "paper")]
+    rows = [Row("coin", label="COIN"), Row("itd3", label="ITD3"), Row("coin", "paper", label="COIN"),
+            Row("itd3", "paper", label="ITD3")]
     tex = latex_table(pd.concat([run, ref]), [Block("intersection", "I", rows)], "cap", "tab:x", metrics=["success_rate"])
     assert row_cells(tex, "ITD3") == ["\\textbf{20.00 (1.00)}"]  # the run's best, despite the paper's 88.78
     assert row_cells(tex, "COIN") == ["\\underline{10.00 (1.00)}"]
@@ -90,10 +92,14 @@ def test_reference_rows_are_marked_as_such_and_ranked_among_themselves():
 
 
 # ---- LaTeX compiles ---------------------------------------------------------------------------------
+#: the paper's row names (a store's methods.json gives them; tables take them as labels)
+PAPER_NAMES = {"ippo": "IPPO", "mfpo": "MFPO", "cppo": "CPPO", "copo": "CoPO", "itd3": "ITD3", "traco": "TraCo",
+               "coin": "COIN"}
+
+
 def _paper_table() -> str:
     ref = read_reference(PAPER_CSV).assign(source=RUN)
-    blocks = [Block(s, f"{s.capitalize()} environment", [Row(m) for m in
-                                                         ("ippo", "mfpo", "cppo", "copo", "itd3", "traco", "coin")])
+    blocks = [Block(s, f"{s.capitalize()} environment", [Row(m, label=n) for m, n in PAPER_NAMES.items()])
               for s in ("intersection", "roundabout", "bottleneck")]
     return latex_document(latex_table(ref, blocks, "The paper's Table 1 \\& 100\\% (captions are LaTeX)", "tab:t1",
                                       notes=["* a note"]), "table1.tex")
@@ -331,3 +337,35 @@ def test_ablation_table_when_coin_variants_are_present(store, tmp_path):
     assert "COIN w/o VAE & \\textbf{50.00 (0.00)}" in tex
     assert "COIN w/o VAE" not in (copy / "report" / "table1.tex").read_text()  # variants stay out of Table 1
     assert not (copy / "report" / "appendix_graph.tex").exists()
+
+
+def test_store_says_how_methods_are_shown_and_a_plugin_row_gets_its_display_name(store, tmp_path):
+    """methods.json (written by the run) labels and places rows; a plugin's display name labels its row;
+    a store without the file (older than it) shows registry names, all in Table 1, with a warning."""
+    table = json.loads((store / "methods.json").read_text())
+    assert table["methods"]["coin"] == {"display_name": "COIN", "table_group": "table1", "table_rank": 6}
+    assert table["methods"]["coin-no-vae"]["table_group"] == "ablation" and "traco" in table["methods"]
+    from coin_sumo.bench.run import method_table
+
+    template = ROOT / "examples" / "plugin_template.py"
+    copy = tmp_path / "store"
+    shutil.copytree(store, copy, ignore=shutil.ignore_patterns("checkpoint.pt", "report"))
+    (copy / "methods.json").write_text(json.dumps(method_table([str(template)])))
+    run = json.loads((copy / "run.json").read_text())
+    run["methods"] = ["my-ddpg", "itd3", "coin"]
+    (copy / "run.json").write_text(json.dumps(run))
+    src, dst = copy / "jobs" / "itd3__bottleneck__seed0", copy / "jobs" / "my-ddpg__bottleneck__seed0"
+    shutil.copytree(src, dst)
+    pd.read_csv(dst / "test_episodes.csv").assign(method="my-ddpg").to_csv(dst / "test_episodes.csv", index=False)
+    res = cli("report", str(copy), "--no-figures", "--bootstrap-resamples", "200", "--against", "my-ddpg")
+    assert res.returncode == 0, res.stderr
+    tex = (copy / "report" / "table1.tex").read_text()
+    labels = [ln.split(" &")[0] for ln in tex.splitlines() if " & " in ln and ln.split(" &")[0] in
+              ("ITD3", "COIN", "MyDDPG", "my-ddpg", "itd3", "coin")]
+    assert labels == ["ITD3", "COIN", "MyDDPG"]  # the paper's rows in its order, then the plugin's
+    assert "MyDDPG" in (copy / "report" / "stats.tex").read_text()
+    (copy / "methods.json").unlink()
+    res = cli("report", str(copy), "--no-figures", "--bootstrap-resamples", "200", "--against", "my-ddpg")
+    assert res.returncode == 0 and "warning: no methods.json" in res.stderr
+    tex = (copy / "report" / "table1.tex").read_text()
+    assert "my-ddpg &" in tex and "itd3 &" in tex and "MyDDPG" not in tex  # names, in the run's order

@@ -16,11 +16,8 @@ from typing import Any
 
 from coin_sumo.bench import config as cfgmod
 from coin_sumo.bench.jobs import plan_jobs
-from coin_sumo.bench.store import ResultsStore, StoreError, oserror_line
+from coin_sumo.bench.store import ResultsStore, StoreError, atomic_write_json, oserror_line
 
-TABLE1_METHODS = ("coin", "ippo", "itd3", "cppo", "mfpo", "copo", "traco")
-ABLATIONS = ("coin", "coin-no-gat", "coin-no-vae", "coin-no-vae-gat", "coin-attn-local", "coin-sparse-graph",
-             "coin-gcn", "coin-sage")
 MAX_ATTEMPTS = 2  # a failed job is retried once
 
 
@@ -30,6 +27,7 @@ class RunError(RuntimeError):
 
 def resolve(args: argparse.Namespace) -> dict[str, Any]:
     """The resolved config of a run: profile + choices + overrides, validated against the registry."""
+    from coin_sumo.methods.base import ABLATION_GROUPS
     from coin_sumo.methods.registry import get_method, load_plugin
     from coin_sumo.scenarios import BENCHMARK_SCENARIOS, get_scenario
 
@@ -40,9 +38,9 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     plugin_names = [load_plugin(p).name for p in plugins]
     methods: list[str] = []
     if args.all_methods:
-        methods += TABLE1_METHODS
+        methods += methods_in_groups(("table1",))
     if args.ablations:
-        methods += ABLATIONS
+        methods += ["coin", *methods_in_groups(ABLATION_GROUPS)]  # COIN: the reference row of each table
     if args.methods is not None:
         methods += _name_list(args.methods, "--methods")
     if not methods:
@@ -73,6 +71,30 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     cfgmod.check_method_config(resolved["method_config"], classes, _registered(), explicit)
     cfgmod.check_sweep_capacity(resolved)
     return resolved
+
+
+def methods_in_groups(groups: tuple[str, ...]) -> list[str]:
+    """The registered methods whose ``table_group`` is one of ``groups`` (--all-methods, --ablations).
+
+    COIN first (the method under study: every comparison is against it, and its jobs are the longest,
+    so a pool starts them first), then by group in ``TABLE_GROUPS`` order and ``table_rank``."""
+    from coin_sumo.methods.base import TABLE_GROUPS, method_info
+
+    info = {name: method_info(cls) for name, cls in _registered().items()}
+    return sorted((n for n, i in info.items() if i["table_group"] in groups),
+                  key=lambda n: (n != "coin", TABLE_GROUPS.index(info[n]["table_group"]), info[n]["table_rank"], n))
+
+
+def method_table(plugins: list[str]) -> dict[str, Any]:
+    """Display name, table group and rank of every registered method (the run's plugins loaded): the
+    store's methods.json, from which the report labels and places rows without importing any method."""
+    from coin_sumo.methods.base import TABLE_GROUPS, method_info
+    from coin_sumo.methods.registry import load_plugin
+
+    for p in plugins:
+        load_plugin(p)
+    return {"table_groups": list(TABLE_GROUPS),
+            "methods": {name: method_info(cls) for name, cls in sorted(_registered().items())}}
 
 
 def _registered() -> dict[str, type]:
@@ -192,6 +214,7 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
     store = ResultsStore(root)
     resumed = store.open(resolved, jobs)
     try:
+        atomic_write_json(root / "methods.json", method_table(list(resolved.get("plugins", []))))
         return _execute(store, jobs, executor, resumed, root, quiet)
     except OSError as exc:  # the parent's own writes (manifest) on a full disk: one line, resumable
         executor.stop()
@@ -298,7 +321,7 @@ def cli_run(args: argparse.Namespace) -> int:
 
 def add_cli(subparsers: Any) -> None:
     p = subparsers.add_parser("run", help="train and test methods x scenarios x seeds into a results store")
-    p.add_argument("--all-methods", action="store_true", help="the seven methods of Table 1: " + ", ".join(TABLE1_METHODS))
+    p.add_argument("--all-methods", action="store_true", help="the methods of the paper's Table 1 (table_group \"table1\"), COIN first")
     p.add_argument("--methods", help="comma list of registered method names (ablations and plugins included)")
     p.add_argument("--ablations", action="store_true", help="COIN and its variants")
     p.add_argument("--scenarios", help="comma list (default: intersection,roundabout,bottleneck)")

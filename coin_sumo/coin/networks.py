@@ -31,6 +31,9 @@ import torch.nn.functional as F
 from numba import njit, prange
 from torch import nn
 
+from coin_sumo.methods.neighbours import within_radius
+from coin_sumo.methods.nets import diag_gaussian_kl
+
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
 
@@ -49,14 +52,16 @@ def masked_softmax(scores: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
     return torch.softmax(f32(scores).masked_fill(~allowed, float("-inf")), dim=-1)
 
 
-def gaussian_kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
-    """Closed-form KL( N(mu, exp(logvar)) || N(0, I) ), summed over the last dim."""
-    return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)
+def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """The CVAE's KL( N(mu, exp(logvar)) || N(0, I) ), summed over the last dim: the shared diagonal-Gaussian
+    KL (:func:`coin_sumo.methods.nets.diag_gaussian_kl`) with log std = logvar / 2 against mean 0, log std 0."""
+    zero = torch.zeros_like(mu)
+    return diag_gaussian_kl(mu, 0.5 * logvar, zero, zero)
 
 
 def radius_adjacency(pos: torch.Tensor, mask: torch.Tensor, radius: float) -> torch.Tensor:
     """[B, n, n] bool: j and k both present and closer than ``radius`` metres (positions in metres; the
-    shared strict test of :mod:`coin_sumo.methods.neighbours`; j == k is always in: distance 0)."""
+    shared strict test of :mod:`coin_sumo.methods.neighbours`; j == k is in for any radius > 0)."""
     return within_radius(pos, pos, radius) & mask[:, :, None] & mask[:, None, :]
 
 
@@ -120,7 +125,7 @@ class LocalCVAE(nn.Module):
         sq = 0.5 * (f32(y_hat) - y[:, None, :]).pow(2).sum(-1)
         recon = (sq * w).sum() / w.sum().clamp_min(1.0)
         maskf = mask.float()
-        kl = (gaussian_kl(f32(mu), f32(logvar)) * maskf).sum() / maskf.sum().clamp_min(1.0)
+        kl = (kl_to_standard_normal(f32(mu), f32(logvar)) * maskf).sum() / maskf.sum().clamp_min(1.0)
         return {"loss": recon + kl_weight * kl, "recon": recon, "kl": kl}
 
 

@@ -1,7 +1,9 @@
 """COIN's ablations (paper Table 2) and appendix variants: the same :class:`COIN` class, other defaults.
 
 Each variant is a thin registered subclass whose ``Config`` only changes the structural switches
-(``local``, ``graph``, ``graph_radius``, ``baseline``); all training code is COIN's.
+(``local``, ``graph``, ``graph_radius``, ``baseline``); all training code is COIN's. Each also says
+how the report shows it (``display_name``, ``table_group``: the table of COIN's comparisons it is in,
+``table_rank``: its row there); these are never inherited from COIN (see ``Method``).
 """
 from __future__ import annotations
 
@@ -72,48 +74,72 @@ class COINNoGAT(COIN):
     name: ClassVar[str] = "coin-no-gat"
     summary: ClassVar[str] = "COIN ablation: no GAT (mean pooling over agents)"
     Config: ClassVar[type] = COINNoGATConfig
+    display_name: ClassVar[str] = "COIN w/o GAT"
+    table_group: ClassVar[str] = "ablation"
+    table_rank: ClassVar[int] = 0  #: row 1 of the paper's Table 2
 
 
 class COINNoVAE(COIN):
     name: ClassVar[str] = "coin-no-vae"
     summary: ClassVar[str] = "COIN ablation: no CVAE latents"
     Config: ClassVar[type] = COINNoVAEConfig
+    display_name: ClassVar[str] = "COIN w/o VAE"
+    table_group: ClassVar[str] = "ablation"
+    table_rank: ClassVar[int] = 1  #: row 2 of the paper's Table 2
 
 
 class COINNoVAEGAT(COIN):
     name: ClassVar[str] = "coin-no-vae-gat"
     summary: ClassVar[str] = "COIN ablation: neither CVAE nor GAT"
     Config: ClassVar[type] = COINNoVAEGATConfig
+    display_name: ClassVar[str] = "COIN w/o VAE+GAT"
+    table_group: ClassVar[str] = "ablation"
+    table_rank: ClassVar[int] = 2  #: row 3 of the paper's Table 2 (COIN itself is the last)
 
 
 class COINAttnLocal(COIN):
     name: ClassVar[str] = "coin-attn-local"
     summary: ClassVar[str] = "COIN variant: attention-based pairwise fusion instead of the CVAE"
     Config: ClassVar[type] = COINAttnLocalConfig
+    display_name: ClassVar[str] = "COIN (attention)"
+    table_group: ClassVar[str] = "appendix_local"
+    table_rank: ClassVar[int] = 0  #: after COIN, as in the appendix
 
 
 class COINSparseGraph(COIN):
     name: ClassVar[str] = "coin-sparse-graph"
     summary: ClassVar[str] = "COIN variant: 40 m radius graph instead of all agents"
     Config: ClassVar[type] = COINSparseGraphConfig
+    display_name: ClassVar[str] = "COIN (sparse graph)"
+    table_group: ClassVar[str] = "appendix_graph"
+    table_rank: ClassVar[int] = 0  #: after COIN, as in the appendix
 
 
 class COINGCN(COIN):
     name: ClassVar[str] = "coin-gcn"
     summary: ClassVar[str] = "COIN variant: GCN instead of GAT"
     Config: ClassVar[type] = COINGCNConfig
+    display_name: ClassVar[str] = "COIN (GCN)"
+    table_group: ClassVar[str] = "appendix_encoder"
+    table_rank: ClassVar[int] = 0  #: after COIN, as in the appendix
 
 
 class COINSAGE(COIN):
     name: ClassVar[str] = "coin-sage"
     summary: ClassVar[str] = "COIN variant: GraphSAGE instead of GAT"
     Config: ClassVar[type] = COINSAGEConfig
+    display_name: ClassVar[str] = "COIN (GraphSAGE)"
+    table_group: ClassVar[str] = "appendix_encoder"
+    table_rank: ClassVar[int] = 1  #: after COIN and the GCN
 
 
 class COINNoBaseline(COIN):
     name: ClassVar[str] = "coin-no-baseline"
     summary: ClassVar[str] = "COIN variant: actor loss without the counterfactual baseline V^b"
     Config: ClassVar[type] = COINNoBaselineConfig
+    display_name: ClassVar[str] = "COIN w/o baseline"
+    table_group: ClassVar[str] = "extra"
+    table_rank: ClassVar[int] = 0  #: not in the paper: first of the extra rows
 
 
 #: registry name -> class, in the order of the paper's tables (then coin-no-baseline, not in the paper)

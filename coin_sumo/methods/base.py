@@ -34,6 +34,17 @@ STATE_DIM = 10  #: local world-frame state size (docs/design.md section 4.4)
 ACT_DIM = 2  #: steering, throttle/brake in [-1, 1]
 
 
+#: the report's tables a method's rows can go in (``Method.table_group``), in the report's order:
+#: "table1" = a method of the paper's Table 1; "ablation" = a COIN variant of the paper's Table 2;
+#: "appendix_local" / "appendix_graph" / "appendix_encoder" = a COIN variant of one of the appendix's
+#: comparisons (CVAE vs attention, full vs radius graph, GAT vs GCN vs GraphSAGE), each table also
+#: showing COIN itself; "extra" = anything else (plugins): rows in Table 1 after the paper's methods.
+#: ``coin-bench run --all-methods`` runs the "table1" group, ``--ablations`` COIN and the four COIN-variant groups.
+TABLE_GROUPS = ("table1", "ablation", "appendix_local", "appendix_graph", "appendix_encoder", "extra")
+#: the groups whose methods are COIN variants compared with COIN in a table of their own
+ABLATION_GROUPS = TABLE_GROUPS[1:5]
+
+
 class ContractError(TypeError):
     """A class does not satisfy the Method contract (the message names what is missing)."""
 
@@ -104,6 +115,12 @@ class Method(abc.ABC):
     needs_state: ClassVar[bool] = False  #: uses the centralised world-frame states during training
     needs_neighbours: ClassVar[bool] = False  #: uses other agents in the same frame during training
     acts_on_neighbours: ClassVar[bool] = False  #: its acting policy reads other agents' obs/states (TraCo)
+    # how the report shows it (the run writes these into the store's methods.json; the report reads that).
+    # Read from the class itself, never inherited: a subclass registered under another name (a COIN
+    # variant, a plugin built on ITD3) is another method and gets the defaults unless it sets its own.
+    display_name: ClassVar[str] = ""  #: label of its rows, curves and tests in the report ("": the registry name)
+    table_group: ClassVar[str] = "extra"  #: the report table its rows go in: one of TABLE_GROUPS
+    table_rank: ClassVar[int] = 1000  #: its row within that table, as in the paper (default: after the paper's rows)
 
     def __init__(self, obs_dim: int = OBS_DIM, state_dim: int = STATE_DIM, act_dim: int = ACT_DIM,
                  config: Any = None, device: str | torch.device = "auto", seed: int = 0) -> None:
@@ -177,6 +194,9 @@ def validate_method_class(cls: Any) -> type[Method]:
     for attr, typ in _REQUIRED_ATTRS:
         if not isinstance(getattr(cls, attr, None), typ):
             missing.append(f"class attribute '{attr}' ({typ.__name__})")
+    if vars(cls).get("table_group", "extra") not in TABLE_GROUPS:
+        missing.append(f"class attribute 'table_group' as one of {', '.join(TABLE_GROUPS)} "
+                       f"(got {vars(cls)['table_group']!r})")
     for meth in _REQUIRED_METHODS:
         fn = getattr(cls, meth, None)
         if not callable(fn) or getattr(fn, "__isabstractmethod__", False):
@@ -199,6 +219,23 @@ def validate_method_class(cls: Any) -> type[Method]:
     if missing:
         raise ContractError(f"{label} does not satisfy the Method contract: missing {'; '.join(missing)}")
     return cls
+
+
+def method_info(cls: Any) -> dict[str, Any]:
+    """What the report needs to know of a method class: its display name, table group and rank.
+
+    Only the class's own attributes count (not a parent's: see :class:`Method`); unset or malformed
+    values fall back to the defaults (the registry name, "extra", 1000), so a plugin without them is
+    still shown, under its own name, after the paper's rows.
+    """
+    own = vars(cls) if isinstance(cls, type) else {}
+    name = str(getattr(cls, "name", ""))
+    display = own.get("display_name", "")
+    group = own.get("table_group", "extra")
+    rank = own.get("table_rank", 1000)
+    return {"display_name": display if isinstance(display, str) and display else name,
+            "table_group": group if group in TABLE_GROUPS else "extra",
+            "table_rank": rank if isinstance(rank, int) and not isinstance(rank, bool) else 1000}
 
 
 def config_docs(config_cls: type) -> dict[str, str]:
@@ -244,6 +281,6 @@ def config_from_dict(config_cls: type, values: dict[str, Any] | None) -> Any:
 
 
 __all__ = [
-    "ACT_DIM", "OBS_DIM", "STATE_DIM", "ContractError", "JointFrame", "Method", "config_docs",
-    "config_from_dict", "resolve_device", "validate_method_class",
+    "ABLATION_GROUPS", "ACT_DIM", "OBS_DIM", "STATE_DIM", "TABLE_GROUPS", "ContractError", "JointFrame", "Method",
+    "config_docs", "config_from_dict", "method_info", "resolve_device", "validate_method_class",
 ]

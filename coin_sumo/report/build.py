@@ -15,18 +15,19 @@ import pandas as pd
 
 from coin_sumo import stats
 from coin_sumo.report import figures as figs
-from coin_sumo.report.data import (METRIC_KEYS, ReportError, StoreData, display_name, load_store,
-                                   read_reference)
+from coin_sumo.report.data import METRIC_KEYS, ReportError, StoreData, load_store, read_reference
 from coin_sumo.report.tables import (RUN, Block, Row, fmt_num, frame_to_latex, html_table, latex_document,
                                      latex_table, rules_caption, tex_escape)
 
-#: the paper's ablation table (Table 2) and its appendix comparisons (A.1-A.3): (file, title, methods)
-COMPARISONS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
-    ("ablation", "COIN's ablation study", ("coin-no-gat", "coin-no-vae", "coin-no-vae-gat", "coin")),
-    ("appendix_local", "COIN's local interaction module: CVAE vs attention", ("coin", "coin-attn-local")),
-    ("appendix_graph", "COIN's graph: fully connected vs 40 m radius", ("coin", "coin-sparse-graph")),
-    ("appendix_encoder", "COIN's graph encoder: GAT, GCN, GraphSAGE", ("coin", "coin-gcn", "coin-sage")),
+#: the paper's ablation table (Table 2) and its appendix comparisons (A.1-A.3): (file, title, where COIN's
+#: own row goes). A table's other rows are the methods whose ``table_group`` is its file name (methods.json).
+COMPARISONS: tuple[tuple[str, str, str], ...] = (
+    ("ablation", "COIN's ablation study", "last"),
+    ("appendix_local", "COIN's local interaction module: CVAE vs attention", "first"),
+    ("appendix_graph", "COIN's graph: fully connected vs 40 m radius", "first"),
+    ("appendix_encoder", "COIN's graph encoder: GAT, GCN, GraphSAGE", "first"),
 )
+COMPARED_WITH = "coin"  #: the method every comparison table compares its variants with
 
 
 @dataclass
@@ -52,6 +53,12 @@ def scenario_title(data: StoreData, scenario: str) -> str:
     return f"{scenario.capitalize()} environment" + (f" with {n} initialized agents" if n else "")
 
 
+def comparison_members(data: StoreData, name: str, where: str) -> list[str]:
+    """The rows of comparison table ``name``: its group's methods in rank order, COIN first or last."""
+    variants = data.table.in_group(name)
+    return [*variants, COMPARED_WITH] if where == "last" else [COMPARED_WITH, *variants]
+
+
 def build_report(store: str | Path, out: str | Path | None = None, reference_csv: str | Path | None = None,
                  reference_label: str = "paper", method: str = "coin", against: str = "copo,traco",
                  alpha: float = stats.DEFAULT_ALPHA, seed: int = 0, n_resamples: int = 10_000,
@@ -61,10 +68,33 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
 
     Raises ReportError (one line) for input it cannot use: not a store, a bad reference CSV, an
     unwritable output folder. Outputs of an earlier report that this one does not rewrite are removed,
-    so the folder never mixes two reports.
+    so the folder never mixes two reports. One function per output, in this order: summary.csv,
+    stats.csv/.tex, table1.tex and the comparison tables, figures, index.html.
     """
     data = load_store(store)
-    out = Path(out) if out else data.root / "report"
+    rep = Report(prepare_out(Path(out) if out else data.root / "report"))
+    ref = None
+    if reference_csv is not None:  # plugins of the run and methods known at run time count too
+        ref = read_reference(reference_csv, known_methods=set(data.methods) | set(data.table.info))
+        other = sorted(set(ref["scenario"]) - set(data.scenarios))
+        if other:
+            rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
+    note_missing_jobs(rep, data)
+    typeset = write_summary(rep, data, ref, reference_label, n_resamples, seed)
+    baselines = write_stats(rep, data, method, against, alpha)
+    main_methods = write_tables(rep, data, typeset, ref, reference_label, reference_csv)
+    if with_figures and not data.episodes.empty:
+        write_figures(rep, data, main_methods, method, seed, tsne_pairs)
+    from coin_sumo.report.html import write_index
+
+    rep.files.append(write_index(rep, data, method, baselines, alpha, ref is not None, reference_label))
+    for w in rep.warnings:
+        say(f"warning: {w}")
+    return rep
+
+
+def prepare_out(out: Path) -> Path:
+    """Create the report folder and remove what an earlier report wrote that this one may not rewrite."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         stale = [out / f"{name}.tex" for name, _, _ in COMPARISONS] + [out / "latent_clusters.csv"]
@@ -73,24 +103,22 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
             path.unlink(missing_ok=True)
     except OSError as exc:
         raise ReportError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
-    rep = Report(out)
-    ref = None
-    if reference_csv is not None:
-        ref = read_reference(reference_csv, known_methods=set(data.methods))  # plugins of the run count too
-        other = sorted(set(ref["scenario"]) - set(data.scenarios))
-        if other:
-            rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
+    return out
 
-    # ---- which jobs are missing --------------------------------------------------------------------
+
+def note_missing_jobs(rep: Report, data: StoreData) -> None:
+    """A warning per unfinished job (its rows are marked *), then the store's own warnings."""
     for j in data.unfinished():
         rep.warnings.append(f"job {j.id} is {j.state}" + (f": {j.error}" if j.error else "") +
                             " (left out; its rows are marked *)")
     rep.warnings += data.warnings
     if data.episodes.empty:
         rep.warnings.append("no finished jobs: tables and figures are empty")
-    incomplete = data.incomplete_cells()
 
-    # ---- summary.csv --------------------------------------------------------------------------------
+
+def write_summary(rep: Report, data: StoreData, ref: pd.DataFrame | None, reference_label: str,
+                  n_resamples: int, seed: int) -> pd.DataFrame:
+    """summary.csv (the run's rows only); returns the rows to typeset: the run's and the reference's."""
     metrics = [m for m in METRIC_KEYS if data.episodes.empty or m in data.episodes.columns]
     summary = (stats.summarise(data.episodes, metrics, n_resamples=n_resamples, seed=seed)
                if not data.episodes.empty else pd.DataFrame(columns=["method", "scenario", "metric", "mean", "std"]))
@@ -100,8 +128,11 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
     typeset = summary[["source", "method", "scenario", "metric", "mean", "std"]]
     if ref is not None:
         typeset = pd.concat([typeset, ref.assign(source=reference_label)[typeset.columns]], ignore_index=True)
+    return typeset
 
-    # ---- stats ------------------------------------------------------------------------------------
+
+def write_stats(rep: Report, data: StoreData, method: str, against: str, alpha: float) -> list[str]:
+    """stats.csv and stats.tex: the paired tests of ``method`` against each baseline; returns the baselines."""
     baselines = parse_against(against, data.methods, method)
     for b in baselines:
         if b not in data.methods:
@@ -112,95 +143,104 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
                                data.scenarios, stats.TEST_METRICS, alpha)
     rep.stats = tests
     _write(rep, "stats.csv", tests.to_csv(index=False, float_format="%.6g"))
-    _write(rep, "stats.tex", latex_document(stats_latex(tests, method, alpha), "stats.tex"))
+    _write(rep, "stats.tex", latex_document(stats_latex(tests, method, alpha, data.display_name), "stats.tex"))
     rep.tables["stats"] = stats_html(tests, method, alpha)
+    return baselines
 
-    # ---- Table 1 and the comparison tables --------------------------------------------------------
-    def blocks_for(methods: Sequence[str], ref_methods: Sequence[str]) -> list[Block]:
-        blocks = []
-        for s in data.scenarios:
-            rows = [Row(m, flag="*" if (m, s) in incomplete else "") for m in methods if m in data.methods]
-            if ref is not None:
-                have = ref[ref["scenario"] == s]["method"].unique()
-                rows += [Row(m, reference_label) for m in _order(have) if m in ref_methods]
-            if rows:
-                blocks.append(Block(s, scenario_title(data, s), rows))
-        return blocks
 
-    notes = table_notes(data, incomplete, ref is not None, reference_label, reference_csv)
-    comparison_methods = {m for _, _, ms in COMPARISONS for m in ms} - {"coin"}
-    main_methods = [m for m in data.methods if m not in comparison_methods] or data.methods
-    b1 = blocks_for(main_methods, [m for m in _known_methods() + list(data.methods) if m not in comparison_methods])
+def table_blocks(data: StoreData, methods: Sequence[str], ref: pd.DataFrame | None, reference_label: str,
+                 ref_methods: Sequence[str]) -> list[Block]:
+    """One block per scenario: the run's rows of ``methods`` (* = unfinished jobs), then the reference's."""
+    incomplete = data.incomplete_cells()
+    blocks = []
+    for s in data.scenarios:
+        rows = [Row(m, label=data.display_name(m), flag="*" if (m, s) in incomplete else "")
+                for m in methods if m in data.methods]
+        if ref is not None:
+            have = ref[ref["scenario"] == s]["method"].unique()
+            rows += [Row(m, reference_label, label=data.display_name(m)) for m in data.table.order(list(have))
+                     if m in ref_methods]
+        if rows:
+            blocks.append(Block(s, scenario_title(data, s), rows))
+    return blocks
+
+
+def write_tables(rep: Report, data: StoreData, typeset: pd.DataFrame, ref: pd.DataFrame | None,
+                 reference_label: str, reference_csv: str | Path | None) -> list[str]:
+    """table1.tex and each comparison table the run has rows for; returns Table 1's methods."""
+    notes = table_notes(data, data.incomplete_cells(), ref is not None, reference_label, reference_csv)
+    comparisons = [(name, title, comparison_members(data, name, where)) for name, title, where in COMPARISONS]
+    compared = {m for _, _, ms in comparisons for m in ms} - {COMPARED_WITH}
+    main_methods = [m for m in data.methods if m not in compared] or data.methods
+    b1 = table_blocks(data, main_methods, ref, reference_label,
+                      [m for m in _known_methods() + list(data.methods) if m not in compared])
     caption = ("Comparative results of the methods in each traffic environment (coin-bench run "
                f"{tex_escape(data.root.name)}). " + rules_caption("Reference rows are ranked among themselves."
                                                                   if ref is not None else ""))
     _write(rep, "table1.tex", latex_document(latex_table(typeset, b1, caption, "tab:coin-bench-table1",
                                                          notes=notes), "table1.tex"))
     rep.tables["table1"] = html_table(typeset, b1)
-    for name, title, members in COMPARISONS:
+    for name, title, members in comparisons:
         present = [m for m in members if m in data.methods]
-        if len(present) < 2 or not any(m != "coin" for m in present):
+        if len(present) < 2 or not any(m != COMPARED_WITH for m in present):
             continue
-        bl = blocks_for(present, members)
+        bl = table_blocks(data, present, ref, reference_label, members)
         _write(rep, f"{name}.tex", latex_document(latex_table(typeset, bl, f"{title}. " + rules_caption(),
                                                               f"tab:coin-bench-{name}", notes=notes), f"{name}.tex"))
         rep.tables[name] = html_table(typeset, bl)
+    return main_methods
 
-    # ---- figures ------------------------------------------------------------------------------------
-    if with_figures and not data.episodes.empty:
-        fig_dir = out / "figures"
 
-        def figure(what: str, fn: Callable, *fargs):
-            """One figure; a failure (a file the checks let through, a plotting error) costs that figure
-            only, with a warning, never the rest of the report or index.html."""
-            try:
-                return fn(*fargs)
-            except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
-                msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-                rep.warnings.append(f"no {what}: {type(exc).__name__}" + (f": {msg}" if msg else ""))
-                return None
+def write_figures(rep: Report, data: StoreData, main_methods: list[str], method: str, seed: int,
+                  tsne_pairs: int) -> None:
+    """Every figure; one that fails costs that figure only (a warning), never the rest of the report."""
+    fig_dir = rep.out / "figures"
 
-        made = [figure("training curves", figs.training_curves, data, fig_dir),
-                figure("radar chart", figs.radar, summary[summary["source"] == RUN], data.scenarios, main_methods,
-                       fig_dir, data.methods),
-                figure("generalisation figure", figs.generalisation, data, fig_dir)]
-        for s in data.scenarios:
-            made.append(figure(f"trajectory plot for {s}", figs.trajectories, data, s, fig_dir))
-        from coin_sumo.report.latents import tsne_figure
-
-        tsne_method = method if method in data.methods else "coin"
-        failed = True
+    def figure(what: str, fn: Callable, *fargs):
         try:
-            res = tsne_figure(data, fig_dir, tsne_method, per_scenario=tsne_pairs, seed=seed)
-            failed = False
-        except ImportError as exc:
-            res = None
-            rep.warnings.append(f"no t-SNE figure: {exc} (pip install scikit-learn)")
+            return fn(*fargs)
         except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
-            res = None
-            rep.warnings.append(f"no t-SNE figure: {type(exc).__name__}")
-        if failed:
-            pass
-        elif res is None:
-            rep.warnings.append(f"no t-SNE figure: no latents.npz in the finished {tsne_method} jobs")
-        else:
-            made.append(res[0])
-            _write(rep, "latent_clusters.csv", res[1].to_csv(index=False, float_format="%.4g"))
-            rep.tables["latent_clusters"] = res[1][["scenario", "cluster", "pairs", "description"]].to_html(
-                index=False, classes="plain")
-        for f in made:
-            if f is not None:
-                rep.figures.append(f)
-                rep.files += [f.png, f.pdf]
-        if not rep.figures:
-            rep.warnings.append("no figures: nothing to draw")
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            rep.warnings.append(f"no {what}: {type(exc).__name__}" + (f": {msg}" if msg else ""))
+            return None
 
-    from coin_sumo.report.html import write_index
+    summary = rep.summary if rep.summary is not None else pd.DataFrame(columns=["source"])
+    made = [figure("training curves", figs.training_curves, data, fig_dir),
+            figure("radar chart", figs.radar, summary[summary["source"] == RUN], data.scenarios, main_methods,
+                   fig_dir, data.methods, data.display_name),
+            figure("generalisation figure", figs.generalisation, data, fig_dir)]
+    for s in data.scenarios:
+        made.append(figure(f"trajectory plot for {s}", figs.trajectories, data, s, fig_dir))
+    made.append(write_tsne(rep, data, fig_dir, method if method in data.methods else COMPARED_WITH, seed,
+                           tsne_pairs))
+    for f in made:
+        if f is not None:
+            rep.figures.append(f)
+            rep.files += [f.png, f.pdf]
+    if not rep.figures:
+        rep.warnings.append("no figures: nothing to draw")
 
-    rep.files.append(write_index(rep, data, method, baselines, alpha, ref is not None, reference_label))
-    for w in rep.warnings:
-        say(f"warning: {w}")
-    return rep
+
+def write_tsne(rep: Report, data: StoreData, fig_dir: Path, tsne_method: str, seed: int,
+               tsne_pairs: int) -> figs.FigureFile | None:
+    """The t-SNE figure of the method's latents.npz and latent_clusters.csv; None (with a warning) if none."""
+    from coin_sumo.report.latents import tsne_figure
+
+    try:
+        res = tsne_figure(data, fig_dir, tsne_method, per_scenario=tsne_pairs, seed=seed)
+    except ImportError as exc:
+        rep.warnings.append(f"no t-SNE figure: {exc} (pip install scikit-learn)")
+        return None
+    except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
+        rep.warnings.append(f"no t-SNE figure: {type(exc).__name__}")
+        return None
+    if res is None:
+        rep.warnings.append(f"no t-SNE figure: no latents.npz in the finished {tsne_method} jobs")
+        return None
+    _write(rep, "latent_clusters.csv", res[1].to_csv(index=False, float_format="%.4g"))
+    rep.tables["latent_clusters"] = res[1][["scenario", "cluster", "pairs", "description"]].to_html(
+        index=False, classes="plain")
+    return res[0]
 
 
 def _known_methods() -> list[str]:
@@ -209,24 +249,17 @@ def _known_methods() -> list[str]:
     return known_method_names()
 
 
-def _order(methods) -> list[str]:
-    from coin_sumo.report.data import method_order
-
-    return method_order(list(methods))
-
-
 def _empty_episodes() -> pd.DataFrame:
     return pd.DataFrame(columns=["method", "scenario", "train_seed", "test_seed", *METRIC_KEYS])
 
 
 def _write(rep: Report, name: str, text: str) -> None:
+    from coin_sumo.atomic import atomic_write_text
+
     path = rep.out / name
-    tmp = path.with_name(f".{name}.tmp")
     try:
-        tmp.write_text(text)
-        tmp.replace(path)
+        atomic_write_text(path, text)
     except OSError as exc:  # a full disk: no temporary file left, one line naming the file
-        tmp.unlink(missing_ok=True)
         raise ReportError(f"cannot write {path}: {exc.strerror or exc}") from None
     rep.files.append(path)
 
@@ -234,7 +267,7 @@ def _write(rep: Report, name: str, text: str) -> None:
 def table_notes(data: StoreData, incomplete: dict, has_ref: bool, label: str, ref_file) -> list[str]:
     notes = []
     if incomplete:
-        parts = [f"{tex_escape(display_name(m))} in {s}: {d} of {n} jobs" for (m, s), (d, n) in incomplete.items()]
+        parts = [f"{tex_escape(data.display_name(m))} in {s}: {d} of {n} jobs" for (m, s), (d, n) in incomplete.items()]
         notes.append("* Not every job finished; the row uses the finished ones (" + "; ".join(parts) + ").")
     if has_ref:
         notes.append(f"$^\\dagger$ Published numbers ({tex_escape(label)}, from {tex_escape(Path(ref_file).name)}), "
@@ -256,13 +289,14 @@ def test_note(t) -> str:
     return "; ".join(parts)
 
 
-def stats_latex(tests: pd.DataFrame, method: str, alpha: float) -> str:
+def stats_latex(tests: pd.DataFrame, method: str, alpha: float, label: Callable[[str], str] = str) -> str:
+    """stats.tex's table; ``label`` gives a method's shown name (the store's display name)."""
     m = int(tests["m"].iloc[0]) if len(tests) else 0
     rows = []
     for _, t in tests.iterrows():
         ci = f"[{fmt_num(t.ci_low, 2)}, {fmt_num(t.ci_high, 2)}]"
         rows.append({"Scenario": t.scenario, "Metric": tex_escape(t.metric),
-                     "Baseline": tex_escape(display_name(t.baseline)),
+                     "Baseline": tex_escape(label(t.baseline)),
                      "Pairs": int(t.n_pairs), "Mean diff.": fmt_num(t.mean_diff, 2), "95\\% CI": ci,
                      "$t$": fmt_num(t.t, 2), "df": fmt_num(t.df, 0), "$p$": fmt_num(t.p, 4),
                      "Bonferroni": _decision(t.bonferroni_reject), "Holm": _decision(t.holm_reject),
@@ -270,9 +304,9 @@ def stats_latex(tests: pd.DataFrame, method: str, alpha: float) -> str:
     df = pd.DataFrame(rows, columns=["Scenario", "Metric", "Baseline", "Pairs", "Mean diff.", "95\\% CI", "$t$",
                                      "df", "$p$", "Bonferroni", "Holm", "Note"])
     thr = f"{alpha / m:.3g}" if m else "--"
-    caption = (f"Paired t-tests (scipy ttest\\_rel, two-sided) of {tex_escape(display_name(method))} against each "
+    caption = (f"Paired t-tests (scipy ttest\\_rel, two-sided) of {tex_escape(label(method))} against each "
                "baseline, test episodes paired by (train seed, test seed); mean difference = "
-               f"{tex_escape(display_name(method))} $-$ baseline. Family of $m={m}$ tests made; Bonferroni threshold "
+               f"{tex_escape(label(method))} $-$ baseline. Family of $m={m}$ tests made; Bonferroni threshold "
                f"$\\alpha/m = {alpha:g}/{m} = {thr}$ (statsmodels multipletests method='bonferroni'), Holm's step-down "
                "procedure at the same $\\alpha$ (method='holm'). 'reject' = the difference is significant.")
     return frame_to_latex(df, caption, "tab:coin-bench-stats", "lllrrlrrrlll")
@@ -287,4 +321,5 @@ def stats_html(tests: pd.DataFrame, method: str, alpha: float) -> str:
     return tests[cols].to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="–", classes="plain")
 
 
-__all__ = ["COMPARISONS", "Report", "build_report", "parse_against", "stats_html", "stats_latex"]
+__all__ = ["COMPARED_WITH", "COMPARISONS", "Report", "build_report", "comparison_members", "parse_against",
+           "stats_html", "stats_latex"]

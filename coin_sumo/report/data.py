@@ -13,6 +13,8 @@ from typing import Any
 
 import pandas as pd
 
+from coin_sumo.metrics import METRIC_KEYS as _RUN_METRIC_KEYS
+
 METRICS: tuple[tuple[str, str, str], ...] = (
     # key, column title (the paper's), direction: "up" = higher is better
     ("success_rate", "Success Rate", "up"),
@@ -22,19 +24,13 @@ METRICS: tuple[tuple[str, str, str], ...] = (
     ("safety", "Safety", "up"),
     ("avg_travel_steps", "Average Travel Steps", "down"),
 )
-METRIC_KEYS = tuple(m[0] for m in METRICS)
+METRIC_KEYS = tuple(m[0] for m in METRICS)  #: the six keys of coin_sumo.metrics, in Table 1's column order
+if set(METRIC_KEYS) != set(_RUN_METRIC_KEYS):  # the report names exactly the metrics the run writes
+    raise ImportError(f"report metrics {METRIC_KEYS} differ from coin_sumo.metrics {_RUN_METRIC_KEYS}")
 DIRECTION = {k: d for k, _, d in METRICS}
 TITLE = {k: t for k, t, _ in METRICS}
 
-#: Table 1's row order and the paper's names; other methods follow in run order under their own names
-DISPLAY = {
-    "ippo": "IPPO", "mfpo": "MFPO", "cppo": "CPPO", "copo": "CoPO", "itd3": "ITD3", "traco": "TraCo",
-    "coin": "COIN", "coin-no-gat": "COIN w/o GAT", "coin-no-vae": "COIN w/o VAE",
-    "coin-no-vae-gat": "COIN w/o VAE+GAT", "coin-attn-local": "COIN (attention)",
-    "coin-sparse-graph": "COIN (sparse graph)", "coin-gcn": "COIN (GCN)", "coin-sage": "COIN (GraphSAGE)",
-    "coin-no-baseline": "COIN w/o baseline",
-}
-ORDER = list(DISPLAY)
+METHODS_FILE = "methods.json"  #: the run's table of every registered method's display name, table group and rank
 
 
 class ReportError(RuntimeError):
@@ -42,21 +38,64 @@ class ReportError(RuntimeError):
 
 
 def known_method_names() -> list[str]:
-    """Registered method names from the package entry points (read without importing torch), plus the paper's."""
+    """Registered method names from the package entry points (read without importing torch)."""
     import importlib.metadata
 
-    names = {ep.name for ep in importlib.metadata.entry_points(group="coin_sumo.methods")}
-    return sorted(names | set(ORDER))
+    return sorted({ep.name for ep in importlib.metadata.entry_points(group="coin_sumo.methods")})
 
 
-def display_name(method: str) -> str:
-    return DISPLAY.get(method, method)
+@dataclass
+class MethodTable:
+    """How the report labels and places each method: ``methods.json``, written by ``coin-bench run``
+    from the classes' ``display_name``, ``table_group`` and ``table_rank`` (coin_sumo.methods.base).
+
+    A method it does not know (a store older than the file, a reference row of a method unknown at
+    run time) is shown under its registry name, in Table 1, after the known ones in its given order.
+    """
+
+    groups: list[str] = field(default_factory=list)  #: the table groups in the report's order
+    info: dict[str, dict[str, Any]] = field(default_factory=dict)  #: name -> display_name, table_group, table_rank
+
+    def display_name(self, method: str) -> str:
+        return str(self.info.get(method, {}).get("display_name") or method)
+
+    def group(self, method: str) -> str:
+        return str(self.info.get(method, {}).get("table_group", "extra"))
+
+    def order(self, methods: list[str]) -> list[str]:
+        """Known methods by (table group, rank), the rest after in their given order."""
+        known = [m for m in methods if m in self.info]
+        key = {m: (self.groups.index(self.group(m)) if self.group(m) in self.groups else len(self.groups),
+                   int(self.info[m].get("table_rank", 1000)), i) for i, m in enumerate(known)}
+        return sorted(known, key=key.__getitem__) + [m for m in methods if m not in self.info]
+
+    def in_group(self, group: str) -> list[str]:
+        """Every method of the table (all registered at run time, not only the run's), in row order."""
+        return self.order(sorted(m for m in self.info if self.group(m) == group))
 
 
-def method_order(methods: list[str]) -> list[str]:
-    """Paper order first (Table 1, then the ablations), unknown methods after in their given order."""
-    known = [m for m in ORDER if m in methods]
-    return known + [m for m in methods if m not in known]
+def read_method_table(root: Path, warnings: list[str]) -> MethodTable:
+    """The store's methods.json; missing (an older store) or unreadable: an empty table (names as labels)."""
+    path = root / METHODS_FILE
+    if not path.exists():
+        warnings.append(f"no {METHODS_FILE} (a store from before it was written): methods are shown under their "
+                        "registry names, all in Table 1; running the same coin-bench run command again writes it")
+        return MethodTable()
+    try:
+        raw = json.loads(path.read_text())
+        groups, info = raw["table_groups"], raw["methods"]
+        if not (isinstance(groups, list) and all(isinstance(g, str) for g in groups) and isinstance(info, dict)):
+            raise ValueError("not {table_groups: [...], methods: {...}}")
+        good = {m: i for m, i in info.items() if isinstance(i, dict) and isinstance(i.get("display_name"), str)
+                and i.get("table_group") in groups and isinstance(i.get("table_rank"), int)}
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        warnings.append(f"{METHODS_FILE} does not parse ({type(exc).__name__}): methods are shown under their "
+                        "registry names, all in Table 1")
+        return MethodTable()
+    bad = sorted(set(info) - set(good))
+    if bad:
+        warnings.append(f"{METHODS_FILE}: entries for {', '.join(bad)} are malformed: shown under their names")
+    return MethodTable(list(groups), good)
 
 
 @dataclass
@@ -81,10 +120,16 @@ class StoreData:
     sweep: pd.DataFrame  #: sweep.csv of every finished job (may be empty)
     train_logs: pd.DataFrame  #: train_log.csv of every finished job, with method/scenario/train_seed
     warnings: list[str] = field(default_factory=list)
+    table: MethodTable = field(default_factory=MethodTable)  #: labels and table places (methods.json)
 
     @property
     def methods(self) -> list[str]:
-        return method_order(list(self.config.get("methods", [])))
+        """The run's methods in the report's row order (table group, then rank; see MethodTable.order)."""
+        return self.table.order(list(self.config.get("methods", [])))
+
+    def display_name(self, method: str) -> str:
+        """The method's label in tables, figures and tests (its registry name when the store does not say)."""
+        return self.table.display_name(method)
 
     @property
     def scenarios(self) -> list[str]:
@@ -245,7 +290,7 @@ def check_latents(path: Path, name: str) -> None:
 
     import numpy as np
 
-    from coin_sumo.report.latents import FEATURES
+    from coin_sumo.bench.latents import FEATURES
 
     try:
         with np.load(path, allow_pickle=False) as f:
@@ -295,6 +340,7 @@ def load_store(root: str | Path) -> StoreData:
         raise ReportError(f"{root}/run.json is not a coin-bench run config (no methods / protocol)")
     warnings: list[str] = []
     manifest = _read_manifest(man_path, warnings)
+    table = read_method_table(root, warnings)
 
     jobs: list[Job] = []
     for method in config["methods"]:
@@ -330,7 +376,7 @@ def load_store(root: str | Path) -> StoreData:
         if lg is not None:
             logs.append(lg.assign(method=j.method, scenario=j.scenario, train_seed=j.train_seed))
     cat = lambda fs: pd.concat(fs, ignore_index=True) if fs else pd.DataFrame()  # noqa: E731
-    return StoreData(root, config, jobs, cat(frames), cat(sweeps), cat(logs), warnings)
+    return StoreData(root, config, jobs, cat(frames), cat(sweeps), cat(logs), warnings, table)
 
 
 def read_reference(path: str | Path, known_methods: set[str] | None = None) -> pd.DataFrame:
@@ -381,5 +427,5 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
     return ref[need]
 
 
-__all__ = ["DIRECTION", "DISPLAY", "METRICS", "METRIC_KEYS", "TITLE", "Job", "ReportError", "StoreData",
-           "display_name", "load_store", "method_order", "read_reference"]
+__all__ = ["DIRECTION", "METHODS_FILE", "METRICS", "METRIC_KEYS", "TITLE", "Job", "MethodTable", "ReportError",
+           "StoreData", "load_store", "read_method_table", "read_reference"]

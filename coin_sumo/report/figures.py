@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import pandas as pd
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from coin_sumo.report.data import StoreData, display_name
+from coin_sumo.report.data import StoreData
 from coin_sumo.report.network import lane_outline, nearest_edges, read_network
 
 DPI = 100
@@ -101,9 +102,9 @@ def training_curves(data: StoreData, out: Path, metrics: tuple[str, ...] = ("suc
                 if max(len(x) for x, _ in series) < 4:  # a short run: show the logged episodes themselves
                     xs = series[0][0]
                     pts = np.mean([np.interp(xs, x, np.nan_to_num(y, nan=0.0)) for x, y in series], axis=0)
-                    ax.plot(xs, pts, color=colors[m], label=display_name(m), lw=1.5, marker="o", ms=4)
+                    ax.plot(xs, pts, color=colors[m], label=data.display_name(m), lw=1.5, marker="o", ms=4)
                     continue
-                ax.plot(grid, mu, color=colors[m], label=display_name(m), lw=1.5)
+                ax.plot(grid, mu, color=colors[m], label=data.display_name(m), lw=1.5)
                 if len(series) > 1:
                     ax.fill_between(grid, mu - sd, mu + sd, color=colors[m], alpha=0.2, lw=0)
             ax.set_title(f"{_scenario_title(s)}" if r == 0 else "")
@@ -133,8 +134,9 @@ def minmax(values: np.ndarray) -> np.ndarray:
 
 
 def radar(summary: pd.DataFrame, scenarios: list[str], methods: list[str], out: Path,
-          all_methods: list[str] | None = None) -> FigureFile | None:
-    """Per scenario: success, safety and efficiency means, min-max normalised over the run's methods."""
+          all_methods: list[str] | None = None, label: Callable[[str], str] = str) -> FigureFile | None:
+    """Per scenario: success, safety and efficiency means, min-max normalised over the run's methods;
+    ``label`` gives a method's legend name (the store's display name)."""
     s_run = summary[summary["metric"].isin(RADAR_METRICS)]
     scen = [s for s in scenarios if (s_run["scenario"] == s).any()]
     if not scen:
@@ -149,7 +151,7 @@ def radar(summary: pd.DataFrame, scenarios: list[str], methods: list[str], out: 
         norm = {k: minmax(here[k].to_numpy()) for k in RADAR_METRICS}
         for i, m in enumerate(here.index):
             vals = np.array([norm[k][i] for k in RADAR_METRICS])
-            ax.plot(np.r_[angles, angles[:1]], np.r_[vals, vals[:1]], color=colors[m], lw=1.5, label=display_name(m))
+            ax.plot(np.r_[angles, angles[:1]], np.r_[vals, vals[:1]], color=colors[m], lw=1.5, label=label(m))
             ax.fill(np.r_[angles, angles[:1]], np.r_[vals, vals[:1]], color=colors[m], alpha=0.08)
         ax.set_xticks(angles)
         ax.set_xticklabels(["success", "safety", "efficiency"], fontsize=8)
@@ -181,7 +183,7 @@ def generalisation(data: StoreData, out: Path) -> FigureFile | None:
             if h.empty:
                 continue
             ax.errorbar(h.index, h["mean"], yerr=h["std"].fillna(0), color=colors[m], marker="o", ms=3, lw=1.4,
-                        capsize=2, label=display_name(m))
+                        capsize=2, label=data.display_name(m))
         ax.set_title(_scenario_title(s))
         ax.set_xlabel("initial agents")
         ax.set_ylabel("success rate (%)")
@@ -269,7 +271,7 @@ def trajectories(data: StoreData, scenario: str, out: Path, net_file: Path | Non
         if col is not None and len(col):
             ax.scatter(col["x"], col["y"], s=14, c="black", zorder=3)
             ncoll = len(col)
-        ax.set_title(f"{display_name(m)}: {len(trajs)} agents, {ncoll} collisions", fontsize=8)
+        ax.set_title(f"{data.display_name(m)}: {len(trajs)} agents, {ncoll} collisions", fontsize=8)
         ax.set_xticks([])
         ax.set_yticks([])
     for ax in axes[n:]:

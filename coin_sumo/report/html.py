@@ -24,8 +24,7 @@ def _img(path: Path) -> str:
 def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: float, has_ref: bool,
                 ref_label: str) -> Path:
     """Write ``index.html`` in the report folder and return its path."""
-    from coin_sumo.report.data import display_name
-
+    display_name = data.display_name  # the store's labels (methods.json), registry names where it has none
     proto = data.config.get("protocol", {})
     done, total = len(data.done()), len(data.jobs)
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>coin-bench report: {html.escape(data.root.name)}"

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from coin_sumo.report.data import DIRECTION, METRIC_KEYS, TITLE, display_name
+from coin_sumo.report.data import DIRECTION, METRIC_KEYS, TITLE
 
 RUN = "run"
 
@@ -65,11 +65,11 @@ def cell_text(mean: float, std: float, mark: str | None, decimals: int = 2, late
 class Row:
     method: str
     source: str = RUN
-    label: str = ""  #: shown name; default from the method and source
+    label: str = ""  #: shown name (the store's display name of the method); "" = the method's registry name
     flag: str = ""  #: appended marker (e.g. "*" for a method with unfinished jobs)
 
     def shown(self, latex: bool) -> str:
-        name = self.label or display_name(self.method)
+        name = self.label or self.method
         if self.source != RUN:
             name += f" ({self.source})"
         name = tex_escape(name) if latex else html.escape(name)

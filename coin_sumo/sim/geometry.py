@@ -176,19 +176,62 @@ def load_geometry(spec: ScenarioSpec, net_file: Path | None = None) -> Geometry:
 
 
 def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
-    import sumolib
-
-    try:
-        net = sumolib.net.readNet(str(net_file), withInternal=True)
-    except Exception as exc:  # sumolib raises assorted errors on corrupted files
-        raise NetworkFileError(f"could not read network {net_file}: {exc}") from None
+    """Read the network, trace every (spawn lane, route) reference path, pack them, rasterise the road."""
+    net = _read_net(net_file)
 
     def edge(eid: str):
         if not net.hasEdge(eid):
             raise NetworkFileError(f"network {net_file} lacks edge {eid!r} needed by scenario {spec.name}")
         return net.getEdge(eid)
 
-    # regions: every normal edge and every junction with internal lanes
+    region_names, region_of = _regions(net, net_file)
+    lane_width = edge(spec.spawn_edges[0]).getLane(0).getWidth()
+    routes: list[_RoutePath] = []
+    spawn_lanes: list[SpawnLane] = []
+    for spawn_edge in spec.spawn_edges:
+        e0 = edge(spawn_edge)
+        for lane_idx in range(e0.getLaneNumber()):
+            lane_routes = []
+            for route in spec.routes[spawn_edge]:
+                lanes, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
+                lane_routes.append(len(routes))
+                routes.append(_route_path(tuple(route), pieces, region_of))
+            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
+    lengths = [len(r.pts) for r in routes]
+    route_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    nseg, seg_bits, seg_end_s, seg_end_xy, seg_bend = _pack_segments(routes)
+    polys, lane_polygons, junction_polygons = _region_polygons(net, region_of)
+    all_pts = np.concatenate([p for p, _ in polys])
+    margin = 5.0
+    bounds = (float(all_pts[:, 0].min() - margin + ORIGIN_JITTER), float(all_pts[:, 1].min() - margin + ORIGIN_JITTER),
+              float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
+    raster = _rasterize(polys, bounds, RASTER_CELL)
+
+    return Geometry(
+        scenario=spec.name, lane_width=lane_width,
+        pts=np.concatenate([r.pts for r in routes]), cum=np.concatenate([r.cum for r in routes]),
+        d_left=np.concatenate([r.d_left for r in routes]), d_right=np.concatenate([r.d_right for r in routes]),
+        seg_of_vertex=np.concatenate([r.seg_of_vertex for r in routes]),
+        route_start=route_start, route_end=route_start + np.asarray(lengths, dtype=np.int64) - 1,
+        route_length=np.asarray([r.cum[-1] for r in routes]), route_edges=[r.edges for r in routes],
+        route_lanes=[r.lanes for r in routes],
+        nseg=nseg, seg_bits=seg_bits, seg_end_s=seg_end_s, seg_end_xy=seg_end_xy, seg_bend=seg_bend,
+        raster=raster, origin=np.asarray(bounds[:2]), cell=RASTER_CELL, region_names=region_names,
+        spawn_lanes=spawn_lanes, lane_polygons=lane_polygons, junction_polygons=junction_polygons, bounds=bounds,
+    )
+
+
+def _read_net(net_file: Path):
+    import sumolib
+
+    try:
+        return sumolib.net.readNet(str(net_file), withInternal=True)
+    except Exception as exc:  # sumolib raises assorted errors on corrupted files
+        raise NetworkFileError(f"could not read network {net_file}: {exc}") from None
+
+
+def _regions(net, net_file: Path) -> tuple[list[str], dict[str, int]]:
+    """The raster's regions: every normal edge, then every junction (":" + node id) that is not a dead end."""
     region_names: list[str] = []
     region_of: dict[str, int] = {}
     for e in net.getEdges(withInternal=False):
@@ -200,109 +243,116 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
             region_names.append(":" + n.getID())
     if len(region_names) > 32:
         raise NetworkFileError(f"network {net_file} has {len(region_names)} regions; at most 32 are supported")
+    return region_names, region_of
 
-    lane_width = edge(spec.spawn_edges[0]).getLane(0).getWidth()
 
-    pts_all, cum_all, dl_all, dr_all, seg_all = [], [], [], [], []
-    route_start, route_end, route_len, route_edges_l, route_lanes_l = [], [], [], [], []
-    seg_bits_l, seg_end_s_l, seg_end_xy_l, seg_bend_l = [], [], [], []
-    spawn_lanes: list[SpawnLane] = []
-    offset = 0
+@dataclass
+class _RoutePath:
+    """One route from one spawn lane: its reference polyline with per-vertex data, and its segments."""
 
-    for spawn_edge in spec.spawn_edges:
-        e0 = edge(spawn_edge)
-        for lane_idx in range(e0.getLaneNumber()):
-            lane_routes = []
-            for route in spec.routes[spawn_edge]:
-                lanes, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
-                # build polyline with per-vertex data
-                pts: list[tuple[float, float]] = []
-                dl: list[float] = []
-                dr: list[float] = []
-                seg: list[int] = []
-                seg_bits, seg_pts_idx = [], []
-                kinds = [kind for kind, _, _ in pieces]
-                for kind, region, lane_objs in pieces:
-                    seg_id = len(seg_bits)
-                    seg_bits.append(1 << region_of[region])
-                    start_idx = max(len(pts) - 1, 0)
-                    if kind == "edge":
-                        ln = lane_objs[0]
-                        n_l = ln.getEdge().getLaneNumber()
-                        k = ln.getIndex()
-                        w = ln.getWidth()
-                        for p in ln.getShape():
-                            if pts and math.dist(p, pts[-1]) < 1e-6:
-                                seg[-1] = seg_id  # the junction's last vertex starts this edge's first piece
-                                continue
-                            pts.append(p)
-                            dl.append((n_l - k - 0.5) * w)
-                            dr.append((k + 0.5) * w)
-                            seg.append(seg_id)
-                    else:  # junction: internal lanes, edge distances interpolated along the passage
-                        shape: list[tuple[float, float]] = []
-                        for ln in lane_objs:
-                            for p in ln.getShape():
-                                if (shape and math.dist(p, shape[-1]) < 1e-6) or (not shape and pts and math.dist(p, pts[-1]) < 1e-6):
-                                    continue
-                                shape.append(p)
-                        nxt = pieces[len(seg_bits)][2][0]  # the normal lane after the junction
-                        n_n, k_n, w_n = nxt.getEdge().getLaneNumber(), nxt.getIndex(), nxt.getWidth()
-                        dl_end, dr_end = (n_n - k_n - 0.5) * w_n, (k_n + 0.5) * w_n
-                        dl0, dr0 = dl[-1], dr[-1]
-                        if seg:
-                            seg[-1] = seg_id  # the piece from the edge's last vertex lies in the junction
-                        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.asarray([pts[-1], *shape]), axis=0), axis=1))])
-                        total = max(arc[-1], 1e-9)
-                        for p, a in zip(shape, arc[1:]):
-                            f = a / total
-                            pts.append(p)
-                            dl.append(dl0 + f * (dl_end - dl0))
-                            dr.append(dr0 + f * (dr_end - dr0))
-                            seg.append(seg_id)
-                    seg_pts_idx.append((start_idx, len(pts) - 1))
-                p_arr = np.asarray(pts, dtype=np.float64)
-                c_arr = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_arr, axis=0), axis=1))])
-                seg_end_s = [c_arr[b] for _, b in seg_pts_idx]
-                seg_end_xy = [p_arr[b] for _, b in seg_pts_idx]
-                seg_bend = [_bend(p_arr[a:b + 1]) if kind == "edge" else  # a junction: between the lanes it joins
-                            _bend(p_arr[a:b + 1], p_arr[a - 1] if a > 0 else None,
-                                  p_arr[b + 1] if b + 1 < len(p_arr) else None)
-                            for (a, b), kind in zip(seg_pts_idx, kinds, strict=True)]
-                route_id = len(route_start)
-                lane_routes.append(route_id)
-                route_start.append(offset)
-                route_end.append(offset + len(p_arr) - 1)
-                route_len.append(c_arr[-1])
-                route_edges_l.append(tuple(route))
-                route_lanes_l.append([ln.getID() for _, _, lns in pieces for ln in lns])
-                offset += len(p_arr)
-                pts_all.append(p_arr)
-                cum_all.append(c_arr)
-                dl_all.append(np.asarray(dl))
-                dr_all.append(np.asarray(dr))
-                seg_all.append(np.asarray(seg, dtype=np.int32))
-                seg_bits_l.append(seg_bits)
-                seg_end_s_l.append(seg_end_s)
-                seg_end_xy_l.append(seg_end_xy)
-                seg_bend_l.append(seg_bend)
-            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
+    edges: tuple[str, ...]  #: the route's normal edges
+    lanes: list[str]  #: lane ids (normal and internal) of the reference path
+    pts: np.ndarray  #: [P, 2] vertices
+    cum: np.ndarray  #: [P] arc length from the route start
+    d_left: np.ndarray  #: [P] distance to the left road edge
+    d_right: np.ndarray  #: [P] distance to the right road edge
+    seg_of_vertex: np.ndarray  #: [P] int32 segment of the piece starting at each vertex
+    seg_bits: list[int]  #: per segment: its region's bit
+    seg_end_s: list[float]  #: per segment: arc length of its last vertex
+    seg_end_xy: list[np.ndarray]  #: per segment: its last vertex
+    seg_bend: list[tuple[float, float, float]]  #: per segment: radius, direction, angle (see _bend)
 
-    n_routes = len(route_start)
-    s_max = max(len(b) for b in seg_bits_l)
-    nseg = np.array([len(b) for b in seg_bits_l], dtype=np.int64)
+
+class _Polyline:
+    """The vertices of a reference path being traced, with the per-vertex edge distances and segment."""
+
+    def __init__(self) -> None:
+        self.pts: list[tuple[float, float]] = []
+        self.dl: list[float] = []
+        self.dr: list[float] = []
+        self.seg: list[int] = []
+
+    def add(self, p: tuple[float, float], dl: float, dr: float, seg_id: int) -> None:
+        self.pts.append(p)
+        self.dl.append(dl)
+        self.dr.append(dr)
+        self.seg.append(seg_id)
+
+    def add_edge_lane(self, ln, seg_id: int) -> None:
+        """A normal lane's vertices; its road edges are whole lanes to the left and right of it."""
+        n_l, k, w = ln.getEdge().getLaneNumber(), ln.getIndex(), ln.getWidth()
+        for p in ln.getShape():
+            if self.pts and math.dist(p, self.pts[-1]) < 1e-6:
+                self.seg[-1] = seg_id  # the junction's last vertex starts this edge's first piece
+                continue
+            self.add(p, (n_l - k - 0.5) * w, (k + 0.5) * w, seg_id)
+
+    def add_junction(self, internal: list, nxt, seg_id: int) -> None:
+        """A junction passage's internal lanes; edge distances interpolated to those of the next lane ``nxt``."""
+        shape: list[tuple[float, float]] = []
+        for ln in internal:
+            for p in ln.getShape():
+                if (shape and math.dist(p, shape[-1]) < 1e-6) or (not shape and self.pts
+                                                                  and math.dist(p, self.pts[-1]) < 1e-6):
+                    continue
+                shape.append(p)
+        n_n, k_n, w_n = nxt.getEdge().getLaneNumber(), nxt.getIndex(), nxt.getWidth()
+        dl_end, dr_end = (n_n - k_n - 0.5) * w_n, (k_n + 0.5) * w_n
+        dl0, dr0 = self.dl[-1], self.dr[-1]
+        if self.seg:
+            self.seg[-1] = seg_id  # the piece from the edge's last vertex lies in the junction
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.asarray([self.pts[-1], *shape]), axis=0),
+                                                              axis=1))])
+        total = max(arc[-1], 1e-9)
+        for p, a in zip(shape, arc[1:]):
+            f = a / total
+            self.add(p, dl0 + f * (dl_end - dl0), dr0 + f * (dr_end - dr0), seg_id)
+
+
+def _route_path(route: tuple[str, ...], pieces: list, region_of: dict[str, int]) -> _RoutePath:
+    """Trace the reference path of ``pieces`` (from _lane_path): vertices, edge distances, segments, bends."""
+    line = _Polyline()
+    seg_bits, seg_pts_idx = [], []
+    for kind, region, lane_objs in pieces:
+        seg_id = len(seg_bits)
+        seg_bits.append(1 << region_of[region])
+        start_idx = max(len(line.pts) - 1, 0)
+        if kind == "edge":
+            line.add_edge_lane(lane_objs[0], seg_id)
+        else:
+            line.add_junction(lane_objs, pieces[len(seg_bits)][2][0], seg_id)  # then the normal lane after it
+        seg_pts_idx.append((start_idx, len(line.pts) - 1))
+    p_arr = np.asarray(line.pts, dtype=np.float64)
+    c_arr = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_arr, axis=0), axis=1))])
+    kinds = [kind for kind, _, _ in pieces]
+    seg_bend = [_bend(p_arr[a:b + 1]) if kind == "edge" else  # a junction: between the lanes it joins
+                _bend(p_arr[a:b + 1], p_arr[a - 1] if a > 0 else None, p_arr[b + 1] if b + 1 < len(p_arr) else None)
+                for (a, b), kind in zip(seg_pts_idx, kinds, strict=True)]
+    return _RoutePath(route, [ln.getID() for _, _, lns in pieces for ln in lns], p_arr, c_arr, np.asarray(line.dl),
+                      np.asarray(line.dr), np.asarray(line.seg, dtype=np.int32), seg_bits,
+                      [c_arr[b] for _, b in seg_pts_idx], [p_arr[b] for _, b in seg_pts_idx], seg_bend)
+
+
+def _pack_segments(routes: list[_RoutePath]) -> tuple[np.ndarray, ...]:
+    """Per-route segment lists padded to the longest: nseg [R], bits [R, S], end s [R, S], end xy, bend."""
+    n_routes = len(routes)
+    s_max = max(len(r.seg_bits) for r in routes)
+    nseg = np.array([len(r.seg_bits) for r in routes], dtype=np.int64)
     seg_bits = np.zeros((n_routes, s_max), dtype=np.uint32)
     seg_end_s = np.zeros((n_routes, s_max))
     seg_end_xy = np.zeros((n_routes, s_max, 2))
     seg_bend = np.zeros((n_routes, s_max, 3))
-    for r in range(n_routes):
-        k = nseg[r]
-        seg_bits[r, :k] = seg_bits_l[r]
-        seg_end_s[r, :k] = seg_end_s_l[r]
-        seg_end_xy[r, :k] = seg_end_xy_l[r]
-        seg_bend[r, :k] = seg_bend_l[r]
+    for i, r in enumerate(routes):
+        k = nseg[i]
+        seg_bits[i, :k] = r.seg_bits
+        seg_end_s[i, :k] = r.seg_end_s
+        seg_end_xy[i, :k] = r.seg_end_xy
+        seg_bend[i, :k] = r.seg_bend
+    return nseg, seg_bits, seg_end_s, seg_end_xy, seg_bend
 
-    # drivable area
+
+def _region_polygons(net, region_of: dict[str, int]) -> tuple[list[tuple[np.ndarray, int]], list, list]:
+    """Every lane's outline and every junction's shape with its region (for the raster), plus the drawing's."""
     polys: list[tuple[np.ndarray, int]] = []
     lane_polygons, junction_polygons = [], []
     for e in net.getEdges(withInternal=True):
@@ -324,22 +374,7 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
             poly = np.asarray(shape, dtype=np.float64)
             polys.append((poly, region_of[key]))
             junction_polygons.append(poly)
-    all_pts = np.concatenate([p for p, _ in polys])
-    margin = 5.0
-    bounds = (float(all_pts[:, 0].min() - margin + ORIGIN_JITTER), float(all_pts[:, 1].min() - margin + ORIGIN_JITTER),
-              float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
-    raster = _rasterize(polys, bounds, RASTER_CELL)
-
-    return Geometry(
-        scenario=spec.name, lane_width=lane_width,
-        pts=np.concatenate(pts_all), cum=np.concatenate(cum_all), d_left=np.concatenate(dl_all),
-        d_right=np.concatenate(dr_all), seg_of_vertex=np.concatenate(seg_all),
-        route_start=np.asarray(route_start, dtype=np.int64), route_end=np.asarray(route_end, dtype=np.int64),
-        route_length=np.asarray(route_len), route_edges=route_edges_l, route_lanes=route_lanes_l,
-        nseg=nseg, seg_bits=seg_bits, seg_end_s=seg_end_s, seg_end_xy=seg_end_xy, seg_bend=seg_bend,
-        raster=raster, origin=np.asarray(bounds[:2]), cell=RASTER_CELL, region_names=region_names,
-        spawn_lanes=spawn_lanes, lane_polygons=lane_polygons, junction_polygons=junction_polygons, bounds=bounds,
-    )
+    return polys, lane_polygons, junction_polygons
 
 
 def _lane_path(net, edges, lane_idx: int, net_file: Path):

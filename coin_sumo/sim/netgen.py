@@ -22,6 +22,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from coin_sumo.scenarios import RING_ORDER, networks_dir  # the scenario layer names the arms and the folder
+
 LANE_WIDTH = 3.5
 SPEED = 22.22  # m/s, 80 km/h: only a label for SUMO, agents are moved by the env
 ARM_LENGTH = 60.0
@@ -31,7 +33,6 @@ RING_RADIUS = 38.75  # centre line of the 2-lane ring: lane centres at 37.0 and 
 ROUNDABOUT_RADIUS = 10.0
 ROUNDABOUT_ARM_OFFSET = 72.91  # ring node -> outer node, gives 60 m arms after netconvert's cut
 ARMS = {"E": 0.0, "N": 90.0, "W": 180.0, "S": 270.0}
-RING_ORDER = ["E", "N", "W", "S"]  # counter-clockwise, right-hand traffic
 
 NETCONVERT_OPTIONS = ["--offset.disable-normalization", "--no-turnarounds", "--no-warnings"]
 
@@ -131,11 +132,6 @@ SOURCES = {
     "bottleneck": bottleneck_sources,
     "straight": straight_sources,
 }
-
-
-def networks_dir() -> Path:
-    """The repository's `networks/` folder (the package is installed editable from the repo)."""
-    return Path(__file__).resolve().parents[2] / "networks"
 
 
 def write_sources(scenario: str, out_dir: Path) -> None:
