@@ -71,7 +71,7 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
             parts.append(rep.tables["latent_clusters"])
     parts.append("</body></html>")
     path = rep.out / "index.html"
-    tmp = path.with_name(".index.html.tmp")
-    tmp.write_text("\n".join(parts))
-    tmp.replace(path)
+    from coin_sumo.atomic import atomic_write_text
+
+    atomic_write_text(path, "\n".join(parts))
     return path
