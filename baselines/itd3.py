@@ -46,10 +46,10 @@ class ITD3(TD3Core):
 
     def critic_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         y = self.target(batch)
-        q1, q2 = self.critic(batch.obs, batch.actions)
+        q1, q2 = (q.float() for q in self.critic(batch.obs, batch.actions))  # fp32 under bf16 autocast too
         loss = mse(q1, y) + mse(q2, y)
         return loss, {"critic_loss": float(loss.detach()), "q1": float(q1.detach().mean())}
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
-        loss = -self.critic.q1_only(batch.obs, self.actor(batch.obs)).mean()
+        loss = -self.critic.q1_only(batch.obs, self.actor(batch.obs)).float().mean()
         return loss, {"actor_loss": float(loss.detach())}

@@ -257,9 +257,9 @@ class TraCo(TD3Core):
     def critic_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         dom = self.domain(batch)
         y_s, y_tot = self.targets(batch, dom)
-        q1, q2 = self.critic.individual(batch.obs, batch.actions)
+        q1, q2 = (q.float() for q in self.critic.individual(batch.obs, batch.actions))  # fp32 under bf16 autocast too
         e = dom.attend(self.critic.encoder)
-        d1, d2 = self.critic.domain(torch.cat([batch.obs, e], -1), batch.actions)
+        d1, d2 = (q.float() for q in self.critic.domain(torch.cat([batch.obs, e], -1), batch.actions))
         loss_s = mse(q1, y_s) + mse(q2, y_s)
         loss_tot = mse(d1, y_tot) + mse(d2, y_tot)
         loss = loss_s + loss_tot
@@ -286,7 +286,7 @@ class TraCo(TD3Core):
         q_tot = self.critic.domain.q1_only(x, a)
         with torch.set_grad_enabled(self.config.counterfactual_gradient and torch.is_grad_enabled()):
             q_tot_minus = self.critic.domain.q1_only(x, a_minus)
-        return q_s, q_tot - q_tot_minus, a, a_minus
+        return q_s.float(), q_tot.float() - q_tot_minus.float(), a, a_minus
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         q_s, adv, _, _ = self.actor_objective(batch)

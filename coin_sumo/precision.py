@@ -56,15 +56,16 @@ def bf16_capability(device: str | torch.device = "cpu", cpuinfo: str | Path = "/
             "cpu_flags": flags, "found": ", ".join(flags) if flags else "no bf16 CPU flags"}
 
 
-def resolve_precision(setting: str, device: str | torch.device = "cpu") -> str:
+def resolve_precision(setting: str, device: str | torch.device = "cpu", cpuinfo: str | Path = "/proc/cpuinfo") -> str:
     """``"fp32"`` or ``"bf16"``: the setting itself, or for ``"auto"`` bf16 where ``device`` has a bf16 matrix engine.
 
+    :param cpuinfo: where the CPU flags are read (tests pass a constructed file).
     :raises ValueError: (one line) for a value outside :data:`PRECISIONS`.
     """
     if setting not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {setting!r}")
     if setting == "auto":
-        return "bf16" if bf16_capability(device)["matrix_engine"] else "fp32"
+        return "bf16" if bf16_capability(device, cpuinfo)["matrix_engine"] else "fp32"
     return setting
 
 

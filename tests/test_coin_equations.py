@@ -254,11 +254,17 @@ def test_actor_loss_is_eq12(name):
                                                batch.others_actions, batch.others_mask)
     out = m.critic.central(batch.obs, node_s, node_a, mask, adj, want="qv")
     torch.testing.assert_close(loss, -(q_i1 + out["q"][0] - out["v"]).mean())
-    # inside an update the critic step's V^b on the same batch is reused (it is a constant of Eq. 12)
-    m.critic_loss(batch)
-    torch.testing.assert_close(m._v_cache[1], out["v"].detach())
-    torch.testing.assert_close(m.actor_loss(batch)[0], loss)
-    assert m._v_cache is None
+    # V^b is the critic's value as it is when the actor step runs: after a critic optimiser step on the
+    # same batch the actor loss uses the new V^b, not the one the critic loss computed before the step
+    closs, _ = m.critic_loss(batch)
+    m.critic_opt.zero_grad()
+    closs.backward()
+    m.critic_opt.step()
+    t = m.actor_terms(batch)
+    with torch.no_grad():
+        v_new = m.critic.central(batch.obs, node_s, node_a, mask, adj, want="v")["v"]
+    torch.testing.assert_close(t["v_b"], v_new)
+    assert not torch.allclose(t["v_b"], out["v"].detach())
     # only the actor gets gradients from the actor loss
     m.actor.zero_grad(set_to_none=True)
     m.critic.zero_grad(set_to_none=True)

@@ -132,7 +132,6 @@ class COIN(TD3Core):
                  device: str | torch.device = "auto", seed: int = 0) -> None:
         super().__init__(obs_dim, state_dim, act_dim, config, device, seed)
         cfg = self.config
-        self._v_cache: tuple[ReplayBatch, torch.Tensor] | None = None
         if cfg.others_next_actions not in ("stored", "target_policy"):
             raise ValueError(f"others_next_actions must be 'stored' or 'target_policy', got {cfg.others_next_actions!r}")
         #: o'_-i is sampled only when the others' next actions come from the target policy
@@ -215,13 +214,12 @@ class COIN(TD3Core):
     def critic_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         cfg = self.config
         y_i, y_g = self.targets(batch)
-        q1, q2 = self.critic.local_q(batch.obs, batch.actions)
+        q1, q2 = (q.float() for q in self.critic.local_q(batch.obs, batch.actions))  # fp32 under bf16 autocast too
         loss_i = mse(q1, y_i) + mse(q2, y_i)
         node_s, node_a, mask, adj = self.graph_inputs(batch.obs, batch.states, batch.actions, batch.others_states,
                                                       batch.others_actions, batch.others_mask)
         central = self.critic.central
         out = central(batch.obs, node_s, node_a, mask, adj, sample=True, want="qv", generator=self.gen)
-        self._v_cache = (batch, out["v"].detach())  # V^b on this batch, reused as Eq. 12's constant
         qg = out["q"]
         loss_g = mse(qg[0], y_g) + mse(qg[1], y_g)
         loss_v = mse(out["v"], y_g)
@@ -245,18 +243,13 @@ class COIN(TD3Core):
         node_s, node_a, mask, adj = self.graph_inputs(batch.obs, batch.states, a, batch.others_states,
                                                       batch.others_actions, batch.others_mask)
         with frozen(self.critic):
-            q_i1 = self.critic.local_q.q1_only(batch.obs, a)
+            q_i1 = self.critic.local_q.q1_only(batch.obs, a).float()
             q_g1 = self.critic.central(batch.obs, node_s, node_a, mask, adj, sample=False, want="q",
                                        q_heads=(0,))["q"][0]
-        cached = getattr(self, "_v_cache", None)
-        if cached is not None and cached[0] is batch:
-            # V^b does not depend on the actor, so it is a constant in Eq. 12: the value the critic step
-            # just computed on this same batch (before its optimiser step) saves a graph pass
-            v_b = cached[1]
-        else:
-            with torch.no_grad():
-                v_b = self.critic.central(batch.obs, node_s, node_a.detach(), mask, adj, want="v")["v"]
-        self._v_cache = None
+        # V^b does not depend on the actor (a constant in Eq. 12), evaluated with the critic as it is now,
+        # after this step's critic update (Algorithm 1's order); no value is carried over from the critic step
+        with torch.no_grad():
+            v_b = self.critic.central(batch.obs, node_s, node_a.detach(), mask, adj, want="v")["v"]
         return {"q_i1": q_i1, "q_g1": q_g1, "v_b": v_b}
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
