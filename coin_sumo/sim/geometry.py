@@ -193,7 +193,7 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
         for lane_idx in range(e0.getLaneNumber()):
             lane_routes = []
             for route in spec.routes[spawn_edge]:
-                lanes, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
+                _, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
                 lane_routes.append(len(routes))
                 routes.append(_route_path(tuple(route), pieces, region_of))
             spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
