@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from coin_sumo.env.kernels import OBS_INDEX
 from coin_sumo.env.vehicle import WHEELBASE
 
 KMH_MAX = 80.0
@@ -59,7 +60,7 @@ def test_ego_features_on_a_constructed_pose(straight, dy, h, action):
     np.testing.assert_allclose(o[5:7], (np.asarray(action) + 1) / 2, atol=1e-6)  # the action just applied
     assert o[7] == pytest.approx(min(abs(h1 - h0) / 0.1 / 10.0, 1.0), abs=1e-5)  # yaw rate, rad/s over 10 rad/s
     lat = y - LANE0_Y  # offset from the lane centre, left positive, scaled over a 4.5 m lane
-    assert o[8] == pytest.approx((lat * 2 / 4.5 + 1) / 2, abs=1e-5)
+    assert o[OBS_INDEX["lateral"]] == pytest.approx((lat * 2 / 4.5 + 1) / 2, abs=1e-5)
     assert np.all((o >= 0) & (o <= 1))
 
 
@@ -70,7 +71,7 @@ def test_lateral_offset_is_measured_from_the_lane_the_car_is_in(straight, dy, la
     env, a = straight
     _, (x, y, h, v), o, _ = step_from(env, a, 40.0, LANE0_Y + dy, 0.0, 0.0, (0.0, 0.0))
     assert y == pytest.approx(LANE0_Y + dy)
-    assert o[8] == pytest.approx((lat_in_lane * 2 / 4.5 + 1) / 2, abs=1e-5)
+    assert o[OBS_INDEX["lateral"]] == pytest.approx((lat_in_lane * 2 / 4.5 + 1) / 2, abs=1e-5)
     assert o[0] == pytest.approx((LEFT_EDGE - y) / 18, abs=1e-5) and o[1] == pytest.approx((y - RIGHT_EDGE) / 18, abs=1e-5)
 
 
@@ -151,3 +152,22 @@ def test_a_quarter_turn_reads_90_degrees_on_the_radius_of_its_arc(make, lane, ex
     r_arc = abs(end[0] - start[0])  # a quarter circle tangent to both lanes: |dx| = |dy| = r
     assert abs(end[1] - start[1]) == r_arc
     assert o[16] * (60 + 2 * 3.5) == pytest.approx(r_arc, rel=0.05)  # radius / (60 + lane_num x lane_width)
+
+
+def test_obs_fields_table_covers_the_observation_and_matches_the_docs():
+    """``kernels.OBS_FIELDS`` spans the 91 floats in order, and docs/design.md section 4.3 lists each field at its index."""
+    from pathlib import Path
+
+    from coin_sumo.env.kernels import OBS_FIELDS
+
+    assert OBS_FIELDS[0].start == 0 and OBS_FIELDS[-1].stop == 91
+    assert all(a.stop == b.start for a, b in zip(OBS_FIELDS, OBS_FIELDS[1:]))
+    doc = (Path(__file__).parents[1] / "docs" / "design.md").read_text()
+    section = doc[doc.index("### 4.3"):doc.index("### 4.4")]
+    rows = {line.split("|")[1].strip(): line for line in section.splitlines() if line.startswith("| ") and "|" in line[2:]}
+    for f in OBS_FIELDS:
+        first = str(f.start) if f.stop - f.start == 1 else next(k for k in rows if k.replace(",", "-").split("-")[0].strip() == str(f.start))
+        assert first in rows, f
+        if f.stop - f.start == 1:
+            assert f.scaling.split(",")[0].replace("*", "x") in rows[first], (f, rows[first])
+

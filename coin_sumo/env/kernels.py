@@ -10,11 +10,52 @@ pair costs a handful of beams rather than 72.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 TWO_PI = 2.0 * math.pi
+
+
+class ObsField(NamedTuple):
+    """One feature of the 91-float observation: where it sits, what it measures, how it is scaled to [0, 1]."""
+
+    name: str
+    start: int  #: first index
+    stop: int  #: one past the last index
+    unit: str  #: unit before scaling
+    scaling: str  #: how the value is mapped into [0, 1]
+    meaning: str
+
+
+#: the observation's layout (MetaDrive's LidarStateObservation, docs/design.md section 4.3): ``observe`` writes
+#: through the index constants below, the docs' table and tests/test_observation.py read this table
+OBS_FIELDS: tuple[ObsField, ...] = (
+    ObsField("left_edge", 0, 1, "m", "/ 18, clipped", "distance from the vehicle centre to the road's left edge"),
+    ObsField("right_edge", 1, 2, "m", "/ 18, clipped", "distance to the road's right edge"),
+    ObsField("heading", 2, 3, "-", "/ 2 + 0.5", "sin(heading - route tangent); 0.5 = aligned"),
+    ObsField("speed", 3, 4, "km/h", "(v + 1) / (80 + 1)", "speed"),
+    ObsField("steering", 4, 5, "fraction of full lock", "(x + 1) / 2", "current steering"),
+    ObsField("last_steer", 5, 6, "[-1, 1]", "(a + 1) / 2", "steering action just applied"),
+    ObsField("last_throttle", 6, 7, "[-1, 1]", "(a + 1) / 2", "throttle/brake action just applied"),
+    ObsField("yaw_rate", 7, 8, "rad/s", "/ 10, clipped", "abs(heading change) / 0.1 s"),
+    ObsField("lateral", 8, 9, "m", "(x * 2 / 4.5 + 1) / 2, clipped",
+             "lateral offset from the centre of the lane the car is in (left positive)"),
+    ObsField("checkpoint1", 9, 14, "m, deg", "offsets (x / 50 + 1) / 2 (vector capped at 50 m); radius / 67; "
+             "direction (d + 1) / 2; angle (x / 135 + 1) / 2",
+             "end of the current route segment: forward, lateral offset, bend radius, direction, angle"),
+    ObsField("checkpoint2", 14, 19, "m, deg", "as checkpoint1", "the same five for the end of the next segment"),
+    ObsField("lidar", 19, 91, "m", "hit distance / 40; 1 = nothing hit",
+             "72 beams every 5 deg clockwise from the heading, range 40 m, vehicles only"),
+)
+OBS_INDEX: dict[str, int] = {f.name: f.start for f in OBS_FIELDS}
+O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED = 0, 1, 2, 3
+O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE, O_LATERAL = 4, 5, 6, 7, 8
+O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR = 9, 14, 19
+assert [O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED, O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE,
+        O_LATERAL, O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR] == [f.start for f in OBS_FIELDS]  # constants = table
+assert all(a.stop == b.start for a, b in zip(OBS_FIELDS, OBS_FIELDS[1:]))  # contiguous, no gaps
 
 
 @njit(cache=True)
@@ -248,7 +289,7 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
     the lanes beside the route's lane are counted from the edge distances (``lane_width`` each), and the
     car's lane is the nearest of them."""
     n = idx.shape[0]
-    obs = np.zeros((n, 19 + n_beams), np.float32)
+    obs = np.zeros((n, O_LIDAR + n_beams), np.float32)
     state = np.zeros((n, 10), np.float32)
     if n == 0:
         return obs, state
@@ -265,20 +306,20 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
         dr = d_right[k] * (1 - f) + d_right[k + 1] * f
         ch = math.cos(h[i])
         sh = math.sin(h[i])
-        obs[row, 0] = min(max((dl - lat[row]) / edge_norm, 0.0), 1.0)
-        obs[row, 1] = min(max((dr + lat[row]) / edge_norm, 0.0), 1.0)
-        obs[row, 2] = min(max((ch * -ty[row] + sh * tx[row]) / 2 + 0.5, 0.0), 1.0)
-        obs[row, 3] = min(max((v[i] * 3.6 + 1) / (kmh_max + 1), 0.0), 1.0)
-        obs[row, 4] = min(max((steer[i] + 1) / 2, 0.0), 1.0)
-        obs[row, 5] = (last_action[i, 0] + 1) / 2
-        obs[row, 6] = (last_action[i, 1] + 1) / 2
+        obs[row, O_LEFT_EDGE] = min(max((dl - lat[row]) / edge_norm, 0.0), 1.0)
+        obs[row, O_RIGHT_EDGE] = min(max((dr + lat[row]) / edge_norm, 0.0), 1.0)
+        obs[row, O_HEADING] = min(max((ch * -ty[row] + sh * tx[row]) / 2 + 0.5, 0.0), 1.0)
+        obs[row, O_SPEED] = min(max((v[i] * 3.6 + 1) / (kmh_max + 1), 0.0), 1.0)
+        obs[row, O_STEERING] = min(max((steer[i] + 1) / 2, 0.0), 1.0)
+        obs[row, O_LAST_STEER] = (last_action[i, 0] + 1) / 2
+        obs[row, O_LAST_THROTTLE] = (last_action[i, 1] + 1) / 2
         dh = abs((h[i] - prev_h[i] + math.pi) % (2 * math.pi) - math.pi)
-        obs[row, 7] = min(dh / dt / 10.0, 1.0)
+        obs[row, O_YAW_RATE] = min(dh / dt / 10.0, 1.0)
         lanes_left = math.floor(dl / lane_width)
         lanes_right = math.floor(dr / lane_width)
         in_lane = min(max(round(lat[row] / lane_width), -lanes_right), lanes_left)
         lat_lane = lat[row] - in_lane * lane_width
-        obs[row, 8] = min(max((lat_lane * 2 / 4.5 + 1) / 2, 0.0), 1.0)
+        obs[row, O_LATERAL] = min(max((lat_lane * 2 / 4.5 + 1) / 2, 0.0), 1.0)
         r = route[i]
         sg = seg_of_vertex[k]
         for c in range(2):
@@ -291,7 +332,7 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
             if norm > navi_dist:
                 vx *= navi_dist / norm
                 vy *= navi_dist / norm
-            col = 9 + 5 * c
+            col = O_CHECKPOINT1 + (O_CHECKPOINT2 - O_CHECKPOINT1) * c
             obs[row, col] = ((vx * ch + vy * sh) / navi_dist + 1) / 2
             obs[row, col + 1] = ((-vx * sh + vy * ch) / navi_dist + 1) / 2
             obs[row, col + 2] = min(max(seg_bend[r, sgc, 0] / bend_norm, 0.0), 1.0)
@@ -303,7 +344,7 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
         state[row, 3] = sh
         state[row, 4] = v[i] * ch
         state[row, 5] = v[i] * sh
-    obs[:, 19:] = lidar(idx, x, y, h, hl, hw, present, n_beams, lidar_range)
+    obs[:, O_LIDAR:] = lidar(idx, x, y, h, hl, hw, present, n_beams, lidar_range)
     return obs, state
 
 
