@@ -42,7 +42,7 @@ METHODS_MAY_IMPORT = {"base", "methods"}
 #: the report reads the results store's files only
 REPORT_MUST_NOT_IMPORT = {"sim", "env", "env users", "methods", "rollout", "training"}
 #: imports that break the layering and are listed as debts in docs/design.md section 11
-KNOWN_DEBTS = {("coin_sumo.scenarios", "coin_sumo.sim.netgen")}
+KNOWN_DEBTS: set[tuple[str, str]] = set()  # scenarios -> sim.netgen was the last: scenarios now owns RING_ORDER
 
 
 def _modules() -> dict[str, Path]:
