@@ -98,3 +98,24 @@ def test_makespan_takes_jobs_in_order_on_the_next_free_worker():
     assert cost.makespan([3, 1, 1, 1], 2) == 3
     assert cost.makespan([1, 1, 3], 2) == 4
     assert cost.makespan([1, 1, 3], 1) == 5
+
+
+def test_perf_writes_a_calibration_that_the_dry_run_reads(tmp_path, capsys):
+    """`coin-bench perf --only methods` (one PPO method on the straight road, so it stays short) writes a
+    calibration with the CPU it ran on and one rate per scenario; a dry run estimating from it prints that
+    CPU and a cost that follows from the written rate."""
+    cal_path = tmp_path / "cal.json"
+    assert main(["perf", "--only", "methods", "--methods", "ippo", "--scenarios", "straight",
+                 "--calibration", str(cal_path)]) == 0
+    out = capsys.readouterr().out
+    cal = json.loads(cal_path.read_text())
+    assert cal["format"] == cost.FORMAT and cal["cpu"] == cost.cpu_model() and cal["torch_threads"] == 1
+    assert f"to {cal_path}" in out and cal["cpu"] in out
+    (row,) = cal["rates"]
+    assert (row["method"], row["scenario"], row["precision"], row["widths"]) == ("ippo", "straight", "fp32", None)
+    code = main(["run", "--profile", "smoke", "--methods", "ippo", "--scenarios", "straight", "--train-seeds", "0",
+                 "--set", "protocol.train_env_steps=7200", "--dry-run", "--calibration", str(cal_path)])
+    res = capsys.readouterr()
+    out = res.out
+    assert code == 0 and cal["cpu"] in out, res.err
+    assert f"{7200 / row['env_steps_per_s'] / 3600:,.2f} CPU hours" in method_line(out, "ippo")

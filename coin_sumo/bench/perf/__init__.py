@@ -100,17 +100,19 @@ def methods_perf(print_fn: Callable[[str], None] = print, train_steps: int = 200
     threads = torch.get_num_threads()
     set_threads(1)  # the jobs' setting (bench/jobs.py): torch and numba at one thread
     try:
-        out["td3_family_update"] = _td3_updates(print_fn, off, batch_size, n_agents, device, rounds)
-        out["td3_family_training_env_steps_per_s"] = _td3_training(print_fn, off, scen, train_steps, device,
-                                                                   coin_widths, train_config)
+        if off:
+            out["td3_family_update"] = _td3_updates(print_fn, off, batch_size, n_agents, device, rounds)
+            out["td3_family_training_env_steps_per_s"] = _td3_training(print_fn, off, scen, train_steps, device,
+                                                                       coin_widths, train_config)
         from coin_sumo.bench.perf.training import (
             format_ppo_perf,
             ppo_training_steps_per_second,
         )
 
-        ppo_rates = ppo_training_steps_per_second(ppo, scen, ppo_steps, device, **(ppo_config or {}))
-        print_fn(format_ppo_perf(ppo_rates))
-        out["ppo_family_training_env_steps_per_s"] = ppo_rates
+        if ppo:
+            ppo_rates = ppo_training_steps_per_second(ppo, scen, ppo_steps, device, **(ppo_config or {}))
+            print_fn(format_ppo_perf(ppo_rates))
+            out["ppo_family_training_env_steps_per_s"] = ppo_rates
     finally:
         set_threads(threads)
     return out

@@ -85,7 +85,7 @@ def td3_family_update_times(methods: list[str] | None = None, batch_size: int = 
     frames = list(synthetic_frames(n_frames, num_agents, seed, **BENCH_FRAMES))
     res: dict[str, Any] = {"device": device, "batch_size": batch_size, "num_agents": num_agents,
                            "torch_threads": torch.get_num_threads(), "methods": {}}
-    for name in methods or td3_family_names():
+    for name in methods if methods is not None else td3_family_names():
         try:
             m = make_with(name, device, seed, batch_size=batch_size, buffer_size=max(n_frames * num_agents, 10_000),
                           learning_starts=batch_size, **({"precision": precision} if precision else {}))

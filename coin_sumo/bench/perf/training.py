@@ -46,7 +46,7 @@ def training_steps_per_second(methods: list[str] | tuple[str, ...] | None = None
     A method that fails gets ``{scenario: nan}`` and the error under ``"error"`` in its row.
     """
     out: dict[str, dict[str, Any]] = {}
-    for name in methods or td3_family_names():
+    for name in methods if methods is not None else td3_family_names():
         out[name] = {}
         for scenario in scenarios:
             try:
