@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 #: the values of the ``precision`` config field
 PRECISIONS = ("fp32", "bf16", "auto")
@@ -88,4 +90,32 @@ def no_autocast(device: str | torch.device) -> Iterator[None]:
         yield
 
 
-__all__ = ["PRECISIONS", "autocast", "bf16_capability", "no_autocast", "resolve_precision"]
+class FP32Linear(nn.Linear):
+    """A Linear that runs in float32 (or wider) even under autocast: for the value and action heads.
+
+    Why: a Q value rounded to bf16 keeps 8 significant bits, so with Q ~ 50 its steps are ~0.2, as
+    large as one step's reward: the TD target and the actor's signal drown in the rounding. The hidden
+    layers' rounding errors average out over their width; the output's does not. Costs nothing (1-2
+    output columns). Parameters and state-dict keys are nn.Linear's.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(x.device.type, enabled=False):
+            x = x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+            return F.linear(x, self.weight, self.bias)
+
+
+def keep_outputs_fp32(module: nn.Module, max_out: int) -> int:
+    """Make every Linear of ``module`` with at most ``max_out`` outputs an :class:`FP32Linear`, in place.
+
+    :return: how many layers were switched (their parameters are untouched)."""
+    n = 0
+    for m in module.modules():
+        if type(m) is nn.Linear and m.out_features <= max_out:
+            m.__class__ = FP32Linear
+            n += 1
+    return n
+
+
+__all__ = ["PRECISIONS", "FP32Linear", "autocast", "bf16_capability", "keep_outputs_fp32", "no_autocast",
+           "resolve_precision"]

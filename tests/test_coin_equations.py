@@ -54,89 +54,86 @@ def tiny_coin(cls=COIN, seed: int = 0, **over) -> COIN:
     return m
 
 
-# ---- reference implementations, written as the paper states them ---------------------------------
-def node_mlp(head, x):
-    """h^(0) = MLP(x): "two linear layers with LeakyReLU activation functions" (slope 0.2)."""
-    return F.leaky_relu(head.w2(F.leaky_relu(head.w1(x), 0.2)), 0.2)
-
-
-def reference_gat_head(head, obs, x, allowed):
-    """Naive GAT: h0 = MLP(x); layer l: Wh, e_ij = LeakyReLU(a^T [Wh_i || Wh_j]) with the explicit
-    concatenation, masked softmax, ReLU(sum_j alpha_ij Wh_j); read the ego's (node 0) h^(2)."""
-    h = node_mlp(head, x)  # [B, n, F]
-    for g, att in ((head.g1, head.att1), (head.g2, head.att2)):
-        wh = g(h)
-        n = wh.shape[1]
-        cat = torch.cat([wh[:, :, None, :].expand(-1, -1, n, -1), wh[:, None, :, :].expand(-1, n, -1, -1)], -1)
-        a = torch.cat([att[:, 0], att[:, 1]])  # [a_src; a_dst]
-        e = F.leaky_relu(cat @ a, 0.2)
-        alpha = torch.softmax(e.masked_fill(~allowed, float("-inf")), -1)
-        h = F.relu(alpha @ wh)
-    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
-
-
-def reference_gcn_head(head, obs, x, allowed):
-    h = node_mlp(head, x)
-    a = allowed.double()
-    deg = a.sum(-1)
-    norm = a / torch.sqrt(deg[:, :, None] * deg[:, None, :])
-    for g in (head.g1, head.g2):
-        h = F.relu(norm @ g(h))
-    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
-
-
-def reference_sage_head(head, obs, x, allowed):
-    h = node_mlp(head, x)
-    nei = (allowed & ~torch.eye(allowed.shape[-1], dtype=torch.bool)).double()
-    mean = nei / nei.sum(-1, keepdim=True).clamp_min(1)
-    for s_self, s_nei in ((head.s1_self, head.s1_nei), (head.s2_self, head.s2_nei)):
-        h = F.relu(s_self(h) + s_nei(mean @ h))
-    return head.out(torch.cat([h[:, 0], head.obs_mlp(obs)], -1)).squeeze(-1)
-
-
-def reference_mean_head(head, obs, x, mask):
-    h = node_mlp(head, x)
-    w = mask.double() / mask.double().sum(-1, keepdim=True)
-    return head.out(torch.cat([(w[..., None] * h).sum(1), head.obs_mlp(obs)], -1)).squeeze(-1)
-
-
+# ---- the fast path against the paper's formulas (coin_sumo/coin/reference_heads.py) ----------------
 @pytest.mark.parametrize("widths", ["tiny", "paper"])
 @pytest.mark.parametrize("graph", ["gat", "gcn", "sage", "mean"])
 @pytest.mark.parametrize("sparse", [False, True])
 def test_graph_heads_match_reference(graph, sparse, widths):
+    """The fused heads (aggregation before W, attention folded into W, ego-row layer 2, hand-written
+    backward) give the reference heads' values, attention weights and gradients (float64), with
+    padding and with a radius graph: ``critic_impl = "reference"`` is the same network."""
     torch.manual_seed(0)
-    heads = GraphHeads(2, ST + ACT, OBS, graph=graph, **HEAD_WIDTHS[widths]).double()
+    fused = GraphHeads(2, ST + ACT, OBS, graph=graph, **HEAD_WIDTHS[widths]).double()
+    ref_heads = GraphHeads(2, ST + ACT, OBS, graph=graph, impl="reference", **HEAD_WIDTHS[widths]).double()
+    ref_heads.load_state_dict(fused.state_dict())  # one parameter layout for both forms
     obs, node_s, node_a, mask = (t.double() if t.is_floating_point() else t for t in random_graph(b=7, n=6))
     x = torch.cat([node_s, node_a], -1)
     adj = radius_adjacency(node_s[..., :2] * 2, mask, 1.5) if sparse else None
-    x.requires_grad_(True)
-    got = heads(obs, x, mask, adj)
-    w = torch.randn(got.shape, dtype=got.dtype)
-    grads = torch.autograd.grad((got * w).sum(), [x] + list(heads.parameters()), allow_unused=True)
-    allowed = mask[:, None, :] & mask[:, :, None]
-    if adj is not None:
-        allowed = allowed & adj
-    allowed = allowed | torch.eye(6, dtype=torch.bool)
-    refs = []
-    for k, head in enumerate(heads.heads):
-        xz = x * mask[..., None]
-        if graph == "gat":
-            ref = reference_gat_head(head, obs, xz, allowed)
-        elif graph == "gcn":
-            ref = reference_gcn_head(head, obs, xz, allowed)
-        elif graph == "sage":
-            ref = reference_sage_head(head, obs, xz, allowed)
-        else:
-            ref = reference_mean_head(head, obs, xz, mask)
-        torch.testing.assert_close(got[k], ref, rtol=1e-9, atol=1e-9)
-        refs.append(ref)
-    # the hand-written backward (EgoReadout) and the fused layers give the naive formulation's gradients
-    ref_grads = torch.autograd.grad((torch.stack(refs) * w).sum(), [x] + list(heads.parameters()), allow_unused=True)
+    res = {}
+    for name, heads in (("fused", fused), ("reference", ref_heads)):
+        xr = x.clone().requires_grad_(True)
+        got, atts = heads(obs, xr, mask, adj, return_attention=True)
+        w = torch.randn(got.shape, dtype=got.dtype, generator=torch.Generator().manual_seed(1))
+        grads = torch.autograd.grad((got * w).sum(), [xr] + list(heads.parameters()), allow_unused=True)
+        res[name] = (got, atts, grads)
+    (got, atts, grads), (ref, ref_atts, ref_grads) = res["fused"], res["reference"]
+    torch.testing.assert_close(got, ref, rtol=1e-9, atol=1e-9)
+    for a, r in zip(atts, ref_atts, strict=True):
+        for a_k, r_k in zip(a, r, strict=True):  # (layer-1 weights, the ego row's layer-2 weights)
+            if r_k is not None and graph == "gat":
+                torch.testing.assert_close(a_k, r_k, rtol=1e-9, atol=1e-12)
     for g, r in zip(grads, ref_grads, strict=True):
         if r is None:
             assert g is None or torch.all(g == 0)
         else:
             torch.testing.assert_close(g, r, rtol=1e-8, atol=1e-9)
+
+
+def test_reference_gat_layer_is_the_textbook_formula():
+    """The readable GAT layer on hand-set numbers: 2 nodes, W = I, a_src = (1, 0), a_dst = (0, 1)."""
+    from coin_sumo.coin.reference_heads import gat_layer
+
+    lin = torch.nn.Linear(2, 2, bias=False)
+    with torch.no_grad():
+        lin.weight.copy_(torch.eye(2))
+    att = torch.tensor([[1.0, 0.0], [0.0, 1.0]])  # columns a_src, a_dst
+    h = torch.tensor([[[1.0, 2.0], [3.0, -1.0]]])
+    allowed = torch.ones(1, 2, 2, dtype=torch.bool)
+    out, alpha = gat_layer(h, lin, att, allowed, 0.2)
+    # e_ij = LeakyReLU(h_i[0] + h_j[1]): row 0: 1 + 2 = 3, 1 - 1 = 0; row 1: 3 + 2 = 5, 3 - 1 = 2
+    e = torch.tensor([[3.0, 0.0], [5.0, 2.0]])
+    expect_alpha = torch.softmax(e, -1)
+    torch.testing.assert_close(alpha[0], expect_alpha)
+    torch.testing.assert_close(out[0], torch.relu(expect_alpha @ h[0]))
+    allowed[0, 0, 1] = False  # node 0 may only attend to itself
+    out, alpha = gat_layer(h, lin, att, allowed, 0.2)
+    assert alpha[0, 0].tolist() == [1.0, 0.0]
+    torch.testing.assert_close(out[0, 0], torch.tensor([1.0, 2.0]))
+
+
+@pytest.mark.parametrize("name", ["coin", "coin-sage"])
+def test_coin_with_reference_heads_gives_the_same_update(name):
+    """A COIN built with ``critic_impl="reference"`` and one with the fused heads, from the same seed
+    (so the same parameters), give the same critic and actor losses and gradients at float32 tolerance."""
+    ms = [tiny_coin(VARIANTS[name], critic_impl=impl) for impl in ("fused", "reference")]
+    batch = ms[0].replay.sample(16, "cpu", others=True, others_next_obs=True)
+    out = []
+    for m in ms:
+        st = m.gen.get_state()
+        closs, _ = m.critic_loss(batch)
+        m.gen.set_state(st)
+        gc = torch.autograd.grad(closs, list(m.critic.parameters()), allow_unused=True)
+        aloss, _ = m.actor_loss(batch)
+        ga = torch.autograd.grad(aloss, list(m.actor.parameters()))
+        out.append((closs, aloss, gc, ga))
+    (c0, a0, gc0, ga0), (c1, a1, gc1, ga1) = out
+    torch.testing.assert_close(c0, c1)
+    torch.testing.assert_close(a0, a1)
+    for g, r in zip(gc0 + ga0, gc1 + ga1, strict=True):
+        if g is None or r is None:
+            assert (g is None or torch.all(g == 0)) and (r is None or torch.all(r == 0))
+        else:
+            torch.testing.assert_close(g, r, rtol=1e-4, atol=1e-6)
 
 
 def test_gat_attention_rows_sum_to_one_over_present_agents_only():

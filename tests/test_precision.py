@@ -105,7 +105,7 @@ def test_bf16_updates_keep_fp32_state_and_resume_exactly(name):
     """Master weights, gradients and Adam moments stay float32 under bf16; the checkpoint records the
     setting, and a bf16 method saved and loaded into a fresh one continues with bitwise the same updates
     and actions as the original."""
-    over = dict(batch_size=32, learning_starts=32, warmup_transitions=0, precision="bf16", policy_delay=2)
+    over = {"batch_size": 32, "learning_starts": 32, "warmup_transitions": 0, "precision": "bf16", "policy_delay": 2}
     if name == "coin":
         over.update(widths="narrow", hidden=32)
     m = make_method(name, device="cpu", seed=3, **over)

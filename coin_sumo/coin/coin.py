@@ -67,6 +67,7 @@ class COINConfig(TD3Config):
     kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
     vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
     others_next_actions: str = "target_policy"  #: a'_-i in y^G: "target_policy" = clip(mu_targ(o'_j) + clip(eps, -c, c)) at update time (Eq. 11's text); "stored" = mu(o'_j) + exploration noise computed when the frame is observed and kept per replay row (Algorithm 1, lines 13-15; cheaper, but from the behaviour policy of that moment)
+    critic_impl: str = "fused"  #: form of the graph heads: "fused" (the fast path in networks.py) or "reference" (coin/reference_heads.py: the paper's formulas one by one, same parameters and values, slower; for reading and checking)
     baseline: bool = True  #: subtract the counterfactual baseline V^b in the actor loss (Eq. 12); False = Eq. 12 without V^b (V^b is still trained, Eq. 10)
 
 
@@ -99,7 +100,7 @@ class COINCritic(nn.Module):
         self.central = CentralCritic(obs_dim, state_dim, act_dim, local=cfg.local, graph=cfg.graph,
                                      latent_dim=cfg.latent_dim, local_hidden=w["local_hidden"],
                                      feat_dim=cfg.node_feat_dim, gat_dim=w["gat_dim"], mlp_hidden=w["gat_mlp_hidden"],
-                                     obs_hidden=cfg.hidden)
+                                     obs_hidden=cfg.hidden, impl=cfg.critic_impl)
 
 
 @contextmanager

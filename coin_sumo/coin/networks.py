@@ -36,6 +36,8 @@ from coin_sumo.methods.nets import diag_gaussian_kl
 
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
+#: forms of the graph heads: "fused" (this module's fast path) or "reference" (reference_heads.py, the paper's formulas)
+IMPLS = ("fused", "reference")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -445,10 +447,16 @@ class GraphHead(nn.Module):
 
 
 class GraphHeads(nn.Module):
-    """K independent :class:`GraphHead` s over the same node inputs (K=2: Q^G_1, Q^G_2; K=1: V^b)."""
+    """K independent :class:`GraphHead` s over the same node inputs (K=2: Q^G_1, Q^G_2; K=1: V^b).
 
-    def __init__(self, k: int, node_dim: int, obs_dim: int, **kw) -> None:
+    ``impl`` = "fused" runs each head's fast path; "reference" the same parameters through the paper's
+    formulas in ``reference_heads.py`` (slower; for reading and checking)."""
+
+    def __init__(self, k: int, node_dim: int, obs_dim: int, impl: str = "fused", **kw) -> None:
         super().__init__()
+        if impl not in IMPLS:
+            raise ValueError(f"critic_impl must be one of {IMPLS}, got {impl!r}")
+        self.impl = impl
         self.heads = nn.ModuleList(GraphHead(node_dim, obs_dim, **kw) for _ in range(k))
 
     def forward(self, obs: torch.Tensor, x: torch.Tensor, mask: torch.Tensor, adj: torch.Tensor | None = None,
@@ -459,11 +467,21 @@ class GraphHeads(nn.Module):
         idx = range(len(self.heads)) if heads is None else heads
         hs = [self.heads[i] for i in idx]
         x2 = (x * mask[..., None]).reshape(b * n, d)  # padded nodes are exactly zero
-        # padded rows of h^(0) are finite (a function of the biases) and every use of them is weighted exactly 0
-        us = [h.node_features(x2) for h in hs]
         allowed = mask[:, None, :] if adj is None else (adj & mask[:, None, :])
         allowed = (allowed | torch.eye(n, dtype=torch.bool, device=x.device)).expand(b, n, n)
         vals, atts = [], []
+        if self.impl == "reference":
+            # imported here: reference_heads imports this module
+            from coin_sumo.coin.reference_heads import reference_head
+
+            for h in hs:
+                v, a = reference_head(h, obs, x2.reshape(b, n, d), mask, allowed)
+                vals.append(v)
+                atts.append(a)
+            v = torch.stack(vals)
+            return (v, atts) if return_attention else v
+        # padded rows of h^(0) are finite (a function of the biases) and every use of them is weighted exactly 0
+        us = [h.node_features(x2) for h in hs]
         for h, u in zip(hs, us):
             r = h(obs, u.reshape(b, n, -1), mask, allowed, return_attention)
             v, a = r if return_attention else (r, None)
@@ -487,7 +505,7 @@ class CentralCritic(nn.Module):
 
     def __init__(self, obs_dim: int, state_dim: int, act_dim: int, local: str = "cvae", graph: str = "gat",
                  latent_dim: int = 20, local_hidden: int = 256, feat_dim: int = 128, gat_dim: int = 256,
-                 mlp_hidden: int = 256, obs_hidden: int = 256) -> None:
+                 mlp_hidden: int = 256, obs_hidden: int = 256, impl: str = "fused") -> None:
         super().__init__()
         if local not in LOCALS:
             raise ValueError(f"local must be one of {LOCALS}, got {local!r}")
@@ -497,7 +515,8 @@ class CentralCritic(nn.Module):
         elif local == "attn":
             self.attn = LocalAttention(obs_dim, state_dim, act_dim, latent_dim, local_hidden)
         node_dim = state_dim + act_dim
-        kw = dict(graph=graph, feat_dim=feat_dim, gat_dim=gat_dim, mlp_hidden=mlp_hidden, obs_hidden=obs_hidden)
+        kw = dict(graph=graph, feat_dim=feat_dim, gat_dim=gat_dim, mlp_hidden=mlp_hidden, obs_hidden=obs_hidden,
+                  impl=impl)
         self.q = GraphHeads(2, node_dim + self.latent_dim, obs_dim, **kw)
         self.v = GraphHeads(1, node_dim, obs_dim, **kw)
 

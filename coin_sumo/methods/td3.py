@@ -25,7 +25,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
-from coin_sumo.precision import autocast, resolve_precision
+from coin_sumo.precision import autocast, keep_outputs_fp32, resolve_precision
 
 
 @dataclass
@@ -101,6 +101,8 @@ class TD3Core(Method):
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
+            for net in (self.actor, self.critic):  # value and action heads in fp32 under bf16 too (precision.py)
+                keep_outputs_fp32(net, self.act_dim)
             if cfg.actor_init_scale > 0:
                 init_output_layer(self.actor, cfg.actor_init_scale)
         self.actor.to(self.device)
