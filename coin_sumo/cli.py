@@ -154,6 +154,59 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- coin-bench run ----------------------------------------------------------------------------------------
+def _add_run(sub: Any) -> None:
+    p = sub.add_parser("run", help="train and test methods x scenarios x seeds into a results store")
+    p.add_argument("--all-methods", action="store_true",
+                   help="the methods of the paper's Table 1 (table_group \"table1\"), COIN first")
+    p.add_argument("--methods", help="comma list of registered method names (ablations and plugins included)")
+    p.add_argument("--ablations", action="store_true", help="COIN and its variants")
+    p.add_argument("--scenarios", help="comma list (default: intersection,roundabout,bottleneck)")
+    p.add_argument("--profile", default="paper", help="smoke | quick | paper, or a .toml file (default paper)")
+    p.add_argument("--train-seeds", help="override the profile's train seeds: 0,1,2 or 0-7")
+    p.add_argument("--test-seeds", help="override the profile's test seeds")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override any profile field")
+    p.add_argument("--out", help="results store folder (default results/<profile>)")
+    p.add_argument("--workers", type=int, default=2, help="parallel job processes (default 2)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--plugin", action="append", help="load a method from this .py file")
+    p.add_argument("--dry-run", action="store_true", help="print the job plan, its size and estimated cost, run nothing")
+    p.add_argument("--calibration", help="training rates for --dry-run's estimate (default results/calibration.json "
+                   "if present, else the built-in one)")
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    """Resolve and plan the run, print the plan; with --dry-run its estimated cost, else execute it."""
+    import time
+
+    from coin_sumo.bench.jobs import plan_jobs
+    from coin_sumo.bench.run import describe, execute, resolve
+
+    resolved = resolve(args)
+    out = Path(args.out) if args.out else Path("results") / f"{resolved['profile']}"
+    jobs = plan_jobs(resolved, out.resolve())
+    print(describe(resolved, jobs))
+    if args.dry_run:
+        from coin_sumo.bench.cost import dry_run_cost
+
+        print(dry_run_cost(jobs, resolved["methods"], args.calibration, args.executor, args.workers, args.device))
+        return 0
+    t0 = time.time()
+    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
+    failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
+    done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")
+    print(f"{done}/{len(manifest['jobs'])} jobs done in {time.time() - t0:.0f} s; results in {out}")
+    if failed:
+        print(f"{len(failed)} jobs failed:", file=sys.stderr)
+        for jid, e in failed.items():
+            print(f"  {jid}: {e.get('error')}", file=sys.stderr)
+        return 1
+    return 0
+
+
 # ---- coin-bench report -------------------------------------------------------------------------------------
 def _add_report(sub: Any) -> None:
     p = sub.add_parser("report", help="tables, paired t-tests and figures of a results store",
@@ -291,9 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_list(sub)
     _add_train(sub)
-    from coin_sumo.bench import run as bench_run
-
-    bench_run.add_cli(sub)
+    _add_run(sub)
     _add_report(sub)
     _add_replay(sub)
     return parser

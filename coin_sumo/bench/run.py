@@ -3,7 +3,8 @@
 The run is planned from a profile (plain TOML), written to `results/<name>/run.toml`, and executed job
 by job by an executor (local process pool or Ray). The manifest records each job's state; running
 the same command again skips finished jobs and continues interrupted ones from their checkpoints.
-A job that fails is retried once, then marked failed; the run goes on and ends non-zero.
+A job that fails is retried once, then marked failed; the run goes on and ends non-zero. The command's
+arguments and handler are in ``coin_sumo/cli.py``.
 """
 from __future__ import annotations
 
@@ -66,8 +67,8 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
                 "plugins": plugins}
     for section in cfgmod.SCHEMA:
         resolved[section] = profile.get(section, {})
-    explicit = {item.split("=", 1)[0].split(".", 1)[1] for item in (args.set or [])
-                if item.split("=", 1)[0].startswith("method_config.")}
+    explicit = {key.split(".", 1)[1] for key in cfgmod.parse_kv(args.set, "--set", dotted=True)
+                if key.startswith("method_config.")}
     cfgmod.check_method_config(resolved["method_config"], classes, _registered(), explicit)
     cfgmod.check_sweep_capacity(resolved)
     return resolved
@@ -294,48 +295,3 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
     if not quiet:
         progress.end()
     return manifest
-
-
-def cli_run(args: argparse.Namespace) -> int:
-    resolved = resolve(args)
-    out = Path(args.out) if args.out else Path("results") / f"{resolved['profile']}"
-    jobs = plan_jobs(resolved, out.resolve())
-    print(describe(resolved, jobs))
-    if args.dry_run:
-        from coin_sumo.bench.cost import dry_run_cost
-
-        print(dry_run_cost(jobs, resolved["methods"], args.calibration, args.executor, args.workers, args.device))
-        return 0
-    t0 = time.time()
-    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
-    failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
-    done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")
-    print(f"{done}/{len(manifest['jobs'])} jobs done in {time.time() - t0:.0f} s; results in {out}")
-    if failed:
-        print(f"{len(failed)} jobs failed:", file=sys.stderr)
-        for jid, e in failed.items():
-            print(f"  {jid}: {e.get('error')}", file=sys.stderr)
-        return 1
-    return 0
-
-
-def add_cli(subparsers: Any) -> None:
-    p = subparsers.add_parser("run", help="train and test methods x scenarios x seeds into a results store")
-    p.add_argument("--all-methods", action="store_true", help="the methods of the paper's Table 1 (table_group \"table1\"), COIN first")
-    p.add_argument("--methods", help="comma list of registered method names (ablations and plugins included)")
-    p.add_argument("--ablations", action="store_true", help="COIN and its variants")
-    p.add_argument("--scenarios", help="comma list (default: intersection,roundabout,bottleneck)")
-    p.add_argument("--profile", default="paper", help="smoke | quick | paper, or a .toml file (default paper)")
-    p.add_argument("--train-seeds", help="override the profile's train seeds: 0,1,2 or 0-7")
-    p.add_argument("--test-seeds", help="override the profile's test seeds")
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override any profile field")
-    p.add_argument("--out", help="results store folder (default results/<profile>)")
-    p.add_argument("--workers", type=int, default=2, help="parallel job processes (default 2)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--plugin", action="append", help="load a method from this .py file")
-    p.add_argument("--dry-run", action="store_true", help="print the job plan, its size and estimated cost, run nothing")
-    p.add_argument("--calibration", help="training rates for --dry-run's estimate (default results/calibration.json "
-                   "if present, else the built-in one)")
-    p.set_defaults(func=cli_run)
