@@ -5,7 +5,7 @@ level and inside functions alike, is resolved to the module it names. Each modul
 may import only its own layer or lower ones (scenario -> sim -> env -> rollout -> training -> bench ->
 stats -> report -> cli), methods import only the Method contract's own modules and the bottom helpers,
 the report reads files and so imports no simulator, env, rollout, training or method code, and the whole
-graph has no cycle. Adding an import that breaks one of these fails here, naming the file and the import.
+graph has no cycle (none is exempt). Adding an import that breaks one of these fails here, naming the file and the import.
 """
 from __future__ import annotations
 
@@ -41,8 +41,6 @@ RANK = {layer: k for k, layer in enumerate(
 METHODS_MAY_IMPORT = {"base", "methods"}
 #: the report reads the results store's files only
 REPORT_MUST_NOT_IMPORT = {"sim", "env", "env users", "methods", "rollout", "training"}
-#: imports that break the layering and are listed as debts in docs/design.md section 11
-KNOWN_DEBTS: set[tuple[str, str]] = set()  # scenarios -> sim.netgen was the last: scenarios now owns RING_ORDER
 
 
 def _modules() -> dict[str, Path]:
@@ -100,8 +98,6 @@ def violations(graph: dict[str, set[str]]) -> list[str]:
         src = layer_of(mod)
         for t in sorted(targets):
             dst = layer_of(t)
-            if (mod, t) in KNOWN_DEBTS:
-                continue
             why = None
             if src == "methods" and dst not in METHODS_MAY_IMPORT:
                 why = "a method imports only the contract's modules and the bottom helpers"
@@ -150,15 +146,9 @@ def test_no_import_cycle():
     assert not found, "\n".join(" -> ".join(c) for c in found)
 
 
-def test_known_debts_are_still_real():
-    """A debt that was paid must leave the list, so the list never hides a new import of the same kind."""
-    graph = import_graph()
-    for mod, target in KNOWN_DEBTS:
-        assert target in graph[mod], f"{mod} no longer imports {target}: remove it from KNOWN_DEBTS"
-
-
 @pytest.mark.parametrize("mod, target, message", [
     ("coin_sumo.env.env", "coin_sumo.bench.store", "against the data flow"),
+    ("coin_sumo.scenarios", "coin_sumo.sim.netgen", "against the data flow"),  # the last debt, paid
     ("coin_sumo.sim.sumo", "coin_sumo.methods.base", "know nothing of methods"),
     ("coin_sumo.methods.td3", "coin_sumo.sim.sumo", "a method imports only"),
     ("baselines.itd3", "coin_sumo.env.env", "a method imports only"),
