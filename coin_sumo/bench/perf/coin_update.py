@@ -94,17 +94,28 @@ def _update_parts(m: Any, batch_size: int, repeats: int, warmup: int) -> dict[st
                                      others_next_obs=m.sample_others_next_obs)  # as update() samples
     batch = sample()
 
+    ctx = m.precision_context  # the forwards run in the method's precision, as in update()
+
     def local_fb() -> None:
-        y_i, _ = m.targets(batch)
-        q1, q2 = m.critic.local_q(batch.obs, batch.actions)
-        ((q1 - y_i).pow(2).mean() + (q2 - y_i).pow(2).mean()).backward()
+        with ctx():
+            y_i, _ = m.targets(batch)
+            q1, q2 = (q.float() for q in m.critic.local_q(batch.obs, batch.actions))
+            loss = (q1 - y_i).pow(2).mean() + (q2 - y_i).pow(2).mean()
+        loss.backward()
 
     def central_fb() -> None:
         """The whole critic loss (the centralised network's share = this minus targets and local critics)."""
-        m.critic_loss(batch)[0].backward()
+        with ctx():
+            loss = m.critic_loss(batch)[0]
+        loss.backward()
+
+    def targets() -> None:
+        with ctx():
+            m.targets(batch)
 
     def actor_step() -> None:
-        loss, _ = m.actor_loss(batch)
+        with ctx():
+            loss, _ = m.actor_loss(batch)
         m.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         m.actor_opt.step()
@@ -113,7 +124,7 @@ def _update_parts(m: Any, batch_size: int, repeats: int, warmup: int) -> dict[st
         soft_update(m.critic_target, m.critic, m.config.tau)
         soft_update(m.actor_target, m.actor, m.config.tau)
 
-    parts = {"sample": sample, "targets": lambda: m.targets(batch), "local_critic_fwd_bwd": local_fb,
+    parts = {"sample": sample, "targets": targets, "local_critic_fwd_bwd": local_fb,
              "critic_loss_fwd_bwd": central_fb, "critic_optimizer_step": m.critic_opt.step,
              "actor_step": actor_step, "soft_target_update": soft}
     m.critic_opt.zero_grad()
