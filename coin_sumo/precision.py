@@ -23,6 +23,11 @@ PRECISIONS = ("fp32", "bf16", "auto")
 _CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
+def f32(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in float32 if it is in a lower precision (bf16 from autocast), else unchanged (float64 stays)."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
 def _cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str]:
     """The CPU's feature flags (the first ``flags`` line of /proc/cpuinfo; empty where there is none)."""
     try:

@@ -1,7 +1,8 @@
 """The package's imports point one way (docs/design.md section 1), read from the source with ast.
 
 Every ``import`` and ``from ... import`` of every module in ``coin_sumo/`` and ``baselines/``, at module
-level and inside functions alike, is resolved to the module it names. Each module has a layer; a module
+level and inside functions alike (not those under ``if TYPE_CHECKING:``, which never run), is resolved
+to the module it names. Each module has a layer; a module
 may import only its own layer or lower ones (scenario -> sim -> env -> rollout -> training -> bench ->
 stats -> report -> cli), methods import only the Method contract's own modules and the bottom helpers,
 the report reads files and so imports no simulator, env, rollout, training or method code, and the whole
@@ -61,6 +62,19 @@ def _resolve(name: str, known: dict[str, Path]) -> str | None:
     return name or None
 
 
+def _runtime_nodes(tree: ast.AST):
+    """Every node of ``tree`` except those under ``if TYPE_CHECKING:`` (imports for type hints only)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and ast.unparse(child.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
+
+
 def import_graph() -> dict[str, set[str]]:
     """Module -> the package modules it imports (anywhere in its file), from its source (a fresh copy)."""
     return {m: set(t) for m, t in _import_graph().items()}
@@ -72,7 +86,7 @@ def _import_graph() -> dict[str, frozenset[str]]:
     graph: dict[str, frozenset[str]] = {}
     for mod, path in known.items():
         edges = set()
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        for node in _runtime_nodes(ast.parse(path.read_text(), str(path))):
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
@@ -163,6 +177,13 @@ def test_an_added_import_against_the_layers_is_caught(mod, target, message):
     assert not any(v.startswith(f"{mod} imports {target} ") for v in violations(graph))
     graph[mod].add(target)
     assert any(v.startswith(f"{mod} imports {target} ") and message in v for v in violations(graph))
+
+
+def test_type_checking_imports_do_not_count():
+    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import coin_sumo.train\n"
+                     "else:\n    import coin_sumo.rollout\nimport coin_sumo.atomic\n")
+    names = {a.name for n in _runtime_nodes(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert names == {"coin_sumo.rollout", "coin_sumo.atomic"}
 
 
 def test_an_added_cycle_is_caught():

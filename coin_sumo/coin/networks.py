@@ -33,6 +33,7 @@ from torch import nn
 
 from coin_sumo.methods.neighbours import within_radius
 from coin_sumo.methods.nets import diag_gaussian_kl
+from coin_sumo.precision import f32
 
 GRAPHS = ("gat", "gcn", "sage", "mean")  #: graph module kinds ("mean" = no GAT: masked mean pooling)
 LOCALS = ("cvae", "attn", "none")  #: local interaction module kinds
@@ -43,11 +44,6 @@ IMPLS = ("fused", "reference")
 # ---------------------------------------------------------------------------------------------
 # building blocks
 # ---------------------------------------------------------------------------------------------
-def f32(x: torch.Tensor) -> torch.Tensor:
-    """``x`` in float32 if it is in a lower precision (bf16 from autocast), else unchanged (float64 stays)."""
-    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
-
-
 def masked_softmax(scores: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
     """Softmax over the last dim where ``allowed``; disallowed entries get exactly 0 (in float32 at least:
     under bf16 autocast the scores are upcast, as exponentials and their sums need fp32)."""
@@ -471,7 +467,7 @@ class GraphHeads(nn.Module):
         allowed = (allowed | torch.eye(n, dtype=torch.bool, device=x.device)).expand(b, n, n)
         vals, atts = [], []
         if self.impl == "reference":
-            # imported here: reference_heads imports this module
+            # imported here: the readable heads are needed only with critic_impl = "reference"
             from coin_sumo.coin.reference_heads import reference_head
 
             for h in hs:

@@ -14,10 +14,15 @@ weights [B, n]) where the graph has such weights.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 import torch.nn.functional as F
 
-from coin_sumo.coin.networks import GraphHead, f32
+from coin_sumo.precision import f32
+
+if TYPE_CHECKING:  # for the hints only: networks.py imports this module (critic_impl = "reference")
+    from coin_sumo.coin.networks import GraphHead
 
 
 def node_mlp(head: GraphHead, x: torch.Tensor) -> torch.Tensor:
