@@ -187,6 +187,21 @@ def csv_rows(path: Path, drop: tuple[str, ...] = ("wall_s",)) -> list[dict[str, 
     return out
 
 
+#: the header of every test_episodes.csv / sweep.csv, written out by hand (the job's and ``coin-bench train``'s
+#: alike): the one schema the store, the report and ``coin-bench replay`` read
+TEST_EPISODE_HEADER = ["method", "scenario", "train_seed", "test_seed", "initial_agents", "seed", "steps",
+                       "agents_seen", "wall_s", "success_rate", "collision_rate", "off_road_rate", "safety",
+                       "efficiency", "avg_travel_steps", "num_finished", "num_success", "num_collision",
+                       "num_off_road", "num_timeout", "env_steps"]
+#: the header of every collisions.csv
+COLLISION_HEADER = ["test_seed", "seed", "agent", "step", "x", "y"]
+
+
+def csv_header(path: Path) -> list[str]:
+    """The first line of a CSV file, split."""
+    return Path(path).read_text().splitlines()[0].split(",")
+
+
 # ---- SB3-style checks, reusable for any method -----------------------------------------------
 def tiny_env_overrides(scenario: str) -> dict[str, Any]:
     """Short episodes for smoke runs on the real scenarios."""

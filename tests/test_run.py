@@ -12,7 +12,7 @@ import time
 import pytest
 import torch
 
-from method_harness import csv_rows
+from method_harness import COLLISION_HEADER, TEST_EPISODE_HEADER, csv_header, csv_rows
 
 from coin_sumo.bench.jobs import paired_env_seed
 
@@ -66,8 +66,11 @@ def test_run_writes_a_complete_store(reference_run):
         for name in ("config.json", "train_log.csv", "checkpoint.pt", "test_episodes.csv", "trajectories.json",
                      "collisions.csv", "sweep.csv", "result.json"):
             assert (d / name).exists(), (jid, name)
+        assert csv_header(d / "test_episodes.csv") == csv_header(d / "sweep.csv") == TEST_EPISODE_HEADER
+        assert csv_header(d / "collisions.csv") == COLLISION_HEADER
         rows = csv_rows(d / "test_episodes.csv")
         assert [(r["train_seed"], r["test_seed"]) for r in rows] == [("0", "0"), ("0", "1")]
+        assert [int(r["seed"]) for r in rows] == [paired_env_seed(0, 0), paired_env_seed(0, 1)]
         assert all(0 <= float(r["success_rate"]) <= 100 for r in rows)
         sweep = csv_rows(d / "sweep.csv")
         assert [r["initial_agents"] for r in sweep] == ["8"]
@@ -181,6 +184,23 @@ def test_bad_input_is_one_clear_line(tmp_path, args, message):
     assert res.returncode != 0
     assert message in res.stderr, res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_key_value_items_are_typed_one_way():
+    """`run --set`, `train --set` and `train --env` share one parser: TOML, then Python numbers, then
+    true/false in any case, else the string; a later item wins; an item that is no KEY=VALUE is one line."""
+    from coin_sumo.bench.config import ConfigError, parse_kv
+
+    items = ["a=3", "b=2.5", "c=1e-3", "d=.5", "e=true", "f=False", "g=[0, 1]", 'h="x y"', "i=itd3", "j=x=y",
+             "k= 7 ", "a=4"]
+    assert parse_kv(items, "--set") == {"a": 4, "b": 2.5, "c": 0.001, "d": 0.5, "e": True, "f": False, "g": [0, 1],
+                                        "h": "x y", "i": "itd3", "j": "x=y", "k": 7}
+    assert parse_kv(["protocol.train_seeds=[0, 2]"], "--set", dotted=True) == {"protocol.train_seeds": [0, 2]}
+    for bad, dotted, message in (("hidden", False, "--env 'hidden' must look like KEY=VALUE"),
+                                 ("=3", False, "must look like KEY=VALUE"),
+                                 ("hidden=3", True, "must look like section.key=value")):
+        with pytest.raises(ConfigError, match=message):
+            parse_kv([bad], "--env", dotted=dotted)
 
 
 def test_malformed_profile_file(tmp_path):

@@ -6,13 +6,15 @@ run the real env (short episodes on the straight road or the intersection)."""
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import pytest
 import torch
-from method_harness import FAST_TD3, ToyRespawnEnv, check_frame_pairing
+from method_harness import (COLLISION_HEADER, FAST_TD3, TEST_EPISODE_HEADER, ToyRespawnEnv, check_frame_pairing,
+                            csv_header)
 
 from coin_sumo.methods.base import JointFrame, Method
 from coin_sumo.methods.registry import make_method
@@ -252,8 +254,11 @@ def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
     assert (tmp_path / "checkpoint.pt").exists() and (tmp_path / "train_log.csv").exists()
     with open(tmp_path / "test_episodes.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["seed"] for r in rows] == ["5", "6"] and "success_rate" in rows[0]
-    assert (tmp_path / "trajectories.json").exists() and (tmp_path / "collisions.csv").exists()
+    # the job's schema: the train seed, and the test seeds, which coin-bench train resets with directly
+    assert csv_header(tmp_path / "test_episodes.csv") == TEST_EPISODE_HEADER
+    assert [(r["train_seed"], r["test_seed"], r["seed"]) for r in rows] == [("1", "5", "5"), ("1", "6", "6")]
+    assert csv_header(tmp_path / "collisions.csv") == COLLISION_HEADER
+    assert set(json.loads((tmp_path / "trajectories.json").read_text())) == {"5", "6"}
 
 
 
