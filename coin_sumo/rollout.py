@@ -1,8 +1,10 @@
 """The one episode loop: an env stepped by a policy, one joint step at a time.
 
-Training (``train.train``), testing (``evaluate.run_episode``), the latents a job collects
-(``bench/latents.py``) and the perf harness all step an env through this loop, so the order of
-calls (reset, act, step) and the bookkeeping of agents that appear and leave are written once.
+Training (``train.train``, and so the perf harness's training rates), testing
+(``evaluate.run_episode``) and the latents a job collects (``bench/latents.py``) all step an env
+through this loop, so the order of calls (reset, act, step) and the bookkeeping of agents that
+appear and leave are written once. (The perf harness's env-throughput figure times the bare env in
+a loop of its own, across episode ends.)
 
 The stable signature::
 
