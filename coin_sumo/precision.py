@@ -96,12 +96,14 @@ def no_autocast(device: str | torch.device) -> Iterator[None]:
 
 
 class FP32Linear(nn.Linear):
-    """A Linear that runs in float32 (or wider) even under autocast: for the value and action heads.
+    """A Linear that runs in float32 (or wider) even under autocast: the input and output layers.
 
-    Why: a Q value rounded to bf16 keeps 8 significant bits, so with Q ~ 50 its steps are ~0.2, as
-    large as one step's reward: the TD target and the actor's signal drown in the rounding. The hidden
-    layers' rounding errors average out over their width; the output's does not. Costs nothing (1-2
-    output columns). Parameters and state-dict keys are nn.Linear's.
+    Why the output layers: a Q value rounded to bf16 keeps 8 significant bits, so with Q ~ 50 its steps
+    are ~0.2, as large as one step's reward: the TD target drowns in the rounding (1-2 output columns:
+    free). Why the input layers: a first layer adds the action's small contribution to the
+    observation's and rounds the sum to bf16, which erases most of what the action changes; with
+    only the output layers in fp32, ITD3's learning test failed on 2 of 3 seeds that fp32 passes
+    (README, Precision). Parameters and state-dict keys are nn.Linear's.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -110,17 +112,26 @@ class FP32Linear(nn.Linear):
             return F.linear(x, self.weight, self.bias)
 
 
-def keep_outputs_fp32(module: nn.Module, max_out: int) -> int:
-    """Make every Linear of ``module`` with at most ``max_out`` outputs an :class:`FP32Linear`, in place.
-
-    :return: how many layers were switched (their parameters are untouched)."""
-    n = 0
+def input_and_output_layers(module: nn.Module, max_out: int) -> list[nn.Linear]:
+    """The first Linear of every nn.Sequential in ``module`` (the MLPs' input layers) and every Linear
+    with at most ``max_out`` outputs (value and action heads)."""
+    out: dict[int, nn.Linear] = {}
     for m in module.modules():
-        if type(m) is nn.Linear and m.out_features <= max_out:
+        if isinstance(m, nn.Sequential):
+            first = next((c for c in m if isinstance(c, nn.Linear)), None)
+            if first is not None:
+                out[id(first)] = first
+        if isinstance(m, nn.Linear) and m.out_features <= max_out:
+            out[id(m)] = m
+    return list(out.values())
+
+
+def keep_fp32(layers: list[nn.Linear]) -> None:
+    """Make each of ``layers`` an :class:`FP32Linear`, in place (parameters untouched)."""
+    for m in layers:
+        if type(m) is nn.Linear:
             m.__class__ = FP32Linear
-            n += 1
-    return n
 
 
-__all__ = ["PRECISIONS", "FP32Linear", "autocast", "bf16_capability", "keep_outputs_fp32", "no_autocast",
+__all__ = ["PRECISIONS", "FP32Linear", "autocast", "bf16_capability", "input_and_output_layers", "keep_fp32", "no_autocast",
            "resolve_precision"]

@@ -4,8 +4,8 @@ tolerances, fp32 master weights / Adam state / losses, the numba kernels fed flo
 
 Tolerances: bf16 keeps 8 significant bits (relative rounding 2^-9 ~ 0.2% per value), so a loss
 over a batch agrees with fp32 to ~1e-3 relative and a whole gradient vector to a few percent in norm;
-the bounds below are about 3x the errors measured at these sizes (critic losses 1e-4, gradients
-0.5-4% in relative norm, cosine > 0.999).
+the bounds below are about 3x the errors measured at these sizes (critic losses <= 1e-4 relative,
+actor losses <= 1.2e-2 (near 0: ITD3's is -0.003), gradients 0.4-3.2% in relative norm, cosine > 0.9995).
 """
 from __future__ import annotations
 
@@ -79,9 +79,31 @@ def test_bf16_losses_and_gradients_match_fp32(name, over):
         l16, g16 = _loss_and_grads(m, batch, "bf16", which)
         assert l16.dtype == torch.float32 and g16.dtype == torch.float32
         torch.testing.assert_close(l16, l32, rtol=3e-3 if which == "critic" else 3e-2, atol=1e-3)
-        assert float((g16 - g32).norm() / g32.norm()) < 0.12, which
-        assert float(F.cosine_similarity(g16, g32, dim=0)) > 0.995, which
+        assert float((g16 - g32).norm() / g32.norm()) < 0.1, which
+        assert float(F.cosine_similarity(g16, g32, dim=0)) > 0.998, which
         assert not torch.equal(g16, g32)  # the bf16 path really ran in bf16
+
+
+@pytest.mark.parametrize("name", ["itd3", "traco", "coin"])
+def test_input_and_output_layers_stay_fp32_under_bf16(name):
+    """The layers reading raw observations, states and actions and the value/action heads give float32
+    under bf16 autocast (and the same values as without it); a hidden layer gives bf16."""
+    from coin_sumo.precision import FP32Linear
+
+    m = make_method(name, device="cpu", precision="bf16")
+    kept = m.fp32_layers()
+    assert kept and all(isinstance(layer, FP32Linear) for layer in kept)
+    names = {n for n, mod in list(m.actor.named_modules()) + list(m.critic.named_modules()) if mod in kept}
+    assert "net.0" in names or "mu.0" in names  # the actor's input layer
+    for layer in kept:
+        x = torch.randn(3, layer.in_features)
+        with m.precision_context():
+            y = layer(x)
+        assert y.dtype == torch.float32
+        torch.testing.assert_close(y, torch.nn.functional.linear(x, layer.weight, layer.bias))
+    hidden = next(mod for mod in m.critic.modules() if type(mod) is torch.nn.Linear)
+    with m.precision_context():
+        assert hidden(torch.randn(3, hidden.in_features)).dtype == torch.bfloat16
 
 
 def test_gat_attention_feeds_the_kernel_float32():

@@ -146,6 +146,16 @@ class COIN(TD3Core):
         self.actor = Actor(self.obs_dim, self.act_dim, self.config.hidden)
         self.critic = COINCritic(self.obs_dim, self.state_dim, self.act_dim, self.config)
 
+    def fp32_layers(self) -> list[nn.Linear]:
+        """TD3Core's (the MLPs' first layers, the value and action heads) plus the centralised network's
+        layers that read raw inputs outside an nn.Sequential: the CVAE's ego and pair input layers and
+        every graph head's first node-MLP layer (x_j = [s_j, a_j, z_ij])."""
+        c = self.critic.central
+        extra: list[nn.Linear] = [h.w1 for heads in (c.q, c.v) for h in heads.heads]
+        if c.local == "cvae":
+            extra += [c.cvae.enc_ego, c.cvae.enc_node, c.cvae.dec_ego, c.cvae.dec_node]
+        return super().fp32_layers() + extra
+
     # ---- batch -> graph inputs ---------------------------------------------------------------
     def graph_inputs(self, obs: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
                      o_states: torch.Tensor, o_actions: torch.Tensor, o_mask: torch.Tensor

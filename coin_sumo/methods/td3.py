@@ -25,7 +25,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
-from coin_sumo.precision import autocast, keep_outputs_fp32, resolve_precision
+from coin_sumo.precision import autocast, input_and_output_layers, keep_fp32, resolve_precision
 
 
 @dataclass
@@ -101,8 +101,7 @@ class TD3Core(Method):
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
-            for net in (self.actor, self.critic):  # value and action heads in fp32 under bf16 too (precision.py)
-                keep_outputs_fp32(net, self.act_dim)
+            keep_fp32(self.fp32_layers())  # run in fp32 under bf16 autocast too (precision.py)
             if cfg.actor_init_scale > 0:
                 init_output_layer(self.actor, cfg.actor_init_scale)
         self.actor.to(self.device)
@@ -135,6 +134,13 @@ class TD3Core(Method):
 
     def actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         raise NotImplementedError
+
+    def fp32_layers(self) -> list[nn.Linear]:
+        """The layers that stay float32 under ``precision = "bf16"``: those reading raw inputs
+        (observations, states, actions) and the value and action heads (see ``precision.FP32Linear``).
+        The default finds the MLPs' first layers and every layer with at most ``act_dim`` outputs; a
+        subclass with input layers outside an nn.Sequential adds them."""
+        return input_and_output_layers(self.actor, self.act_dim) + input_and_output_layers(self.critic, self.act_dim)
 
     # ---- shared TD3 pieces -----------------------------------------------------------------
     @torch.no_grad()
