@@ -33,3 +33,55 @@ def test_learning_run_then_plot(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "examples/plot_learning_runs.py"), str(out), "--out", str(png)],
                    check=True, capture_output=True, text=True, timeout=120)
     assert png.stat().st_size > 10_000
+
+
+def test_study_then_plot(tmp_path):
+    """study.py on a tiny budget keeps the policy at each milestone without disturbing the run (the one at 100
+    env steps equals the train loop's own checkpoint of a run stopped there), tests every kept policy once
+    (a rerun adds nothing), adds the scripted row; plot_study.py makes the figure and the table from them."""
+    from coin_sumo.bench.jobs import build_method
+    from coin_sumo.train import train
+
+    out = tmp_path / "study"
+    tiny = ["--scenario", "intersection", "--agents", "4", "--test-seeds", "0", "--horizon", "60", "--out", str(out)]
+    ppo = ["--method", "ippo", "--env-steps", "200", "--every", "100", "--set", "batch_size=30",
+           "--set", "minibatch_size=32", *tiny]
+    for argv in (ppo, ppo, ["--method", "scripted", *tiny]):  # the second ippo call: a rerun of a finished run
+        subprocess.run([sys.executable, str(ROOT / "examples/study.py"), *argv], check=True, capture_output=True,
+                       text=True, timeout=300)
+    run = out / "ippo"
+    tests = pd.read_csv(run / "test_episodes.csv")
+    assert sorted(tests["checkpoint_env_steps"]) == [0, 100, 200]  # one episode each, not repeated by the rerun
+    assert (tests["test_seed"] == 0).all() and (tests["seed"] == 1_000_003).all()  # the job's paired env seed
+    log = pd.read_csv(run / "train_log.csv")
+    assert int(log["env_steps"].iloc[-1]) == 200 and (log["wall_total_s"].diff().dropna() >= 0).all()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["env_steps"] == 200 and summary["milestones"] == [100, 200] and len(summary["pieces"]) == 1
+    assert summary["torch_threads"] == 1 and summary["pieces"][0]["load_avg_start"]
+    assert len(pd.read_csv(out / "scripted" / "test_episodes.csv")) == 1
+
+    # the reference: the same job trained by the train loop alone, stopped at 100 env steps
+    spec = {"method": "ippo", "train_seed": 0, "device": "cpu",
+            "method_config": {"update_schedule": "per_env_step", "batch_size": 30, "minibatch_size": 32}}
+    ref, _ = build_method(spec)
+    env = {"horizon": 60, "max_agent_steps": 60}
+    res = train(ref, "intersection", 100, 0, tmp_path / "ref", num_agents=4, env_overrides=env, checkpoint_every=5000)
+    assert res["updates"] >= 2  # the policy did change before the milestone
+    kept = {s: torch.load(run / "ckpt" / f"env{s:07d}.pt", weights_only=True)["method_state"]["policy"]
+            for s in (0, 100)}
+    want = ref.state_dict()["policy"]
+    assert all(torch.equal(kept[100][k], want[k]) for k in want)
+    assert not all(torch.equal(kept[0][k], want[k]) for k in want)
+
+    png = tmp_path / "curves.png"
+    table = subprocess.run([sys.executable, str(ROOT / "examples/plot_study.py"), str(out), "--png", str(png)],
+                           check=True, capture_output=True, text=True, timeout=120).stdout
+    assert png.stat().st_size > 10_000
+    header, _, *lines = table.splitlines()
+    assert [c.strip() for c in header.split("|")[2:6]] == ["untrained (0)", "100", "200", "one hour"]
+    rows = {cells[0]: cells[1:] for cells in ([c.strip() for c in line.split("|")[1:-1]] for line in lines)}
+    assert set(rows) >= {"IPPO", "COIN", "scripted driver (no learning)"}
+    assert rows["COIN"] == ["-"] * 5  # no results: every cell "-"
+    mean_100 = tests[tests["checkpoint_env_steps"] == 100][["success_rate", "collision_rate"]].mean()
+    assert rows["IPPO"][2] == f"{mean_100['success_rate']:.1f} / {mean_100['collision_rate']:.1f}"
+    assert rows["IPPO"][3] == "-" and rows["scripted driver (no learning)"][1:] == ["-"] * 4
