@@ -112,6 +112,21 @@ class FP32Linear(nn.Linear):
             return F.linear(x, self.weight, self.bias)
 
 
+class FP32InputLinear(FP32Linear):
+    """An input layer: its inputs and product in float32, its output in autocast's dtype where autocast is on.
+
+    The output is rounded once, as the next layer's autocast would round it anyway (ReLU commutes
+    with rounding), so the activation after it and its backward run at bf16's cost instead of
+    fp32's; what the fp32 product keeps is the inputs' own precision (an action's small effect).
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        dev = x.device.type
+        on = torch.is_autocast_enabled(dev)
+        y = super().forward(x)
+        return y.to(torch.get_autocast_dtype(dev)) if on else y
+
+
 def input_and_output_layers(module: nn.Module, max_out: int) -> list[nn.Linear]:
     """The first Linear of every nn.Sequential in ``module`` (the MLPs' input layers) and every Linear
     with at most ``max_out`` outputs (value and action heads)."""
@@ -126,12 +141,13 @@ def input_and_output_layers(module: nn.Module, max_out: int) -> list[nn.Linear]:
     return list(out.values())
 
 
-def keep_fp32(layers: list[nn.Linear]) -> None:
-    """Make each of ``layers`` an :class:`FP32Linear`, in place (parameters untouched)."""
+def keep_fp32(layers: list[nn.Linear], max_out: int) -> None:
+    """Make each of ``layers`` an :class:`FP32Linear` (at most ``max_out`` outputs: a value or action
+    head) or an :class:`FP32InputLinear` (an input layer), in place (parameters untouched)."""
     for m in layers:
         if type(m) is nn.Linear:
-            m.__class__ = FP32Linear
+            m.__class__ = FP32Linear if m.out_features <= max_out else FP32InputLinear
 
 
-__all__ = ["PRECISIONS", "FP32Linear", "autocast", "bf16_capability", "input_and_output_layers", "keep_fp32", "no_autocast",
+__all__ = ["PRECISIONS", "FP32InputLinear", "FP32Linear", "autocast", "bf16_capability", "input_and_output_layers", "keep_fp32", "no_autocast",
            "resolve_precision"]

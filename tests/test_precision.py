@@ -86,8 +86,8 @@ def test_bf16_losses_and_gradients_match_fp32(name, over):
 
 @pytest.mark.parametrize("name", ["itd3", "traco", "coin"])
 def test_input_and_output_layers_stay_fp32_under_bf16(name):
-    """The layers reading raw observations, states and actions and the value/action heads give float32
-    under bf16 autocast (and the same values as without it); a hidden layer gives bf16."""
+    """The layers reading raw observations, states and actions compute in float32 under bf16 autocast
+    (their output rounded once to bf16), the value/action heads give float32; a hidden layer gives bf16."""
     from coin_sumo.precision import FP32Linear
 
     m = make_method(name, device="cpu", precision="bf16")
@@ -95,12 +95,15 @@ def test_input_and_output_layers_stay_fp32_under_bf16(name):
     assert kept and all(isinstance(layer, FP32Linear) for layer in kept)
     names = {n for n, mod in list(m.actor.named_modules()) + list(m.critic.named_modules()) if mod in kept}
     assert "net.0" in names or "mu.0" in names  # the actor's input layer
-    for layer in kept:
+    for layer in kept:  # heads: fp32 out; input layers: the fp32 product rounded once to bf16
         x = torch.randn(3, layer.in_features)
         with m.precision_context():
             y = layer(x)
-        assert y.dtype == torch.float32
-        torch.testing.assert_close(y, torch.nn.functional.linear(x, layer.weight, layer.bias))
+        exact = torch.nn.functional.linear(x, layer.weight, layer.bias)
+        head = layer.out_features <= m.act_dim
+        assert y.dtype == (torch.float32 if head else torch.bfloat16)
+        torch.testing.assert_close(y, exact if head else exact.bfloat16())
+        assert torch.equal(layer(x), exact)  # outside autocast: a plain fp32 Linear
     hidden = next(mod for mod in m.critic.modules() if type(mod) is torch.nn.Linear)
     with m.precision_context():
         assert hidden(torch.randn(3, hidden.in_features)).dtype == torch.bfloat16

@@ -101,7 +101,7 @@ class TD3Core(Method):
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
-            keep_fp32(self.fp32_layers())  # run in fp32 under bf16 autocast too (precision.py)
+            keep_fp32(self.fp32_layers(), self.act_dim)  # run in fp32 under bf16 autocast too (precision.py)
             if cfg.actor_init_scale > 0:
                 init_output_layer(self.actor, cfg.actor_init_scale)
         self.actor.to(self.device)
