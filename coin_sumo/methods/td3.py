@@ -98,6 +98,9 @@ class TD3Core(Method):
         cfg = self.config
         #: "fp32" or "bf16": ``config.precision`` resolved for this device ("auto" decided here, once)
         self.precision = resolve_precision(cfg.precision, self.device)
+        if self.precision == "bf16" and self.device.type == "cuda":
+            # the layers kept in fp32 use TF32 tensor cores on CUDA (a process-wide setting: bf16 asked for less)
+            torch.backends.cuda.matmul.allow_tf32 = True
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
             self.build()
