@@ -125,15 +125,19 @@ def test_ppo_perf_reports_env_steps_per_second_per_method_and_scenario():
 
     res = ppo_training_steps_per_second(["ippo", "copo"], ["straight"], steps=40, batch_size=20, hidden=8,
                                         env_overrides={"max_agent_steps": 30})
-    assert list(res) == ["ippo", "copo"] and all(list(r) == ["straight"] for r in res.values())
+    assert list(res) == ["ippo", "copo"] and all(list(r) == ["straight", "per_cpu_s"] for r in res.values())
     assert all(isinstance(r["straight"], float) and np.isfinite(r["straight"]) for r in res.values())
+    # one thread on a core shared with others: the CPU-time rate is the higher one (less time is CPU time)
+    assert all(list(r["per_cpu_s"]) == ["straight"] and r["per_cpu_s"]["straight"] >= 0.5 * r["straight"]
+               for r in res.values())
     bad = ppo_training_steps_per_second(["ippo"], ["straight"], steps=40, batch_size=0, hidden=8,
                                         env_overrides={"max_agent_steps": 30})
     assert np.isnan(bad["ippo"]["straight"]) and "batch_size" in bad["ippo"]["error"]
     lines = format_ppo_perf({**res, "mfpo": bad["ippo"]}).splitlines()
     assert lines[0].startswith("PPO-family training env steps/s")
-    assert lines[1].split() == ["ippo", "straight", f"{res['ippo']['straight']:.1f}"]
-    assert lines[2].split() == ["copo", "straight", f"{res['copo']['straight']:.1f}"]
+    assert lines[1].split() == ["ippo", "straight", f"{res['ippo']['straight']:.1f}", "|", "per", "CPU", "second:",
+                                "straight", f"{res['ippo']['per_cpu_s']['straight']:.1f}"]
+    assert lines[2].split()[:3] == ["copo", "straight", f"{res['copo']['straight']:.1f}"]
     assert lines[3].split()[:3] == ["mfpo", "straight", "nan"] and "ERROR" in lines[3]
 
 

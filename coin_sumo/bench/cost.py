@@ -1,8 +1,9 @@
 """What a run will cost, before it runs: CPU hours and wall time from measured training rates.
 
-``coin-bench perf`` measures each method's training env steps per second (env + act + observe +
-updates, one process, the jobs' one thread) per scenario and precision, and writes them with the
-CPU they came from to a *calibration file* (:func:`calibration_from_perf`, :func:`write_calibration`).
+``coin-bench perf`` measures each method's training env steps per second of process CPU time (env +
+act + observe + updates, one process, the jobs' one thread: what a job gets from a core of its own,
+and hardly changed by other load on a shared machine) per scenario and precision, and writes them
+with the CPU they came from to a *calibration file* (:func:`calibration_from_perf`, :func:`write_calibration`).
 ``coin-bench run --dry-run`` reads it (or the built-in default, ``calibration_default.json``, measured
 on this project's 2-core machine) and estimates every job's training time: ``train_env_steps / rate``
 for the job's method, scenario, precision and (COIN family) width preset. Jobs are then laid out on
@@ -53,8 +54,8 @@ def calibration_from_perf(methods: dict[str, Any], device: str = "cpu") -> dict[
         for requested, table in by_precision.items():
             for name, row in table.items():
                 name, widths = name.split("@", 1) if "@" in name else (name, None)
-                for scenario, rate in row.items():
-                    if scenario in ("precision", "error") or not isinstance(rate, float) or not rate > 0:
+                for scenario, rate in row.get("per_cpu_s", row).items():
+                    if scenario in ("precision", "error", "per_cpu_s") or not isinstance(rate, float) or not rate > 0:
                         continue
                     rows.append({"method": name, "scenario": scenario, "precision": row.get("precision", requested),
                                  "widths": widths, "env_steps_per_s": round(rate, 3)})
@@ -207,6 +208,27 @@ def format_estimate(est: dict[str, Any], cal: dict[str, Any], path: Path) -> str
     return "\n".join(lines)
 
 
+def main(argv: list[str] | None = None) -> None:
+    """``python -m coin_sumo.bench.cost --out FILE [--methods a,b] [--train-steps 200]``: measure only the
+    training rates (not the update timings of ``coin-bench perf``) and write a calibration from them."""
+    import argparse
+
+    from coin_sumo.bench.perf import training_rates
+
+    p = argparse.ArgumentParser(description="measure training rates and write a run-cost calibration")
+    p.add_argument("--out", default=str(USER_CALIBRATION))
+    p.add_argument("--methods", help="comma list (default every TD3-family method and the PPO family)")
+    p.add_argument("--scenarios", help="comma list (default the three benchmark scenarios)")
+    p.add_argument("--train-steps", type=int, default=200, help="env steps per TD3-family measurement")
+    p.add_argument("--ppo-steps", type=int, default=1024, help="env steps per PPO-family measurement")
+    args = p.parse_args(argv)
+    res = training_rates(print, args.methods.split(",") if args.methods else None,
+                         args.scenarios.split(",") if args.scenarios else None, args.train_steps, args.ppo_steps)
+    cal = calibration_from_perf(res)
+    write_calibration(cal, Path(args.out))
+    print(f"wrote the run-cost calibration ({len(cal['rates'])} rates, {cal['cpu']}) to {args.out}")
+
+
 __all__ = [
     "DEFAULT_CALIBRATION",
     "USER_CALIBRATION",
@@ -220,3 +242,7 @@ __all__ = [
     "makespan",
     "write_calibration",
 ]
+
+
+if __name__ == "__main__":  # python -m coin_sumo.bench.cost
+    main()

@@ -118,6 +118,29 @@ def methods_perf(print_fn: Callable[[str], None] = print, train_steps: int = 200
     return out
 
 
+def training_rates(print_fn: Callable[[str], None] = print, methods: list[str] | None = None,
+                   scenarios: tuple[str, ...] | list[str] | None = None, train_steps: int = 200, ppo_steps: int = 1024,
+                   device: str = "cpu", coin_widths: tuple[str, ...] = ("paper", "narrow")) -> dict[str, Any]:
+    """Only the training rates of :func:`methods_perf` (what a run-cost calibration needs), at one thread."""
+    from coin_sumo.bench.perf.td3_updates import td3_family_names
+    from coin_sumo.bench.perf.training import PPO_METHODS, SCENARIOS, format_ppo_perf, ppo_training_steps_per_second
+    from coin_sumo.methods.registry import get_method
+    from coin_sumo.threads import set_threads
+
+    scen = tuple(scenarios or SCENARIOS)
+    off = [n for n in methods if not get_method(n).on_policy] if methods else td3_family_names()
+    ppo = [n for n in methods if get_method(n).on_policy] if methods else list(PPO_METHODS)
+    set_threads(1)
+    out: dict[str, Any] = {"train_env_steps": train_steps, "ppo_env_steps": ppo_steps}
+    if off:
+        out["td3_family_training_env_steps_per_s"] = _td3_training(print_fn, off, scen, train_steps, device,
+                                                                   coin_widths, None)
+    if ppo:
+        out["ppo_family_training_env_steps_per_s"] = ppo_training_steps_per_second(ppo, scen, ppo_steps, device)
+        print_fn(format_ppo_perf(out["ppo_family_training_env_steps_per_s"]))
+    return out
+
+
 def _coin_updates(print_fn: Callable[[str], None], widths: str, batch_size: int, n_agents: int, repeats: int,
                   device: str, rounds: int, config: dict[str, Any] | None) -> dict[str, Any]:
     """COIN's update at one width preset in both precisions (torch's threads as they are), with the ratios."""
@@ -183,4 +206,4 @@ def format_ratios(title: str, r: dict[str, float]) -> str:
 
 
 __all__ = ["PRECISIONS", "alternate", "env_perf", "format_env_rows", "format_ratios", "methods_perf", "ratios",
-           "write_json"]
+           "training_rates", "write_json"]
