@@ -86,8 +86,11 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
     ax_s.set_title("success rate: training (line), test of the policy (dots)", fontsize=9)
     ax_r.set_title("mean return per training episode", fontsize=9)
     figure_legend(fig)
-    fig.suptitle(f"Bottleneck, 20 agents, train seed 0: moving average over {window} training episodes; "
-                 "dots = mean of 5 deterministic test episodes", fontsize=9)
+    s = next(iter(runs.values()))["summary"]
+    agents = s.get("agents") if isinstance(s.get("agents"), int) else "default"
+    fig.suptitle(f"{s.get('scenario', '?').capitalize()}, {agents} agents, train seed {s.get('train_seed', '?')}: "
+                 f"moving average over {window} training episodes; dots = mean of "
+                 f"{len(s.get('test_seeds', []))} deterministic test episodes", fontsize=9)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.24, wspace=0.25)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI)

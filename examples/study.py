@@ -46,6 +46,7 @@ from coin_sumo.atomic import atomic_torch_save, atomic_write_json, atomic_write_
 from coin_sumo.bench.config import ConfigError, load_profile, parse_kv
 from coin_sumo.bench.jobs import build_method, paired_env_seed
 from coin_sumo.evaluate import EPISODE_COLUMNS, episode_rows, evaluate
+from coin_sumo.scenarios import get_scenario
 from coin_sumo.train import CHECKPOINT_NAME, LOG_NAME, load_trained, train
 
 SCRIPTED = "scripted"
@@ -90,9 +91,11 @@ def snapshot_path(folder: Path, env_steps: int) -> Path:
 
 
 def save_snapshot(method: Any, scenario: str, env_steps: int, folder: Path) -> None:
-    """The fields ``train.load_trained`` reads: method name, config, state."""
+    """The fields ``train.load_trained`` reads: method name, config, state (without a replay buffer: testing
+    needs none, and with ``checkpoint_replay`` it would make each file up to a gigabyte)."""
+    state = {k: v for k, v in method.state_dict().items() if k != "replay"}
     atomic_torch_save({"format": 1, "method": method.name, "scenario": scenario, "env_steps": int(env_steps),
-                       "config": dataclasses.asdict(method.config), "method_state": method.state_dict()},
+                       "config": dataclasses.asdict(method.config), "method_state": state},
                       snapshot_path(folder, env_steps))
 
 
@@ -241,9 +244,10 @@ def main(argv: list[str] | None = None) -> None:
 
     set_threads(args.threads)
     try:
+        get_scenario(args.scenario)
         profile = load_profile(args.profile)
         overrides = parse_kv(args.set, "--set")
-    except (ConfigError, ValueError) as exc:
+    except (ConfigError, KeyError, ValueError) as exc:
         sys.exit(f"study: {exc}")
     env_train, env_test = dict(profile.get("train_env", {})), dict(profile.get("test_env", {}))
     if args.horizon is not None:
@@ -256,7 +260,7 @@ def main(argv: list[str] | None = None) -> None:
     summary_path = out / "summary.json"
     summary: dict[str, Any] = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     summary.update({
-        "method": args.method, "scenario": args.scenario, "agents": args.agents or "scenario default",
+        "method": args.method, "scenario": args.scenario, "agents": args.agents or get_scenario(args.scenario).default_agents,
         "train_seed": args.seed, "test_seeds": args.test_seed_list,
         "test_env_seeds": [paired_env_seed(args.seed, j) for j in args.test_seed_list],
         "profile": args.profile, "train_env": env_train, "test_env": env_test,
@@ -275,12 +279,18 @@ def main(argv: list[str] | None = None) -> None:
         spec = {"method": args.method, "train_seed": args.seed, "device": "cpu",
                 "method_config": {**profile.get("method_config", {}), **overrides}}
         try:
+            from coin_sumo.methods.registry import get_method
+
+            unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(get_method(args.method).Config)})
+            if unknown:
+                sys.exit(f"study: --set {', '.join(unknown)}: not a field of {args.method}'s Config")
             method, used = build_method(spec)
         except Exception as exc:  # noqa: BLE001 - an unknown method or a bad override: one line
             sys.exit(f"study: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
         cfg = dataclasses.asdict(method.config)
         summary.update({"method_config_used": used, "method_config_full": cfg, "precision": cfg.get("precision", "fp32"),
-                        "widths": {k: v for k, v in cfg.items() if any(w in k for w in ("hidden", "width", "dim"))}})
+                        "widths": {k: v for k, v in cfg.items()
+                                   if "hidden" in k or k.endswith("_dim") or k in ("widths", "d_model", "d_z", "heads")}})
         if not (ckpt_dir / CHECKPOINT_NAME).exists() and not snapshot_path(ckpt_dir, 0).exists():
             save_snapshot(method, args.scenario, 0, ckpt_dir)  # the untrained policy
         milestones = list(range(args.every, args.env_steps + 1, args.every))
