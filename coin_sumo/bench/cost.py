@@ -221,9 +221,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--scenarios", help="comma list (default the three benchmark scenarios)")
     p.add_argument("--train-steps", type=int, default=200, help="env steps per TD3-family measurement")
     p.add_argument("--ppo-steps", type=int, default=1024, help="env steps per PPO-family measurement")
+    p.add_argument("--coin-widths", default="paper,narrow", help="the COIN family's width presets to measure")
     args = p.parse_args(argv)
     res = training_rates(print, args.methods.split(",") if args.methods else None,
-                         args.scenarios.split(",") if args.scenarios else None, args.train_steps, args.ppo_steps)
+                         args.scenarios.split(",") if args.scenarios else None, args.train_steps, args.ppo_steps,
+                         coin_widths=tuple(args.coin_widths.split(",")))
     cal = calibration_from_perf(res)
     write_calibration(cal, Path(args.out))
     print(f"wrote the run-cost calibration ({len(cal['rates'])} rates, {cal['cpu']}) to {args.out}")
