@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
@@ -67,6 +68,8 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
         if run is None or run["log"] is None or run["log"].empty:
             continue
         log = run["log"]
+        if "complete" in log:  # an episode cut by the budget is not a whole episode's return
+            log = log[(log["complete"] == 1) | (log.index < len(log) - 1)]
         x = log["env_steps"].to_numpy(float)
         for ax, key in ((ax_s, "success_rate"), (ax_r, "mean_return")):
             ax.plot(x, smooth(log[key].to_numpy(float), window), color=col[m], lw=1.5, label=display_name(m))
@@ -77,7 +80,9 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
     if scripted is not None and scripted["tests"] is not None:
         ax_s.axhline(scripted["tests"]["success_rate"].mean(), color="gray", ls="--", lw=1, label="scripted driver")
     ax_s.set_ylabel("success rate (%)")
-    ax_s.set_ylim(-3, 103)
+    peaks = [np.nanmax(np.asarray(line.get_ydata(), float)) for line in ax_s.get_lines() if len(line.get_ydata())]
+    top = max([5.0] + [float(p) for p in peaks if np.isfinite(p)])
+    ax_s.set_ylim(-0.03 * top * 1.15, top * 1.15)  # low rates would be invisible on 0-100
     ax_r.set_ylabel("mean return per agent")
     for ax in (ax_s, ax_r):
         ax.set_xlabel("env steps")
