@@ -110,9 +110,18 @@ def job_setting(method_cls: type, method_config: dict[str, Any], device: str) ->
         return method_config.get(name, getattr(method_cls.Config(), name))
 
     precision = value("precision")
-    dev = "cpu" if device in ("auto", "cpu") else device
+    dev = _job_device(device)
     precision = resolve_precision(precision, dev) if precision is not None else "fp32"
     return precision, value("widths")
+
+
+def _job_device(device: str) -> str:
+    """The device a job of ``--device`` uses on this machine ("auto": CUDA where torch sees a GPU)."""
+    if device == "auto":
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
 
 
 def _rate(cal: dict[str, Any], method: str, scenario: str, precision: str, widths: str | None) -> float | None:
@@ -153,7 +162,8 @@ def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str
     return {"methods": per, "cpu_hours": sum(m["cpu_s"] for m in per.values()) / 3600,
             "wall_hours": makespan(durations, slots) / 3600, "slots": slots, "workers": workers,
             "executor": executor, "missing": missing,
-            "test_env_steps": sum(_test_steps(j) for j in jobs)}
+            "test_env_steps": sum(_test_steps(j) for j in jobs),
+            "per_agent_updates": any(j["method_config"].get("update_schedule") == "per_agent" for j in jobs)}
 
 
 def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: str | Path | None = None,
@@ -165,7 +175,10 @@ def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: st
         return "  estimated cost: no calibration file; `coin-bench perf --only methods` writes one"
     cal, path = load_calibration(calibration)
     est = estimate(jobs, {m: get_method(m) for m in methods}, cal, executor, workers, device)
-    return format_estimate(est, cal, path)
+    text = format_estimate(est, cal, path)
+    if _job_device(device).startswith("cuda") and str(cal.get("device", "cpu")) == "cpu":
+        text += "\n    note: the jobs will run on CUDA but the calibration was measured on a CPU"
+    return text
 
 
 def makespan(durations: list[float], slots: int) -> float:
@@ -205,6 +218,9 @@ def format_estimate(est: dict[str, Any], cal: dict[str, Any], path: Path) -> str
                  f"({how})" + (" (excluding the settings not estimated)" if est["missing"] else ""))
     lines.append(f"    not included: {est['test_env_steps']:,} env steps of test episodes (no updates), start-up, "
                  "checkpoints")
+    if est.get("per_agent_updates"):
+        lines.append("    note: the rates are for one update per env step; update_schedule = per_agent makes one per "
+                     "live agent, so the TD3 family's estimate is far too low")
     return "\n".join(lines)
 
 
