@@ -170,7 +170,8 @@ def append_tests(path: Path, rows: list[dict[str, Any]]) -> None:
             old = list(csv.DictReader(fh))
     cols = list(TEST_COLUMNS) + [k for r in rows for k in r if k not in TEST_COLUMNS]
     cols = list(dict.fromkeys(cols))
-    lines = [",".join(cols)] + [",".join(str(r.get(c, "")) for c in cols) for r in old + rows]
+    both = sorted(old + rows, key=lambda r: int(r["checkpoint_env_steps"]))  # stable: test seeds keep their order
+    lines = [",".join(cols)] + [",".join(str(r.get(c, "")) for c in cols) for r in both]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -183,6 +184,14 @@ def test_policy(policy: Any, env_steps: int, args: argparse.Namespace, env: dict
     succ = np.mean([r["success_rate"] for r in rows])
     print(f"{args.method} @ {env_steps} env steps: test success {succ:.1f}% on seeds {test_seeds}", flush=True)
     return rows
+
+
+def test_kept(args: argparse.Namespace, ckpt_dir: Path, tests_csv: Path, env: dict[str, Any], wanted: Any) -> None:
+    """Test every kept policy that ``wanted(env_steps)`` and that test_episodes.csv does not hold yet."""
+    for steps in snapshot_steps(ckpt_dir):
+        if wanted(steps) and steps not in tested_steps(tests_csv):  # re-read: another process may test too
+            policy = load_trained(snapshot_path(ckpt_dir, steps), device="cpu")
+            append_tests(tests_csv, test_policy(policy, steps, args, env, args.test_seed_list))
 
 
 def test_means(path: Path) -> dict[str, dict[str, float]]:
@@ -222,6 +231,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="method config override")
     p.add_argument("--horizon", type=int, default=None, help="override the profile's env horizon (short tests)")
     p.add_argument("--checkpoint-every", type=int, default=5_000, help="the train loop's resume checkpoints")
+    p.add_argument("--test-only", action="store_true",
+                   help="only test the kept policies not yet tested (e.g. on the other core while training goes on)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", default="results/study-bottleneck")
     p.add_argument("--ckpt-dir", default=None, help="policies (default OUT/METHOD/ckpt, git-ignored)")
@@ -275,6 +286,8 @@ def main(argv: list[str] | None = None) -> None:
             env = make_env(args.scenario, num_agents=args.agents, **env_test)
             append_tests(tests_csv, test_policy(ScriptedPolicy(env), 0, args, env_test, args.test_seed_list,
                                                 env_fn=lambda: env))
+    elif args.test_only:
+        test_kept(args, ckpt_dir, tests_csv, env_test, lambda steps: True)
     else:
         spec = {"method": args.method, "train_seed": args.seed, "device": "cpu",
                 "method_config": {**profile.get("method_config", {}), **overrides}}
@@ -316,11 +329,10 @@ def main(argv: list[str] | None = None) -> None:
                                   "train_wall_s": float(log[-1]["wall_total_s"])}
         summary.update({"env_steps": res["env_steps"], "updates": res["updates"], "episodes": res["episodes"]})
         atomic_write_json(summary_path, summary)
-        done = tested_steps(tests_csv)
-        for steps in snapshot_steps(ckpt_dir):
-            if steps not in done and (steps in milestones or steps == 0 or steps == res["env_steps"]):
-                policy = load_trained(snapshot_path(ckpt_dir, steps), device="cpu")
-                append_tests(tests_csv, test_policy(policy, steps, args, env_test, args.test_seed_list))
+        test_kept(args, ckpt_dir, tests_csv, env_test,
+                  lambda steps: steps in milestones or steps == 0 or steps == res["env_steps"])
+    if args.test_only and summary_path.exists():  # the training process may have written it meanwhile
+        summary = json.loads(summary_path.read_text())
     summary["load_avg_last_end"] = [round(x, 2) for x in os.getloadavg()]
     summary["tests"] = test_means(tests_csv)
     atomic_write_json(summary_path, summary)

@@ -37,14 +37,15 @@ def test_learning_run_then_plot(tmp_path):
 
 def test_study_then_plot(tmp_path):
     """study.py on a tiny budget keeps the policy at each milestone without disturbing the run (the one at 100
-    env steps equals the train loop's own checkpoint of a run stopped there), tests every kept policy once
-    (a rerun adds nothing), adds the scripted row; plot_study.py makes the figure and the table from them."""
+    env steps, an update step, equals the policy of a run the train loop stopped there, update included), tests
+    every kept policy once (a rerun adds nothing), adds the scripted row; plot_study.py makes the figure and
+    the table from them."""
     from coin_sumo.bench.jobs import build_method
     from coin_sumo.train import train
 
     out = tmp_path / "study"
     tiny = ["--scenario", "intersection", "--agents", "4", "--test-seeds", "0", "--horizon", "60", "--out", str(out)]
-    ppo = ["--method", "ippo", "--env-steps", "200", "--every", "100", "--set", "batch_size=30",
+    ppo = ["--method", "ippo", "--env-steps", "200", "--every", "100", "--set", "batch_size=25",
            "--set", "minibatch_size=32", *tiny]
     for argv in (ppo, ppo, ["--method", "scripted", *tiny]):  # the second ippo call: a rerun of a finished run
         subprocess.run([sys.executable, str(ROOT / "examples/study.py"), *argv], check=True, capture_output=True,
@@ -62,11 +63,11 @@ def test_study_then_plot(tmp_path):
 
     # the reference: the same job trained by the train loop alone, stopped at 100 env steps
     spec = {"method": "ippo", "train_seed": 0, "device": "cpu",
-            "method_config": {"update_schedule": "per_env_step", "batch_size": 30, "minibatch_size": 32}}
+            "method_config": {"update_schedule": "per_env_step", "batch_size": 25, "minibatch_size": 32}}
     ref, _ = build_method(spec)
     env = {"horizon": 60, "max_agent_steps": 60}
     res = train(ref, "intersection", 100, 0, tmp_path / "ref", num_agents=4, env_overrides=env, checkpoint_every=5000)
-    assert res["updates"] >= 2  # the policy did change before the milestone
+    assert res["updates"] == 4  # one PPO update per 25 env steps: the 4th at step 100 itself
     kept = {s: torch.load(run / "ckpt" / f"env{s:07d}.pt", weights_only=True)["method_state"]["policy"]
             for s in (0, 100)}
     want = ref.state_dict()["policy"]
