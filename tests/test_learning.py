@@ -103,3 +103,29 @@ def test_actor_init_scale_starts_the_actor_at_zero_and_0_keeps_pytorchs_init():
     torch.manual_seed(0)  # the seed the method builds its networks under: 0 must leave PyTorch's init alone
     ref = Actor(91, 2, 64)
     assert all(torch.equal(p, q) for p, q in zip(ref.parameters(), plain.actor.parameters(), strict=True))
+
+
+def test_correlated_exploration_noise_keeps_its_std_and_drifts_per_agent():
+    """``exploration_noise_rho``: each agent's noise is AR(1) (lag-1 correlation rho, std unchanged); an agent
+    that leaves loses its noise; rho = 0 is the plain independent noise, draw for draw."""
+    from coin_sumo.methods.registry import make_method
+
+    def draws(rho: float, steps: int = 4000) -> np.ndarray:
+        m = make_method("itd3", device="cpu", seed=0, hidden=16, warmup_transitions=0, exploration_noise=0.1,
+                        exploration_noise_rho=rho)
+        return m, np.array([m.exploration_noise(["a", "b"], (2, 2)) for _ in range(steps)])  # [T, agent, dim]
+
+    m, x = draws(0.9)
+    assert np.allclose(x.std(0), 0.1, rtol=0.1)
+    lag1 = [np.corrcoef(x[1:, i, d], x[:-1, i, d])[0, 1] for i in range(2) for d in range(2)]
+    assert np.allclose(lag1, 0.9, atol=0.03), lag1
+    assert abs(np.corrcoef(x[:, 0, 0], x[:, 1, 0])[0, 1]) < 0.1  # agents drift independently
+    m.exploration_noise(["b"], (1, 2))
+    assert set(m.noise_state) == {"b"}  # "a" left: its noise is gone, a new "a" starts afresh
+    m.end_episode()
+    assert m.noise_state == {}
+    m0, x0 = draws(0.0, 50)
+    plain = np.random.default_rng(0 + 1).normal(0.0, 0.1, (50, 2, 2))  # the method's exploration stream (seed + 1)
+    assert np.array_equal(x0, plain)
+    with pytest.raises(ValueError, match="exploration_noise_rho"):
+        make_method("itd3", device="cpu", seed=0, hidden=16, exploration_noise_rho=1.0)

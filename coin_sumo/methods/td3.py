@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -39,6 +40,7 @@ class TD3Config:
     tau: float = 0.005  #: Polyak rate of the target networks (paper: 0.005)
     batch_size: int = 256  #: agent transitions per gradient step (paper: 256)
     exploration_noise: float = 0.05  #: std of the Gaussian exploration noise on actions (paper: 0.05)
+    exploration_noise_rho: float = 0.0  #: step-to-step AR(1) correlation of each agent's exploration noise, its std kept at ``exploration_noise``: 0 = independent per step (TD3's, the paper's); 0.9 = a time constant of about 1 s at 0.1 s steps, which drifts a car as DDPG's Ornstein-Uhlenbeck noise does instead of jittering it
     target_noise: float = 0.1  #: std of the target policy smoothing noise (paper: 0.1)
     target_noise_clip: float = 0.5  #: the smoothing noise is clipped to +-this (paper: 0.5)
     policy_delay: int = 5  #: one actor + target update every this many critic updates (paper: 5)
@@ -126,6 +128,9 @@ class TD3Core(Method):
         self.transitions_seen = 0  # agent transitions observed so far
         self.last_frame_agents = 0  # agents in the last observed frame (the per-agent schedule's N)
         self.last_actor_stats: dict[str, float] = {}  # stats of the latest delayed actor step
+        self.noise_state: dict[str, np.ndarray] = {}  # each live agent's last exploration noise (exploration_noise_rho > 0)
+        if not 0.0 <= cfg.exploration_noise_rho < 1.0:
+            raise ValueError(f"exploration_noise_rho must be in [0, 1), got {cfg.exploration_noise_rho!r}")
 
     # ---- to implement ----------------------------------------------------------------------
     def build(self) -> None:
@@ -165,8 +170,25 @@ class TD3Core(Method):
         with torch.no_grad():
             a = self.actor(torch.as_tensor(np.asarray(obs, np.float32), device=self.device)).cpu().numpy()
         if not deterministic and self.config.exploration_noise > 0:
-            a = a + self.np_rng.normal(0.0, self.config.exploration_noise, a.shape)
+            a = a + self.exploration_noise(agent_ids, a.shape)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def exploration_noise(self, agent_ids: list[str], shape: tuple[int, ...]) -> np.ndarray:
+        """Gaussian noise of std ``exploration_noise`` per row; with ``exploration_noise_rho`` = rho > 0 each
+        agent's noise is AR(1) in time, n_t = rho n_(t-1) + sqrt(1 - rho^2) eps_t (same std, correlated)."""
+        cfg = self.config
+        eps = self.np_rng.normal(0.0, cfg.exploration_noise, shape)
+        rho = cfg.exploration_noise_rho
+        if rho <= 0:
+            return eps
+        prev = self.noise_state
+        noise = np.array([eps[k] if aid not in prev else rho * prev[aid] + math.sqrt(1 - rho * rho) * eps[k]
+                          for k, aid in enumerate(agent_ids)]).reshape(shape)
+        self.noise_state = dict(zip(agent_ids, noise))  # only the agents alive now: ended ones are dropped
+        return noise
+
+    def end_episode(self) -> None:
+        self.noise_state = {}
 
     def observe(self, frame: JointFrame) -> None:
         self.replay.add(frame)
@@ -243,6 +265,7 @@ class TD3Core(Method):
             "n_updates": self.n_updates, "transitions_seen": self.transitions_seen,
             "last_frame_agents": self.last_frame_agents,
             "np_rng": self.np_rng.bit_generator.state, "torch_gen": self.gen.get_state(),
+            "noise_state": {k: v.copy() for k, v in self.noise_state.items()},
             "config": dataclasses.asdict(self.config),
         }
         if self.config.checkpoint_replay:
@@ -261,6 +284,7 @@ class TD3Core(Method):
         self.last_frame_agents = int(state.get("last_frame_agents", 0))
         self.np_rng.bit_generator.state = state["np_rng"]
         self.gen.set_state(state["torch_gen"])
+        self.noise_state = {k: np.asarray(v) for k, v in state.get("noise_state", {}).items()}
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
 
