@@ -45,11 +45,11 @@ def test_auto_is_bf16_only_with_a_matrix_engine(tmp_path, extra, engine, flags):
 @pytest.mark.parametrize("name", ["itd3", "traco", "coin", "coin-gcn"])
 def test_bad_precision_is_one_clear_error(name):
     with pytest.raises(ValueError) as err:
-        make_method(name, device="cpu", precision="fp16")
+        make_method(name, device="cpu", precision="fp16", buffer_size=1000)
     msg = str(err.value)
     assert "\n" not in msg and "precision must be one of" in msg and all(p in msg for p in PRECISIONS)
-    assert make_method(name, device="cpu", precision="bf16").precision == "bf16"
-    assert make_method(name, device="cpu").precision == "fp32"  # the default stays fp32
+    assert make_method(name, device="cpu", precision="bf16", buffer_size=1000).precision == "bf16"
+    assert make_method(name, device="cpu", buffer_size=1000).precision == "fp32"  # the default stays fp32
 
 
 def _loss_and_grads(m, batch, precision: str, which: str):
@@ -71,7 +71,8 @@ def _loss_and_grads(m, batch, precision: str, which: str):
 def test_bf16_losses_and_gradients_match_fp32(name, over):
     """Critic and actor losses and their gradients, bf16 autocast against fp32 on the same batch
     (COIN and its graph variants at the paper's widths); the losses come out float32."""
-    m = make_method(name, device="cpu", seed=0, batch_size=64, learning_starts=64, warmup_transitions=0, **over)
+    m = make_method(name, device="cpu", seed=0, batch_size=64, learning_starts=64, warmup_transitions=0,
+                    buffer_size=5000, **over)
     feed_random_frames(m, 40, n_agents=12, seed=0)
     batch = m.replay.sample(64, "cpu", others=m.sample_others, others_next_obs=m.sample_others_next_obs)
     for which in ("critic", "actor"):
@@ -90,7 +91,7 @@ def test_input_and_output_layers_stay_fp32_under_bf16(name):
     (their output rounded once to bf16), the value/action heads give float32; a hidden layer gives bf16."""
     from coin_sumo.precision import FP32Linear
 
-    m = make_method(name, device="cpu", precision="bf16")
+    m = make_method(name, device="cpu", precision="bf16", buffer_size=1000)
     kept = m.fp32_layers()
     assert kept and all(isinstance(layer, FP32Linear) for layer in kept)
     names = {n for n, mod in list(m.actor.named_modules()) + list(m.critic.named_modules()) if mod in kept}
@@ -130,7 +131,8 @@ def test_bf16_updates_keep_fp32_state_and_resume_exactly(name):
     """Master weights, gradients and Adam moments stay float32 under bf16; the checkpoint records the
     setting, and a bf16 method saved and loaded into a fresh one continues with bitwise the same updates
     and actions as the original."""
-    over = {"batch_size": 32, "learning_starts": 32, "warmup_transitions": 0, "precision": "bf16", "policy_delay": 2}
+    over = {"batch_size": 32, "learning_starts": 32, "warmup_transitions": 0, "precision": "bf16", "policy_delay": 2,
+            "buffer_size": 2000}
     if name == "coin":
         over.update(widths="narrow", hidden=32)
     m = make_method(name, device="cpu", seed=3, **over)
