@@ -123,7 +123,12 @@ def training_rates(print_fn: Callable[[str], None] = print, methods: list[str] |
                    device: str = "cpu", coin_widths: tuple[str, ...] = ("paper", "narrow")) -> dict[str, Any]:
     """Only the training rates of :func:`methods_perf` (what a run-cost calibration needs), at one thread."""
     from coin_sumo.bench.perf.td3_updates import td3_family_names
-    from coin_sumo.bench.perf.training import PPO_METHODS, SCENARIOS, format_ppo_perf, ppo_training_steps_per_second
+    from coin_sumo.bench.perf.training import (
+        PPO_METHODS,
+        SCENARIOS,
+        format_ppo_perf,
+        ppo_training_steps_per_second,
+    )
     from coin_sumo.methods.registry import get_method
     from coin_sumo.threads import set_threads
 
