@@ -13,5 +13,7 @@ def set_threads(n: int) -> None:
     import torch
 
     n = max(1, int(n))
-    torch.set_num_threads(n)
+    # numba first: with its OpenMP threading layer, numba.set_num_threads resets torch's intra-op count
+    # (torch.set_num_threads(1) then numba.set_num_threads(1) left torch at 2 threads on the 2-core machine)
     numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    torch.set_num_threads(n)

@@ -170,3 +170,19 @@ def test_methods_perf_reports_both_precisions_and_their_ratios():
     assert text.startswith("bf16 on cpu: ") and "COIN update at the narrow widths: bf16/fp32 " in text
     assert "TD3-family training env steps/s, bf16 requested" in text and "PPO-family training env steps/s" in text
     assert any(ln.split()[:2] == ["coin@narrow", "bf16"] for ln in lines[-6:] + text.splitlines())
+
+
+def test_set_threads_sizes_torch_and_numba_whatever_the_order_they_start_in():
+    """coin_sumo.threads.set_threads(1) leaves torch AND numba at one thread (the perf harness and the jobs
+    rely on it): with numba's OpenMP layer, sizing numba after torch reset torch's count to the default."""
+    import numba
+
+    from coin_sumo.threads import set_threads
+
+    before = torch.get_num_threads(), numba.get_num_threads()
+    try:
+        set_threads(1)
+        assert (torch.get_num_threads(), numba.get_num_threads()) == (1, 1)
+    finally:
+        numba.set_num_threads(before[1])
+        torch.set_num_threads(before[0])
