@@ -172,17 +172,16 @@ def test_methods_perf_reports_both_precisions_and_their_ratios():
     assert any(ln.split()[:2] == ["coin@narrow", "bf16"] for ln in lines[-6:] + text.splitlines())
 
 
-def test_set_threads_sizes_torch_and_numba_whatever_the_order_they_start_in():
-    """coin_sumo.threads.set_threads(1) leaves torch AND numba at one thread (the perf harness and the jobs
-    rely on it): with numba's OpenMP layer, sizing numba after torch reset torch's count to the default."""
-    import numba
+def test_set_threads_sizes_torch_and_numba_in_a_fresh_process():
+    """coin_sumo.threads.set_threads(1) at a process's start (as the jobs and the perf harness call it) leaves
+    torch AND numba at one thread: when torch was in use before numba was first imported, sizing numba after
+    torch reset torch's count to the default (2 here). A fresh interpreter, since that happens only once.
+    The old order fails this test (checked by hand: "2 1")."""
+    import subprocess
+    import sys
 
-    from coin_sumo.threads import set_threads
-
-    before = torch.get_num_threads(), numba.get_num_threads()
-    try:
-        set_threads(1)
-        assert (torch.get_num_threads(), numba.get_num_threads()) == (1, 1)
-    finally:
-        numba.set_num_threads(before[1])
-        torch.set_num_threads(before[0])
+    code = ("import torch; torch.get_num_threads(); from coin_sumo.threads import set_threads; set_threads(1); "
+            "import numba; print(torch.get_num_threads(), numba.get_num_threads())")  # torch in use, numba not yet
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["1", "1"]
