@@ -76,13 +76,18 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
         if run["tests"] is not None:
             t = run["tests"].groupby("checkpoint_env_steps")["success_rate"].mean()
             ax_s.plot(t.index, t.values, ls="none", marker="o", ms=4, color=col[m], mec="black", mew=0.5)
+    peaks = [np.nanmax(np.asarray(line.get_ydata(), float)) for line in ax_s.get_lines() if len(line.get_ydata())]
+    top = max([5.0] + [float(p) for p in peaks if np.isfinite(p)]) * 1.15  # low rates would vanish on 0-100
     scripted = runs.get(SCRIPTED)
     if scripted is not None and scripted["tests"] is not None:
-        ax_s.axhline(scripted["tests"]["success_rate"].mean(), color="gray", ls="--", lw=1, label="scripted driver")
+        rate = float(scripted["tests"]["success_rate"].mean())
+        if rate <= top:
+            ax_s.axhline(rate, color="gray", ls="--", lw=1, label="scripted driver")
+        else:  # far above the learners: said in words rather than squashing their curves
+            ax_s.text(0.02, 0.95, f"scripted driver: {rate:.1f}% (off the scale)", transform=ax_s.transAxes,
+                      fontsize=8, va="top", color="gray")
     ax_s.set_ylabel("success rate (%)")
-    peaks = [np.nanmax(np.asarray(line.get_ydata(), float)) for line in ax_s.get_lines() if len(line.get_ydata())]
-    top = max([5.0] + [float(p) for p in peaks if np.isfinite(p)])
-    ax_s.set_ylim(-0.03 * top * 1.15, top * 1.15)  # low rates would be invisible on 0-100
+    ax_s.set_ylim(-0.03 * top, top)
     ax_r.set_ylabel("mean return per agent")
     for ax in (ax_s, ax_r):
         ax.set_xlabel("env steps")
