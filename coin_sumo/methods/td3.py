@@ -1,4 +1,4 @@
-"""Shared TD3 core for the TD3 family (ITD3, TraCo, and COIN if it wants it).
+"""Shared TD3 core of the TD3 family (ITD3, TraCo and COIN all subclass it).
 
 TD3 (Fujimoto et al. 2018, "Addressing Function Approximation Error in Actor-Critic Methods"):
 twin critics with clipped double-Q targets, target policy smoothing (clipped Gaussian noise on the
