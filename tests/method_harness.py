@@ -41,9 +41,21 @@ FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions
 #: output layer starts near 0 (``actor_init_scale``, DDPG's 3e-3), so it first drives straight; noise 0.1
 #: (0.3 of lock, the old noise, leaves the lane in about 2 s); a slower actor (3e-4) and the paper's
 #: target noise (0.1). Per-seed results in tests/test_learning.py.
+#: Second round, after feature 8 became MetaDrive's lane-relative offset (the absolute lateral position,
+#: which decides when the car leaves the road, is now only in the edge distances / 18 m): at the settings
+#: above ITD3 learned on 0 of 4 seeds. A probe of the critic showed why: after 4,000 updates its Q values
+#: were 1-4 where successful returns are 80-100 (Polyak tau 0.005 lets about 20 target "iterations" pass
+#: in 4,000 updates) and nearly linear in the steering, so the actor's steering wandered to full lock and
+#: back; the cars left the road, then stood still. What helped, measured on seeds 0-7: tau 0.05 (values
+#: propagate 10x faster), exploration noise of std 0.2 correlated in time (``exploration_noise_rho`` 0.9,
+#: a drift of about 1 s as DDPG's Ornstein-Uhlenbeck noise, instead of a jitter that averages out), and
+#: for ITD3 four gradient steps per env step.
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
-                 policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.1, target_noise=0.1,
-                 actor_init_scale=3e-3)
+                 policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
+                 target_noise=0.1, tau=0.05, actor_init_scale=3e-3)
+#: ITD3's network is small enough for four gradient steps per env step (4 of 6 seeds learned, against 3 of 8
+#: with one)
+LEARN_ITD3 = dict(LEARN_TD3, gradient_steps=4)
 LEARN_STEPS = 5000
 LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
 #: COIN's learning test keeps the narrow widths explicitly (the paper's 256 would only slow it down)
@@ -63,7 +75,7 @@ LEARN_PPO_STEPS = 16_000
 LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
 #: every method's learning test: name -> (config, env steps, env overrides); the seeds each one trains
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
-    "itd3": (LEARN_TD3, LEARN_STEPS, LEARN_ENV), "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV),
+    "itd3": (LEARN_ITD3, LEARN_STEPS, LEARN_ENV), "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV),
     "coin": (LEARN_COIN, LEARN_STEPS, LEARN_ENV),
     **{name: (LEARN_PPO, LEARN_PPO_STEPS, LEARN_ENV_PPO) for name in ("ippo", "cppo", "mfpo", "copo")},
 }

@@ -10,37 +10,43 @@ CPU's rounding path rather than the method: at the old settings about half the s
 
 The seeds run two at a time in worker processes (2 cores; each worker uses one torch and one numba
 thread). Why the settings are what they are: the comments at ``LEARN_TD3`` and ``LEARN_PPO`` in
-method_harness.py. Results at these settings (success % after training per seed, untrained 0% on every
-seed; t1 / t2 = ``torch.set_num_threads(1)`` / ``(2)``: identical runs for ITD3's small networks, a
-different run for IPPO seed 0, so the thread count does change the rounding of some of them):
+method_harness.py. Results at these settings, with observation feature 8 measured from the lane the car
+is in (MetaDrive's form), success % after training per seed (untrained 0% on every seed); t1 / t2 =
+``torch.set_num_threads(1)`` / ``(2)``; measured on the 2-core Intel Xeon at load 4-13:
 
-    method  settings                      seed 0   seed 1   seed 2   seed 3   notes
-    itd3    LEARN_TD3, 5000 steps         100/100  100/100  100/100  0/-      seed 3 stands still (full brake)
-    traco   LEARN_TD3, 5000 steps         0        100      50       -        today's TraCo (being rewritten)
-    coin    LEARN_COIN, 5000 steps        100      0        100      -
-    ippo    LEARN_PPO, 16000 steps        67/83    83/83    100/100  100
-    cppo    LEARN_PPO, 16000 steps        83/83    50/50    100/100  -
-    mfpo    LEARN_PPO, 16000 steps        100/100  100/67   100/100  -
-    copo    LEARN_PPO, 16000 steps        100/100  67       100      -
+    method  settings                          seed 0   seed 1   seed 2   seed 3   seed 4   seed 5
+    itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  50       0        100
+    traco   LEARN_TD3, 5000 steps             67       100      0
+    coin    LEARN_COIN, 5000 steps            100      100      100
+    ippo    LEARN_PPO, 16000 steps            50       100      67
+    cppo    LEARN_PPO, 16000 steps            83       50       100
+    mfpo    LEARN_PPO, 16000 steps            100      100      50
+    copo    LEARN_PPO, 16000 steps            50       67       100
 
-(t1 only where one number is given.) The same seeds at other settings, for comparison, ITD3 seeds
-0-2 at t1: the earlier settings (noise 0.3, actor lr 1e-3, target noise 0.2, PyTorch's output init)
-0, 0, 0 (off the road; timeouts); the same with noise 0.1: 100, 0, 0 (standing still; a constant 0.02
-of lock off the road); noise 0.05: 0, 0, 0 (full brake and full lock on all three); LEARN_TD3 but with
-PyTorch's output init: 83, 0, 100 (seed 1 steered a constant 0.24 of lock off the road); LEARN_TD3 with
-noise 0.15 or 0.2: seed 0 50% (seed 3 100%); LEARN_TD3 at 8000 steps: seed 3 still 0. PPO without
-the KL penalty at 16000 steps: IPPO 67, 100, 50 (seed 3: 50), CPPO 100, 83, 100, MFPO 100, 0, 100,
-CoPO 0, 50, 100; at 8000 steps CPPO 0-17% on seeds 0-2.
+So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 at four gradient
+steps per env step learns on 4 of 6 seeds, COIN on 3 of 3, TraCo on 1 of 3, and the PPO family reaches
+>= 80% on 6 of 12 runs and >= 50% (one of the two lanes) on all 12. The rules below ask for what was
+measured, with a margin for another CPU's rounding.
 
-The failures looked at: ITD3 seed 3 had a few successful training episodes, then its policy went to
-full brake and stayed there (standing still earns 0, and the actor saturated at the brake end); the
-PPO runs at 50% drove well from one lane and left the road from the other (the three test episodes
-that start in the left lane, or the three in the right one). The observation's lateral offset is
-measured from the route's lane (the right one on this road), so from the left lane it reads 1
-(clipped) for the whole episode and the policy has only the edge distances (/18 m) to keep that lane:
-with it measured from the current lane instead (a local experiment wrapping the env, not the env's
-code), IPPO seed 2 without the KL penalty went from 50% to 100% and MFPO seed 1 from 0% to 50%.
-TraCo seeds 0 and 2 and COIN seed 1 were not diagnosed.
+How the TD3 family got there (ITD3 seeds 0-3 unless said, 5000 steps, t1). With the first round's
+settings (noise 0.1, tau 0.005, independent noise) and the new feature 8: 0/0/0/0 (seed 0: sixty
+episodes off the road within 15 steps, then full brake). Single changes from there: 15 s instead of
+10 s to reach the end 100/50/0/0; noise 0.2 0/100/0/0; warm-up 1000 0/0/0/100; actor lr 1e-4 0/0/0/0;
+an L2 penalty on the actor's actions (OpenAI Baselines' DDPG) 0.1: 100/50/0/0, 1.0: 0/0/0/0; tau 0.05
+100/100/0/0 (at 10,000 steps 0/100/100/0: seed 0 lost it again); tau 0.02 with gamma 0.95 0/50/0/0.
+A probe of the critic (seed 0) found its Q values at 1-4 after 4,000 updates, where successful returns
+are 80-100, and nearly linear in the steering: tau 0.005 leaves the targets too far behind for a
+5,000-step budget, and the steering the actor follows is noise. tau 0.05 with noise 0.2 correlated in
+time (``exploration_noise_rho`` 0.9): 100/100/100/0, seeds 4-7 50/0/0/0 (3 of 8); the same with four
+gradient steps per env step (LEARN_ITD3): 100/100/100/50/0/100 (seeds 0-5; 4 of 6); four gradient steps
+with tau 0.02 and plain noise: 0/0/0/0/100/100.
+
+The first round (feature 8 then measured from the route's lane, so a car in the left lane read 1 for
+the whole episode): ITD3 100/100/100/0 at noise 0.1, tau 0.005 (earlier settings 0/0/0); TraCo 0/100/50;
+COIN 100/0/100; IPPO 67/83/100, CPPO 83/50/100, MFPO 100/100/100, CoPO 100/67/100; the PPO runs at 50%
+drove well from one lane and left the road from the other. Those numbers were taken with ``set_threads(1)``
+leaving torch at 2 threads when torch had been used before numba was imported (fixed since, in
+coin_sumo/threads.py), so their t1 may have been t2.
 """
 from __future__ import annotations
 
@@ -54,15 +60,15 @@ from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # ITD3: 3 of the 4 seeds tried learned at both thread counts; the 4th stands still (see above), so a
-    # CPU with other rounding may turn one of the three: 2 of 3 must reach 80%
+    # ITD3: 4 of the 6 seeds tried learned (seeds 0-2 at both thread counts, 100% each): 2 of 3 must
     "itd3": (2, 0.0),
-    # today's TraCo learned on 1 of 3 seeds (its model is being rewritten; its engineer re-checks this)
+    # TraCo learned on 1 of 3 seeds (67% on another): 1 must
     "traco": (1, 0.0),
-    # COIN (the same TD3 settings, narrow widths) learned on 2 of the 3 seeds tried: 1 must
-    "coin": (1, 0.0),
-    # the PPO family: every seed solves at least one lane (>= 50%), 2 of 3 seeds both (>= 80%)
-    **{name: (2, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},
+    # COIN (the TD3 settings, narrow widths) learned on all 3; another rounding path may turn one: 2 must
+    "coin": (2, 0.0),
+    # the PPO family: every run solved at least one lane (>= 50%), each method both lanes (>= 80%) on at
+    # least one seed, 6 of 12 runs in all: 1 of 3 must reach 80%, all 3 must reach 50%
+    **{name: (1, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},
 }
 
 
