@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import subprocess
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -35,14 +37,26 @@ def test_learning_run_then_plot(tmp_path):
     assert png.stat().st_size > 10_000
 
 
+def train_reference_policy(out_dir: str) -> tuple[int, dict]:
+    """study.py's tiny IPPO job trained by the train loop alone to 100 env steps, at one thread: (updates, policy)."""
+    from coin_sumo.bench.jobs import build_method
+    from coin_sumo.threads import set_threads
+    from coin_sumo.train import train
+
+    set_threads(1)
+    spec = {"method": "ippo", "train_seed": 0, "device": "cpu",
+            "method_config": {"update_schedule": "per_env_step", "batch_size": 25, "minibatch_size": 32}}
+    ref, _ = build_method(spec)
+    env = {"horizon": 60, "max_agent_steps": 60}
+    res = train(ref, "intersection", 100, 0, out_dir, num_agents=4, env_overrides=env, checkpoint_every=5000)
+    return int(res["updates"]), ref.state_dict()["policy"]
+
+
 def test_study_then_plot(tmp_path):
     """study.py on a tiny budget keeps the policy at each milestone without disturbing the run (the one at 100
     env steps, an update step, equals the policy of a run the train loop stopped there, update included), tests
     every kept policy once (a rerun adds nothing), adds the scripted row; plot_study.py makes the figure and
     the table from them."""
-    from coin_sumo.bench.jobs import build_method
-    from coin_sumo.train import train
-
     out = tmp_path / "study"
     tiny = ["--scenario", "intersection", "--agents", "4", "--test-seeds", "0", "--horizon", "60", "--out", str(out)]
     ppo = ["--method", "ippo", "--env-steps", "200", "--every", "100", "--set", "batch_size=25",
@@ -61,16 +75,13 @@ def test_study_then_plot(tmp_path):
     assert summary["torch_threads"] == 1 and summary["pieces"][0]["load_avg_start"]
     assert len(pd.read_csv(out / "scripted" / "test_episodes.csv")) == 1
 
-    # the reference: the same job trained by the train loop alone, stopped at 100 env steps
-    spec = {"method": "ippo", "train_seed": 0, "device": "cpu",
-            "method_config": {"update_schedule": "per_env_step", "batch_size": 25, "minibatch_size": 32}}
-    ref, _ = build_method(spec)
-    env = {"horizon": 60, "max_agent_steps": 60}
-    res = train(ref, "intersection", 100, 0, tmp_path / "ref", num_agents=4, env_overrides=env, checkpoint_every=5000)
-    assert res["updates"] == 4  # one PPO update per 25 env steps: the 4th at step 100 itself
+    # the reference: the same job trained by the train loop alone, stopped at 100 env steps, in a fresh
+    # process at one thread as study.py runs (this process's thread pools are whatever earlier tests left)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        updates, want = pool.submit(train_reference_policy, str(tmp_path / "ref")).result(timeout=300)
+    assert updates == 4  # one PPO update per 25 env steps: the 4th at step 100 itself
     kept = {s: torch.load(run / "ckpt" / f"env{s:07d}.pt", weights_only=True)["method_state"]["policy"]
             for s in (0, 100)}
-    want = ref.state_dict()["policy"]
     assert all(torch.equal(kept[100][k], want[k]) for k in want)
     assert not all(torch.equal(kept[0][k], want[k]) for k in want)
 
