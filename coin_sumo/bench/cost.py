@@ -67,7 +67,7 @@ def calibration_from_perf(methods: dict[str, Any], device: str = "cpu") -> dict[
 
 
 def write_calibration(cal: dict[str, Any], path: Path) -> None:
-    from coin_sumo.bench.store import atomic_write_text
+    from coin_sumo.atomic import atomic_write_text
 
     atomic_write_text(Path(path), json.dumps(cal, indent=1) + "\n")
 

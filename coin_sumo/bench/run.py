@@ -15,9 +15,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from coin_sumo.atomic import atomic_write_json
 from coin_sumo.bench import config as cfgmod
 from coin_sumo.bench.jobs import plan_jobs
-from coin_sumo.bench.store import ResultsStore, StoreError, atomic_write_json, oserror_line
+from coin_sumo.bench.store import ResultsStore, StoreError, oserror_line
 
 MAX_ATTEMPTS = 2  # a failed job is retried once
 

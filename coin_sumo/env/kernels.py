@@ -50,12 +50,11 @@ OBS_FIELDS: tuple[ObsField, ...] = (
              "72 beams every 5 deg clockwise from the heading, range 40 m, vehicles only"),
 )
 OBS_INDEX: dict[str, int] = {f.name: f.start for f in OBS_FIELDS}
-O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED = 0, 1, 2, 3
-O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE, O_LATERAL = 4, 5, 6, 7, 8
-O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR = 9, 14, 19
-assert [O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED, O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE,
-        O_LATERAL, O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR] == [f.start for f in OBS_FIELDS]  # constants = table
-assert all(a.stop == b.start for a, b in zip(OBS_FIELDS, OBS_FIELDS[1:]))  # contiguous, no gaps
+# the kernel's indices, read from the table (numba compiles module-level ints in as constants)
+O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED = (OBS_INDEX[k] for k in ("left_edge", "right_edge", "heading", "speed"))
+O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE, O_LATERAL = (
+    OBS_INDEX[k] for k in ("steering", "last_steer", "last_throttle", "yaw_rate", "lateral"))
+O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR = (OBS_INDEX[k] for k in ("checkpoint1", "checkpoint2", "lidar"))
 
 
 @njit(cache=True)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from coin_sumo.bench.perf.env import env_perf, format_env_rows
-from coin_sumo.bench.store import atomic_write_json
+from coin_sumo.atomic import atomic_write_json
 
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 
