@@ -57,6 +57,7 @@ class PPOConfig:
     kl_target: float = 0.01  #: KL target of the adaptive penalty (RLlib: 0.01)
     entropy_coeff: float = 0.0  #: entropy bonus weight (RLlib: 0)
     max_grad_norm: float = 0.0  #: clip the global gradient norm to this, 0 = off (RLlib grad_clip: None)
+    lr_anneal_updates: int = 0  #: decay the learning rate linearly to 0 over this many updates (CleanRL's anneal_lr, over a run's updates), so the last policy is not a snapshot of a still-moving one; 0 = constant (CoPO's)
 
     def validate(self) -> None:
         """Raise ValueError naming the first field with an impossible value."""
@@ -64,7 +65,7 @@ class PPOConfig:
                   ("num_epochs", self.num_epochs >= 1), ("clip", self.clip > 0), ("gamma", 0.0 <= self.gamma <= 1.0),
                   ("lam", 0.0 <= self.lam <= 1.0), ("hidden", self.hidden >= 1), ("vf_clip", self.vf_clip >= 0),
                   ("kl_coeff", self.kl_coeff >= 0), ("kl_target", self.kl_target > 0),
-                  ("max_grad_norm", self.max_grad_norm >= 0)]
+                  ("max_grad_norm", self.max_grad_norm >= 0), ("lr_anneal_updates", self.lr_anneal_updates >= 0)]
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"{type(self).__name__}.{name} = {getattr(self, name)!r} is out of range")
@@ -474,6 +475,9 @@ class PPOCore(Method):
         sums = {"policy_loss": 0.0, "critic_loss": 0.0, "kl": 0.0, "entropy": 0.0}
         steps = 0
         params = [p for g in self.opt.param_groups for p in g["params"]]
+        if cfg.lr_anneal_updates > 0:
+            for g in self.opt.param_groups:
+                g["lr"] = cfg.lr * max(0.0, 1.0 - self.n_updates / cfg.lr_anneal_updates)
         for _ in range(cfg.num_epochs):
             perm = torch.randperm(n, generator=self.gen, device=self.device)
             for s in range(0, n, cfg.minibatch_size):

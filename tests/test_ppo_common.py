@@ -179,6 +179,39 @@ def test_cut_off_at_update_and_episode_end_bootstraps_and_restarts():
     assert m.rollout.boot_index == [0] and not m.rollout.open
 
 
+@pytest.mark.parametrize("name", PPO_NAMES)
+def test_lr_anneal_decays_linearly_to_zero_and_resumes_from_a_checkpoint(name):
+    """lr_anneal_updates = N: update k (0-based) runs at lr (1 - k / N), so update N and later change nothing;
+    0 (the default, CoPO's) keeps lr; the schedule counts the checkpointed updates, so a restored copy goes on."""
+    def run(anneal: int, n_updates: int, m=None):
+        m = m or make_method(name, device="cpu", seed=0, hidden=8, batch_size=2, minibatch_size=4, num_epochs=1,
+                             lr=1e-2, lr_anneal_updates=anneal)
+        lrs = []
+        rng = np.random.default_rng(0)
+        for _ in range(n_updates):
+            for t in range(2):
+                obs = rng.uniform(0, 1, (3, 91)).astype(np.float32)
+                m.act(obs, ["a", "b", "c"])
+                m.observe(frame(["a", "b", "c"], obs, [1.0, 0.0, 2.0], [False] * 3, [False] * 3, obs + 0.01, step=t))
+            m.update()
+            lrs.append(m.opt.param_groups[0]["lr"])
+        return m, lrs
+
+    _, const = run(0, 3)
+    assert const == [1e-2] * 3
+    m, lrs = run(4, 6)
+    np.testing.assert_allclose(lrs, [1e-2, 0.75e-2, 0.5e-2, 0.25e-2, 0.0, 0.0])
+    before = [p.detach().clone() for p in m.policy.parameters()]
+    run(4, 1, m)  # past the schedule: lr 0, the policy does not move
+    assert all(torch.equal(a, b) for a, b in zip(before, m.policy.parameters(), strict=True))
+    m2, _ = run(4, 2)
+    m3 = make_method(name, device="cpu", seed=1, hidden=8, batch_size=2, minibatch_size=4, num_epochs=1, lr=1e-2,
+                     lr_anneal_updates=4)
+    m3.load_state_dict(m2.state_dict())
+    _, resumed = run(4, 1, m3)
+    assert resumed == [0.5e-2]
+
+
 def test_actions_are_clipped_but_log_probs_use_the_sampled_actions():
     m = IPPO(91, 10, 2, IPPOConfig(hidden=8, init_log_std=1.0), device="cpu", seed=0)
     obs = np.full((50, 91), 0.5, np.float32)
