@@ -9,4 +9,12 @@ from __future__ import annotations
 #: the six metrics in the order the logs and test files write them
 METRIC_KEYS = ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency", "avg_travel_steps")
 
-__all__ = ["METRIC_KEYS"]
+#: SUMO's surrogate safety measures, added to ``episode_metrics()`` only by ``make_env(..., ssm=True)``
+#: (README "Surrogate safety measures"): the least time-to-collision (s), the conflicts with TTC under
+#: :data:`TTC_THRESHOLD` (counted per agent), the greatest deceleration rate to avoid a crash (m/s^2) and the
+#: least post-encroachment time (s); NaN where SUMO logged no such value
+SSM_KEYS = ("min_ttc", "ttc_conflicts", "max_drac", "min_pet")
+#: s: SUMO's default TTC threshold (``--device.ssm.thresholds``), below which an encounter is a conflict
+TTC_THRESHOLD = 3.0
+
+__all__ = ["METRIC_KEYS", "SSM_KEYS", "TTC_THRESHOLD"]

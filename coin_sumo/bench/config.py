@@ -22,7 +22,8 @@ MAX_SEED = 2**31 - 1  #: seeds are 0..MAX_SEED (SUMO takes 31-bit seeds)
 SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "protocol": {"train_env_steps": int, "train_seeds": list, "test_seeds": list, "checkpoint_every": int},
     "train_env": {"horizon": int, "max_agent_steps": int},
-    "test_env": {"horizon": int, "max_agent_steps": int},
+    # ssm: SUMO's surrogate safety measures in the test episodes (README "Surrogate safety measures"; off by default)
+    "test_env": {"horizon": int, "max_agent_steps": int, "ssm": bool},
     "sweep": {"enabled": bool, "test_seeds": list, "intersection": list, "roundabout": list, "bottleneck": list},
     "method_config": {},
 }

@@ -11,7 +11,11 @@ with fresh, never-reused ids while live + wrecked vehicles < num_agents and the 
 from __future__ import annotations
 
 import math
+import shutil
+import tempfile
+import weakref
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import gymnasium
@@ -23,6 +27,7 @@ from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.names import nearest
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
+from coin_sumo.sim.ssm import ssm_metrics, unknown_ssm_metrics
 from coin_sumo.sim.sumo import SumoSimulation
 
 OBS_DIM = 91
@@ -69,6 +74,10 @@ class EnvConfig:
     #: drop (instead of refusing) actions given for agents that ended in the previous step, for
     #: trainers that act for every agent they hold a last observation of; off: such actions raise
     ignore_ended_actions: bool = False
+    #: SUMO's SSM device on every agent: episode_metrics() then adds min_ttc, ttc_conflicts, max_drac and
+    #: min_pet (coin_sumo.metrics.SSM_KEYS), read from SUMO's SSM file when the episode ends (README
+    #: "Surrogate safety measures"); off: no device, no file, the metric keys as before
+    ssm: bool = False
 
 
 class ActionError(ValueError):
@@ -170,8 +179,13 @@ class CoinDrivingEnv(ParallelEnv):
         self._act_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._places = np.array([(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0]) for sl in self.geo.spawn_lanes])
         self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
+        self._ssm_dir = self._ssm_result = None
+        if self.config.ssm:  # a private folder for SUMO's SSM file, removed at close (or when the env is dropped)
+            self._ssm_dir = tempfile.mkdtemp(prefix="coin_ssm_")
+            weakref.finalize(self, shutil.rmtree, self._ssm_dir, ignore_errors=True)
         self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH,
-                                  fcd_output=fcd_output)
+                                  fcd_output=fcd_output,
+                                  ssm_output=None if self._ssm_dir is None else Path(self._ssm_dir) / "ssm.xml")
         self._alloc()
         #: env.state(): [alive, state (10)] per row, num_agents rows (live agents never exceed num_agents)
         self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.n_init * (1 + STATE_DIM),), np.float32)
@@ -265,6 +279,7 @@ class CoinDrivingEnv(ParallelEnv):
             self._seed = None if self._seed is None else self._seed + 1
         self.rng = np.random.default_rng(seed)
         self.sim.reset(seed)
+        self._ssm_result = None
         self._alloc()
         self.agents = []
         self.env_step = 0
@@ -489,6 +504,7 @@ class CoinDrivingEnv(ParallelEnv):
         self._just_ended = {acting[row] for row in ended_rows}
         if not self.agents:
             self._phase = "ended"
+            self._finish_ssm()
         return obs, rew, term, trunc, infos
 
     def _idle_step(self) -> None:
@@ -587,7 +603,24 @@ class CoinDrivingEnv(ParallelEnv):
             "avg_travel_steps": float(np.mean(steps)) if steps else float("nan"),
             "num_finished": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
             "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,
+            **self._ssm_metrics(),
         }
+
+    def _ssm_metrics(self) -> dict[str, float]:
+        """The SSM keys with ssm on (NaN until the episode has ended), none with it off."""
+        if not self.config.ssm:
+            return {}
+        return dict(self._ssm_result) if self._ssm_result is not None else unknown_ssm_metrics()
+
+    def _finish_ssm(self) -> None:
+        """With ssm on, at the episode's end: close SUMO so it writes the SSM file, and read it once.
+
+        SUMO buffers that file until the simulation closes (and its per-vehicle TraCI values cover only
+        encounters still open), so the episode's measures exist only now; the next reset starts SUMO again.
+        """
+        if self.config.ssm and self._ssm_result is None and self.sim.started:
+            self.sim.close()
+            self._ssm_result = ssm_metrics(self.sim.ssm_output)
 
     def state(self) -> np.ndarray:
         """The joint world state (PettingZoo's convention for centralised critics) as of the last reset or
@@ -611,6 +644,9 @@ class CoinDrivingEnv(ParallelEnv):
 
     def close(self) -> None:
         """Release the SUMO simulation (another env may then start in this process); closing twice is fine."""
+        self._finish_ssm()  # an episode closed while running still gets its SSM measures
         self.sim.close()
+        if self._ssm_dir is not None:
+            shutil.rmtree(self._ssm_dir, ignore_errors=True)  # a later reset makes it again
         self._phase = "closed"
         self.agents = []

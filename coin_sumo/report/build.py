@@ -15,7 +15,7 @@ import pandas as pd
 
 from coin_sumo import stats
 from coin_sumo.report import figures as figs
-from coin_sumo.report.data import METRIC_KEYS, ReportError, StoreData, load_store, read_reference
+from coin_sumo.report.data import METRIC_KEYS, SSM_KEYS, ReportError, StoreData, load_store, read_reference
 from coin_sumo.report.tables import (RUN, Block, Row, fmt_num, frame_to_latex, html_table, latex_document,
                                      latex_table, rules_caption, tex_escape)
 
@@ -83,6 +83,7 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
     typeset = write_summary(rep, data, ref, reference_label, n_resamples, seed)
     baselines = write_stats(rep, data, method, against, alpha)
     main_methods = write_tables(rep, data, typeset, ref, reference_label, reference_csv)
+    write_ssm_table(rep, data, typeset, main_methods)
     if with_figures and not data.episodes.empty:
         write_figures(rep, data, main_methods, method, seed, tsne_pairs)
     from coin_sumo.report.html import write_index
@@ -97,7 +98,7 @@ def prepare_out(out: Path) -> Path:
     """Create the report folder and remove what an earlier report wrote that this one may not rewrite."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stale = [out / f"{name}.tex" for name, _, _ in COMPARISONS] + [out / "latent_clusters.csv"]
+        stale = [out / f"{name}.tex" for name, _, _ in COMPARISONS] + [out / "latent_clusters.csv", out / "ssm_table.tex"]
         stale += list((out / "figures").glob("*.png")) + list((out / "figures").glob("*.pdf"))
         for path in stale:
             path.unlink(missing_ok=True)
@@ -120,6 +121,7 @@ def write_summary(rep: Report, data: StoreData, ref: pd.DataFrame | None, refere
                   n_resamples: int, seed: int) -> pd.DataFrame:
     """summary.csv (the run's rows only); returns the rows to typeset: the run's and the reference's."""
     metrics = [m for m in METRIC_KEYS if data.episodes.empty or m in data.episodes.columns]
+    metrics += [m for m in SSM_KEYS if m in data.episodes.columns]  # runs with test_env.ssm = true only
     summary = (stats.summarise(data.episodes, metrics, n_resamples=n_resamples, seed=seed)
                if not data.episodes.empty else pd.DataFrame(columns=["method", "scenario", "metric", "mean", "std"]))
     summary.insert(0, "source", RUN)
@@ -189,6 +191,29 @@ def write_tables(rep: Report, data: StoreData, typeset: pd.DataFrame, ref: pd.Da
                                                               f"tab:coin-bench-{name}", notes=notes), f"{name}.tex"))
         rep.tables[name] = html_table(typeset, bl)
     return main_methods
+
+
+def ssm_caption(run_name: str) -> str:
+    """The surrogate safety table's caption: what each measure is, where it comes from, the ranking rules."""
+    return ("Surrogate safety measures of the test episodes (coin-bench run " + tex_escape(run_name) + "), from "
+            "SUMO's SSM device on every agent: per episode the least time-to-collision (TTC, s), the conflicts "
+            "with TTC under 3 s (each agent's own, so a conflict of two agents counts twice), the greatest "
+            "deceleration rate to avoid a crash (DRAC, m/s$^2$) and the least post-encroachment time (PET, s); "
+            "an episode without such a value is left out of that column's mean. Mean (standard deviation) over "
+            "all test episodes of each method; best in bold, second best underlined, by each measure's direction "
+            "(TTC and PET up, conflicts and DRAC down), comparing the values as shown (ties share the mark; a "
+            "column where all values are equal is not marked), as in Table 1.")
+
+
+def write_ssm_table(rep: Report, data: StoreData, typeset: pd.DataFrame, main_methods: list[str]) -> None:
+    """ssm_table.tex (and its HTML) beside Table 1, when the store's test episodes carry SUMO's SSM measures."""
+    metrics = [m for m in SSM_KEYS if m in data.episodes.columns]
+    if not metrics:
+        return
+    blocks = table_blocks(data, main_methods, None, "", [])
+    _write(rep, "ssm_table.tex", latex_document(latex_table(typeset, blocks, ssm_caption(data.root.name),
+                                                            "tab:coin-bench-ssm", metrics=metrics), "ssm_table.tex"))
+    rep.tables["ssm"] = html_table(typeset, blocks, metrics=metrics)
 
 
 def write_figures(rep: Report, data: StoreData, main_methods: list[str], method: str, seed: int,

@@ -14,6 +14,8 @@ from typing import Any
 import pandas as pd
 
 from coin_sumo.metrics import METRIC_KEYS as _RUN_METRIC_KEYS
+from coin_sumo.metrics import SSM_KEYS as _RUN_SSM_KEYS
+from coin_sumo.metrics import TTC_THRESHOLD
 
 METRICS: tuple[tuple[str, str, str], ...] = (
     # key, column title (the paper's), direction: "up" = higher is better
@@ -27,8 +29,18 @@ METRICS: tuple[tuple[str, str, str], ...] = (
 METRIC_KEYS = tuple(m[0] for m in METRICS)  #: the six keys of coin_sumo.metrics, in Table 1's column order
 if set(METRIC_KEYS) != set(_RUN_METRIC_KEYS):  # the report names exactly the metrics the run writes
     raise ImportError(f"report metrics {METRIC_KEYS} differ from coin_sumo.metrics {_RUN_METRIC_KEYS}")
-DIRECTION = {k: d for k, _, d in METRICS}
-TITLE = {k: t for k, t, _ in METRICS}
+#: SUMO's surrogate safety measures (test episodes of runs with ``test_env.ssm = true``): the table beside Table 1
+SSM_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("min_ttc", "Min TTC (s)", "up"),
+    ("ttc_conflicts", f"TTC Conflicts (under {TTC_THRESHOLD:g} s)", "down"),
+    ("max_drac", "Max DRAC", "down"),  # m/s^2, said in the caption (the titles are typeset as LaTeX and HTML alike)
+    ("min_pet", "Min PET (s)", "up"),
+)
+SSM_KEYS = tuple(m[0] for m in SSM_METRICS)
+if SSM_KEYS != _RUN_SSM_KEYS:
+    raise ImportError(f"report SSM metrics {SSM_KEYS} differ from coin_sumo.metrics {_RUN_SSM_KEYS}")
+DIRECTION = {k: d for k, _, d in METRICS + SSM_METRICS}
+TITLE = {k: t for k, t, _ in METRICS + SSM_METRICS}
 
 METHODS_FILE = "methods.json"  #: the run's table of every registered method's display name, table group and rank
 
@@ -227,7 +239,7 @@ def read_csv_strict(path: Path, numeric: tuple[str, ...] = ()) -> pd.DataFrame:
     return df
 
 
-EPISODE_NUMERIC = ("train_seed", "test_seed", *METRIC_KEYS)
+EPISODE_NUMERIC = ("train_seed", "test_seed", *METRIC_KEYS, *SSM_KEYS)
 TRAIN_LOG_NUMERIC = ("episode", "env_steps", "mean_return", *METRIC_KEYS)
 
 
@@ -427,5 +439,5 @@ def read_reference(path: str | Path, known_methods: set[str] | None = None) -> p
     return ref[need]
 
 
-__all__ = ["DIRECTION", "METHODS_FILE", "METRICS", "METRIC_KEYS", "TITLE", "Job", "MethodTable", "ReportError",
+__all__ = ["DIRECTION", "METHODS_FILE", "METRICS", "METRIC_KEYS", "SSM_KEYS", "SSM_METRICS", "TITLE", "Job", "MethodTable", "ReportError",
            "StoreData", "load_store", "read_method_table", "read_reference"]

@@ -43,6 +43,11 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
                             "themselves and excluded from the statistics." if has_ref else "") +
                  " LaTeX: <a href='table1.tex'>table1.tex</a>.</p>")
     parts.append(rep.tables.get("table1", ""))
+    if "ssm" in rep.tables:
+        parts.append("<h2>Surrogate safety</h2><p>SUMO's SSM device on every agent (run with test_env.ssm = true): "
+                     "per test episode the least TTC (s), the conflicts with TTC under 3 s (each agent's own), the "
+                     "greatest DRAC (m/s&sup2;) and the least PET (s); same marks as Table 1. LaTeX: "
+                     "<a href='ssm_table.tex'>ssm_table.tex</a>.</p>" + rep.tables["ssm"])
     for name in ("ablation", "appendix_local", "appendix_graph", "appendix_encoder"):
         if name in rep.tables:
             parts.append(f"<h2>{name.replace('_', ' ').capitalize()}</h2>"

@@ -34,10 +34,28 @@ ONE_PER_PROCESS = (
     "close() the open env first, or run each env in its own process (coin_sumo.vector.SubprocVectorEnv)")
 
 
-def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None) -> list[str]:
-    """The SUMO options of docs/design.md section 3 (plus SUMO's FCD output when asked for)."""
+#: SUMO's SSM device on the agents: the measures logged and their thresholds (SUMO's own defaults, stated so a
+#: SUMO upgrade cannot move them): a conflict is logged when TTC < 3 s, DRAC > 3 m/s^2 or PET < 2 s
+SSM_MEASURES = ("TTC", "DRAC", "PET")
+SSM_THRESHOLDS = (3.0, 3.0, 2.0)
+SSM_RANGE = 50.0  # m: vehicles nearer than this to an equipped one are traced (SUMO's default)
+SSM_EXTRATIME = 5.0  # s logged after an encounter ends (SUMO's default; PET needs it > 0)
+
+
+def ssm_options(ssm_output: Path) -> list[str]:
+    """SUMO's SSM device options; the device itself is given to the agents' vType only (see `reset`)."""
+    return ["--device.ssm.measures", " ".join(SSM_MEASURES),
+            "--device.ssm.thresholds", " ".join(str(t) for t in SSM_THRESHOLDS),
+            "--device.ssm.range", str(SSM_RANGE), "--device.ssm.extratime", str(SSM_EXTRATIME),
+            "--device.ssm.file", str(ssm_output)]
+
+
+def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None,
+                 ssm_output: Path | None = None) -> list[str]:
+    """The SUMO options of docs/design.md section 3 (plus SUMO's FCD and SSM outputs when asked for)."""
     fcd = ["--fcd-output", str(fcd_output)] if fcd_output is not None else []
-    return [*fcd,
+    ssm = ssm_options(ssm_output) if ssm_output is not None else []
+    return [*fcd, *ssm,
         "-n", str(net_file),
         "--step-length", "0.1",
         "--collision.action", "warn",
@@ -58,11 +76,13 @@ class SumoSimulation:
     _active_owner: weakref.ref | None = None
 
     def __init__(self, net_file: Path, routes: dict[str, tuple[str, ...]], length: float, width: float,
-                 fcd_output: str | Path | None = None):
+                 fcd_output: str | Path | None = None, ssm_output: str | Path | None = None):
         SumoSimulation.check_free()
         self.net_file = Path(net_file)
         #: SUMO's own floating-car-data XML of each episode (rewritten at every reset), or None
         self.fcd_output = None if fcd_output is None else Path(fcd_output)
+        #: SUMO's SSM conflict log of each episode (rewritten at every reset, complete at close), or None
+        self.ssm_output = None if ssm_output is None else Path(ssm_output)
         self.routes = routes
         self.length = length
         self.width = width
@@ -89,9 +109,10 @@ class SumoSimulation:
     def reset(self, seed: int) -> None:
         """Start the simulation, or reload it (about 3 ms) when this process already runs one."""
         SumoSimulation.check_free(self)
-        if self.fcd_output is not None:
-            self.fcd_output.parent.mkdir(parents=True, exist_ok=True)
-        opts = sumo_options(self.net_file, seed, self.fcd_output)
+        for out in (self.fcd_output, self.ssm_output):
+            if out is not None:
+                out.parent.mkdir(parents=True, exist_ok=True)
+        opts = sumo_options(self.net_file, seed, self.fcd_output, self.ssm_output)
         if SumoSimulation.active() is self:
             libsumo.load(opts)
         else:
@@ -107,12 +128,14 @@ class SumoSimulation:
         libsumo.vehicletype.setMaxSpeed(VEHICLE_TYPE, 30.0)
         libsumo.vehicletype.setDecel(VEHICLE_TYPE, 20.0)
         libsumo.vehicletype.setEmergencyDecel(VEHICLE_TYPE, 20.0)
+        if self.ssm_output is not None:  # every agent (this vType) carries an SSM device; other vehicles are its foes
+            libsumo.vehicletype.setParameter(VEHICLE_TYPE, "has.ssm.device", "true")
         for rid, edges in self.routes.items():
             libsumo.route.add(rid, list(edges))
         self.vehicles = set()
 
     def close(self) -> None:
-        """Close libsumo (which also completes the FCD file); closing twice is harmless."""
+        """Close libsumo (which also completes the FCD and SSM files); closing twice is harmless."""
         if SumoSimulation.active() is self:
             libsumo.close()
             SumoSimulation._active_owner = None
