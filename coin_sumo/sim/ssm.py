@@ -60,7 +60,13 @@ def summarise_conflicts(conflicts: list[dict[str, object]], ttc_threshold: float
 
 
 def ssm_metrics(path: str | Path, ttc_threshold: float = TTC_THRESHOLD) -> dict[str, float]:
-    """The episode's SSM_KEYS from a closed simulation's SSM output file."""
+    """The episode's SSM_KEYS from a closed simulation's SSM output file.
+
+    SUMO creates the file with the first SSM device, so a closed simulation that never held an equipped
+    vehicle (e.g. closed before its first step) leaves none: no device, no conflict.
+    """
+    if not Path(path).exists():
+        return summarise_conflicts([], ttc_threshold)
     return summarise_conflicts(read_conflicts(path), ttc_threshold)
 
 
