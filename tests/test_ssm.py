@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from coin_sumo.bench.config import ConfigError, validate
-from coin_sumo.env.vehicle import LENGTH
+from coin_sumo.env.vehicle import LENGTH, WIDTH
 from coin_sumo.metrics import METRIC_KEYS, SSM_KEYS
 from coin_sumo.report.build import build_report
 from coin_sumo.report.data import SSM_KEYS as REPORT_SSM_KEYS
@@ -68,6 +68,44 @@ def test_ssm_ttc_and_drac_match_the_hand_values_of_a_constructed_approach(make):
     ttc, _ = _approach(env, 5.0, 15.0, brake_at=None)
     m = env.episode_metrics()
     assert not ttc and m["ttc_conflicts"] == 0 and math.isnan(m["min_ttc"]) and math.isnan(m["max_drac"])
+
+
+def _time_past(rows: list[tuple[int, float]], edge: float) -> float:
+    """SUMO time (s) at which a coordinate that grows step by step passes ``edge``, interpolated in the step."""
+    for (k0, v0), (k1, v1) in zip(rows, rows[1:]):
+        if v0 < edge <= v1:
+            return 0.1 * (k0 + (edge - v0) / (v1 - v0))
+    raise AssertionError(f"never passed {edge}")
+
+
+@pytest.mark.parametrize("north_y, hand_pet", [(34.55, 1.22), (29.55, 0.70)])
+def test_ssm_pet_matches_the_hand_value_of_a_constructed_crossing(make, north_y, hand_pet):
+    """Two agents through the intersection on crossing straight routes at 10 m/s, coasting: A eastbound on
+    y = -1.75 (W_in -> E_out), then B southbound on x = -1.75 (N_in -> S_out), which cross at (-1.75, -1.75).
+    Hand PET = B's front entering the conflict area - A's rear leaving it, from the env's own poses; SUMO's
+    conflict area here is where the two paths, each as wide as the vehicle (1.852 m), overlap: +-0.926 m
+    around the crossing point (taking the 3.5 m lanes instead would be 0.17 s off). No collision course: no TTC."""
+    env = make("intersection", num_agents=2, ssm=True, allow_respawn=False, max_agent_steps=60)
+    env.reset(seed=0, options={"spawns": [(7, 0, 29), (1, 0, 6)]})
+    a, b = env.agents
+    env.place_agent(a, -20.0, -1.75, 0.0, 10.0)
+    env.place_agent(b, -1.75, north_y, -math.pi / 2, 10.0)
+    rear_a, front_b, k = [], [], 0  # A's rear x, and minus B's front y (both grow as they drive)
+    while env.agents:
+        env.step({x: np.zeros(2) for x in env.agents})
+        k += 1
+        t = env.vehicle_table()
+        names = list(t["name"])
+        if a in names:
+            rear_a.append((k, t["x"][names.index(a)] - LENGTH / 2))
+        if b in names:
+            front_b.append((k, -(t["y"][names.index(b)] - LENGTH / 2)))
+    area_far_x = area_near_y = -1.75 + WIDTH / 2  # A leaves the area eastwards past x, B enters it southwards past y
+    pet = _time_past(front_b, -area_near_y) - _time_past(rear_a, area_far_x)
+    m = env.episode_metrics()
+    assert m["num_collision"] == 0 and abs(pet - hand_pet) < 0.01  # the constructed value, as the hand sees it
+    assert abs(m["min_pet"] - pet) <= 0.01, (m["min_pet"], pet)
+    assert math.isnan(m["min_ttc"]) and m["ttc_conflicts"] == 0
 
 
 def test_ssm_off_by_default_leaves_options_keys_and_results_unchanged(make):
