@@ -59,16 +59,17 @@ def ssm_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0, ro
     rows = []
     for scenario in scenarios:
         times: dict[bool, list[float]] = {False: [], True: []}
-        for _ in range(rounds):
-            for ssm in (False, True):
+        for k in range(rounds + 1):  # the extra last run (off, untimed) records the calls raw libsumo replays
+            for ssm in (False, True) if k < rounds else (False,):
                 env = coin_sumo.make_env(scenario, horizon=10**6, ssm=ssm)  # dense traffic the whole run
                 try:
                     _random_steps(env, 50, seed)  # warm-up: numba compilation, caches
-                    if ssm is False and not times[False]:
+                    if k == rounds:
                         env.sim.trace = []
-                    times[ssm].append(_random_steps(env, steps, seed))
-                    if env.sim.trace is not None:
-                        trace, env.sim.trace = env.sim.trace, None
+                        _random_steps(env, steps, seed)
+                        trace = env.sim.trace
+                    else:
+                        times[ssm].append(_random_steps(env, steps, seed))
                     net_file, routes, agents = env.sim.net_file, env.sim.routes, env.n_init
                 finally:
                     env.close()
