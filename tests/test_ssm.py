@@ -194,3 +194,15 @@ def test_ssm_profile_key_reaches_the_test_episodes_and_the_report(tmp_path):
     assert "Surrogate safety" in (out / "report" / "index.html").read_text()
     summary = pd.read_csv(out / "report" / "summary.csv")
     assert set(SSM_KEYS) <= set(summary["metric"])
+
+
+def test_ssm_perf_rows_have_both_figures_and_their_ratio():
+    """The benchmark's structure (its figures live in the README, never asserted as times here)."""
+    from coin_sumo.bench.perf.ssm import format_ssm_rows, ssm_perf
+
+    rows = ssm_perf(("straight",), steps=20, rounds=1)
+    r = rows[0]
+    assert r["scenario"] == "straight" and r["env_steps"] == 20
+    assert r["ssm_on_over_off"] == pytest.approx(r["env_ms_per_step_ssm_on"] / r["env_ms_per_step_ssm_off"])
+    assert all(r[k] > 0 for k in ("raw_libsumo_ms_per_step", "episode_end_ms_ssm_off", "episode_end_ms_ssm_on"))
+    assert "straight" in format_ssm_rows(rows)
