@@ -19,6 +19,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from coin_sumo.env import kernels
+from coin_sumo.env.background import BACKGROUND, BackgroundTraffic
 from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.names import nearest
 from coin_sumo.scenarios import get_scenario
@@ -37,6 +38,7 @@ OUTCOMES = ("success", "collision", "off_road", "timeout")
 NONE, SUCCESS, COLLISION, OFF_ROAD, TIMEOUT = 0, 1, 2, 3, 4  # outcome codes: OUTCOMES[code - 1]
 
 FREE, AGENT, WRECK, LEAVING = 0, 1, 2, 3  # LEAVING: ended this step, removed after observing
+# BACKGROUND (4, coin_sumo.env.background): a SUMO-driven vehicle (mixed traffic); SUMO moves it, the env reads it
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,10 @@ class EnvConfig:
     #: drop (instead of refusing) actions given for agents that ended in the previous step, for
     #: trainers that act for every agent they hold a last observation of; off: such actions raise
     ignore_ended_actions: bool = False
+    #: SUMO-driven vehicles kept in the scene among the agents (mixed traffic; 0: none, the benchmark's setting)
+    background: int = 0
+    #: their car-following model (SUMO's carFollowModel name)
+    background_model: str = "Krauss"
 
 
 class ActionError(ValueError):
@@ -82,13 +88,21 @@ class EnvUsageError(RuntimeError):
 #: accepted ranges of the numeric EnvConfig fields, (low, high) with None = unbounded; others: any finite number
 _FIELD_RANGES: dict[str, tuple[float | None, float | None]] = {
     "horizon": (1, None), "max_agent_steps": (1, None), "wreck_steps": (0, None), "success_distance": (1e-9, None),
-    "jitter_long": (0, None), "jitter_lat": (0, None)}
+    "jitter_long": (0, None), "jitter_lat": (0, None), "background": (0, None)}
 
 
 
 
 def _is_int(v: Any) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _check_background_model(v: Any) -> None:
+    from coin_sumo.sim.sumo import CAR_FOLLOWING_MODELS
+
+    if v not in CAR_FOLLOWING_MODELS:
+        raise ValueError(f"env override background_model = {v!r} is not a SUMO car-following model "
+                         f"(accepted: {', '.join(CAR_FOLLOWING_MODELS)})")
 
 
 def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, Any] | None = None,
@@ -107,6 +121,9 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
     defaults = EnvConfig()
     for key, v in overrides.items():
         default = getattr(defaults, key)
+        if key == "background_model":
+            _check_background_model(v)
+            continue
         if isinstance(default, bool):
             if not isinstance(v, (bool, np.bool_)):
                 raise TypeError(f"env override {key} must be True or False, got {v!r}")
@@ -140,7 +157,7 @@ def check_seed(seed: Any, name: str = "seed") -> None:
         raise ValueError(f"{name} = {seed} is out of range (accepted: 0 or more)")
 
 
-class CoinDrivingEnv(ParallelEnv):
+class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
     """PettingZoo ParallelEnv of one scenario (intersection, roundabout, bottleneck, straight).
 
     Actions are Box(-1, 1, (2,)) per agent: steering (x 40 deg) and throttle (>= 0) / brake (< 0).
@@ -171,10 +188,12 @@ class CoinDrivingEnv(ParallelEnv):
         self._places = np.array([(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0]) for sl in self.geo.spawn_lanes])
         self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
         self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH,
-                                  fcd_output=fcd_output)
+                                  fcd_output=fcd_output, background_file=self._background_type_file())
         self._alloc()
-        #: env.state(): [alive, state (10)] per row, num_agents rows (live agents never exceed num_agents)
-        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.n_init * (1 + STATE_DIM),), np.float32)
+        #: env.state(): [alive, state (10)] per row, num_agents rows (live agents never exceed num_agents), then
+        #: with background > 0 one row per background vehicle ([1, state] of a running one, zeros otherwise)
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, ((self.n_init + self.config.background) *
+                                                                 (1 + STATE_DIM),), np.float32)
         self._state_of: dict[str, np.ndarray] = {}  # agent -> its state as of the last reset or step
         self._just_ended: set[str] = set()  # agents that ended in the last step
         self._phase = "new"  # new -> running -> ended (no agent left) -> (reset) running; closed
@@ -189,7 +208,8 @@ class CoinDrivingEnv(ParallelEnv):
 
     # -- storage -------------------------------------------------------------------------------
     def _alloc(self) -> None:
-        c = self.n_init + len(self.geo.spawn_lanes)  # leaving vehicles hold their slot during a step
+        # leaving vehicles hold their slot during a step; background vehicles have slots of their own
+        c = self.n_init + len(self.geo.spawn_lanes) + self.config.background
         self.kind = np.zeros(c, np.int8)
         self.name: list[str | None] = [None] * c
         self.x = np.zeros(c)
@@ -281,6 +301,8 @@ class CoinDrivingEnv(ParallelEnv):
             for c in chosen:
                 li, k = all_slots[int(c)]
                 self._spawn(li, k, jitter=True)
+        if self.config.background:
+            self._background_reset(seed)
         obs = self._observe(np.array([self.slot_of[a] for a in self.agents], np.int64))
         infos = {a: {"state": st, "spawned": True} for a, st in zip(self.agents, obs[1])}
         self._state_of = dict(zip(self.agents, obs[1]))
@@ -382,6 +404,8 @@ class CoinDrivingEnv(ParallelEnv):
         self._advance(idx, acts)
         code, rewards = self._outcomes_and_rewards(idx)
         ended_rows, leaving = self._retire(acting, idx, code)
+        if self.config.background:
+            self._background_settle()
         self.env_step += 1
         obs_arr, state_arr, new_agents = self._respawn_and_observe(idx, leaving)
         for row in ended_rows:
@@ -394,9 +418,11 @@ class CoinDrivingEnv(ParallelEnv):
         nx, ny, nh, nv, steer = step_vehicles(self.x[idx], self.y[idx], self.h[idx], self.v[idx], acts)
         self.x[idx], self.y[idx], self.h[idx], self.v[idx], self.steer[idx] = nx, ny, nh, nv, steer
         self.last_action[idx] = acts
-        present_idx = np.flatnonzero(self.kind != FREE)
+        present_idx = np.flatnonzero((self.kind != FREE) & (self.kind != BACKGROUND))
         self.sim.move([self.name[i] for i in present_idx], self.x[present_idx], self.y[present_idx],
                       self.h[present_idx], self.v[present_idx])
+        if self.config.background:
+            self._background_read()
 
     def _outcomes_and_rewards(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Progress, collisions, off-road and success of the acting agents: their outcome codes and rewards."""
@@ -500,6 +526,9 @@ class CoinDrivingEnv(ParallelEnv):
         present = np.flatnonzero(self.kind == WRECK)
         self.sim.move([self.name[i] for i in present], self.x[present], self.y[present], self.h[present],
                       self.v[present])
+        if self.config.background:
+            self._background_read()
+            self._background_settle()
         self.env_step += 1
 
     def _free(self, i: int) -> None:
@@ -516,7 +545,7 @@ class CoinDrivingEnv(ParallelEnv):
             return []
         places = self._places
         free = kernels.boxes_free(places[:, 0], places[:, 1], places[:, 2], RESPAWN_BOX[0] / 2, RESPAWN_BOX[1] / 2,
-                                  self.x, self.y, self.h, self.hl, self.hw, present)
+                                  self.x, self.y, self.h, self.hl, self.hw, present | (self.kind == BACKGROUND))
         new = []
         for li in np.flatnonzero(free)[:room]:
             new.append(self._spawn(int(li), 0, jitter=False))
@@ -528,7 +557,7 @@ class CoinDrivingEnv(ParallelEnv):
         g = self.geo
         return kernels.observe(
             idx, self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route, self.hint,
-            (self.kind == AGENT) | (self.kind == WRECK), self.hl, self.hw, g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right,
+            (self.kind == AGENT) | (self.kind == WRECK) | (self.kind == BACKGROUND), self.hl, self.hw, g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right,
             g.seg_of_vertex, g.nseg, g.seg_end_xy, g.seg_bend, MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM,
             N_BEAMS, LIDAR_RANGE, g.lane_width)
 
@@ -587,16 +616,19 @@ class CoinDrivingEnv(ParallelEnv):
             "avg_travel_steps": float(np.mean(steps)) if steps else float("nan"),
             "num_finished": n, "num_success": succ, "num_collision": coll, "num_off_road": off,
             "num_timeout": outcomes.count("timeout"), "env_steps": self.env_step,
+            **self._background_metrics(),
         }
 
     def state(self) -> np.ndarray:
         """The joint world state (PettingZoo's convention for centralised critics) as of the last reset or
         step: row k is [1, infos[a]["state"]] of env.agents[k], rows past the live agents are zeros, and the
         num_agents x 11 rows are flattened (float32, env.state_space)."""
-        out = np.zeros((self.n_init, 1 + STATE_DIM), np.float32)
+        out = np.zeros((self.n_init + self.config.background, 1 + STATE_DIM), np.float32)
         for k, a in enumerate(self.agents):
             out[k, 0] = 1.0
             out[k, 1:] = self._state_of[a]
+        if self.config.background:
+            self._background_state(out[self.n_init:])
         return out.reshape(-1)
 
     def render(self, mode: str | None = None):
@@ -614,3 +646,6 @@ class CoinDrivingEnv(ParallelEnv):
         self.sim.close()
         self._phase = "closed"
         self.agents = []
+        if self._bg_dir is not None:
+            self._bg_dir.cleanup()
+            self._bg_dir = None

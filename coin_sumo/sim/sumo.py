@@ -23,6 +23,13 @@ KEEP_ROUTE_EXACT = 2  # bit1: exact position; bit0 clear: any lane, off-network 
 _MOVE_TO_XY = getattr(libsumo, "_libsumo").vehicle_moveToXY
 _SET_SPEED = getattr(libsumo, "_libsumo").vehicle_setSpeed
 MATCH_THRESHOLD = 5.0  # m: lanes searched around the position; 100 (the default) costs ~4x more
+#: the SUMO-driven vehicles' type (mixed traffic, ``make_env(..., background=N)``)
+BACKGROUND_TYPE = "coin_background"
+#: the car-following models a vType may name (SUMO's carFollowModel attribute), for the option's check
+CAR_FOLLOWING_MODELS = ("Krauss", "KraussOrig1", "KraussPS", "EIDM", "IDM", "IDMM", "ACC", "CACC", "W99",
+                        "Wiedemann", "SmartSK", "Daniel1", "PWagner2009", "PWagner2010", "BKerner")
+_BG_VARS = (libsumo.constants.VAR_POSITION, libsumo.constants.VAR_ANGLE, libsumo.constants.VAR_SPEED)
+_INVALID = -1e9  # libsumo reports -2^30 for the position of a vehicle still waiting to be inserted
 
 
 class SimulationInUseError(RuntimeError):
@@ -34,9 +41,11 @@ ONE_PER_PROCESS = (
     "close() the open env first, or run each env in its own process (coin_sumo.vector.SubprocVectorEnv)")
 
 
-def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None) -> list[str]:
-    """The SUMO options of docs/design.md section 3 (plus SUMO's FCD output when asked for)."""
+def sumo_options(net_file: Path, seed: int, fcd_output: Path | None = None,
+                 additional: Path | None = None) -> list[str]:
+    """The SUMO options of docs/design.md section 3 (plus SUMO's FCD output, an additional file when asked for)."""
     fcd = ["--fcd-output", str(fcd_output)] if fcd_output is not None else []
+    fcd += ["-a", str(additional)] if additional is not None else []
     return [*fcd,
         "-n", str(net_file),
         "--step-length", "0.1",
@@ -58,7 +67,7 @@ class SumoSimulation:
     _active_owner: weakref.ref | None = None
 
     def __init__(self, net_file: Path, routes: dict[str, tuple[str, ...]], length: float, width: float,
-                 fcd_output: str | Path | None = None):
+                 fcd_output: str | Path | None = None, background_file: Path | None = None):
         SumoSimulation.check_free()
         self.net_file = Path(net_file)
         #: SUMO's own floating-car-data XML of each episode (rewritten at every reset), or None
@@ -68,6 +77,10 @@ class SumoSimulation:
         self.width = width
         self.started = False
         self.vehicles: set[str] = set()
+        #: the additional file holding the background vType (written by `write_background_type`), or None
+        self.background_file = background_file
+        #: SUMO-driven vehicles added and not yet removed by us (waiting to be inserted, or running)
+        self.background: set[str] = set()
         #: when a list, every libsumo command is appended to it (for `replay_raw`, the perf baseline)
         self.trace: list | None = None
 
@@ -91,7 +104,7 @@ class SumoSimulation:
         SumoSimulation.check_free(self)
         if self.fcd_output is not None:
             self.fcd_output.parent.mkdir(parents=True, exist_ok=True)
-        opts = sumo_options(self.net_file, seed, self.fcd_output)
+        opts = sumo_options(self.net_file, seed, self.fcd_output, self.background_file)
         if SumoSimulation.active() is self:
             libsumo.load(opts)
         else:
@@ -110,6 +123,7 @@ class SumoSimulation:
         for rid, edges in self.routes.items():
             libsumo.route.add(rid, list(edges))
         self.vehicles = set()
+        self.background = set()
 
     def close(self) -> None:
         """Close libsumo (which also completes the FCD file); closing twice is harmless."""
@@ -157,8 +171,48 @@ class SumoSimulation:
             out[i, 2] = libsumo.vehicle.getAngle(vid)
         return out
 
+    # -- SUMO-driven (background) vehicles ----------------------------------------------------
+    def add_background(self, vid: str, route_id: str) -> None:
+        """Hand SUMO a vehicle of its own to drive: inserted where and when its own insertion finds room
+        (best lane, the highest safe speed), driven by the vType's models, removed by SUMO on arrival."""
+        libsumo.vehicle.add(vid, route_id, typeID=BACKGROUND_TYPE, departLane="best", departSpeed="max")
+        libsumo.vehicle.subscribe(vid, _BG_VARS)
+        self.background.add(vid)
+
+    def remove_background(self, vid: str) -> None:
+        if vid in self.background:
+            libsumo.vehicle.unsubscribe(vid)  # a removed vehicle's subscription would fail the next step
+            libsumo.vehicle.remove(vid)
+            self.background.discard(vid)
+
+    def read_background(self) -> tuple[dict[str, tuple[float, float, float, float]], list[str]]:
+        """Poses of the running background vehicles, from one subscription call: {id: (front x, y,
+        navigational angle, speed)}, and the ids SUMO has removed since the last call (arrivals).
+        Vehicles still waiting to be inserted are in neither."""
+        res = libsumo.vehicle.getAllSubscriptionResults()
+        pos_k, ang_k, spd_k = _BG_VARS
+        running = {}
+        for vid, r in res.items():
+            p = r[pos_k]
+            if p[0] > _INVALID:
+                running[vid] = (p[0], p[1], r[ang_k], r[spd_k])
+        gone = [vid for vid in self.background if vid not in res]
+        self.background.difference_update(gone)
+        return running, gone
+
     def id_list(self) -> list[str]:
         return list(libsumo.vehicle.getIDList())
+
+
+def write_background_type(path: Path, model: str, length: float, width: float) -> Path:
+    """The additional file that defines the background vType: SUMO's defaults (minGap 2.5 m, accel 2.6,
+    decel 4.5, sigma 0.5 for Krauss, LC2013 lane changing) except the car-following model and the agents'
+    length and width. vType setters cannot change a type's car-following model, so it is loaded with `-a`."""
+    if model not in CAR_FOLLOWING_MODELS:
+        raise ValueError(f"car-following model {model!r} is not one of SUMO's: {', '.join(CAR_FOLLOWING_MODELS)}")
+    Path(path).write_text(f'<additional>\n    <vType id="{BACKGROUND_TYPE}" carFollowModel="{model}" '
+                          f'length="{length}" width="{width}"/>\n</additional>\n')
+    return Path(path)
 
 
 def replay_raw(net_file: Path, routes: dict[str, tuple[str, ...]], trace: list, seed: int = 0) -> tuple[float, int]:
