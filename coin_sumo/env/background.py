@@ -46,7 +46,7 @@ class BackgroundTraffic:
                                      LENGTH, WIDTH)
 
     def _background_reset(self, seed: int) -> None:
-        """Counters to zero and N vehicles handed to SUMO; their routes from a generator of their own, so the
+        """Counters to zero (the N vehicles are handed to SUMO after the first step); their routes from a generator of their own, so the
         agents' spawns in a seeded episode are the same with and without background traffic."""
         self._bg_rng = np.random.default_rng([int(seed), 0x6267])
         self._bg_slot: dict[str, int] = {}
@@ -59,7 +59,8 @@ class BackgroundTraffic:
         for rid, edges in self._route_ids.items():
             first_of.setdefault(tuple(edges), rid)
         self._bg_routes = list(first_of.values())  # one route id per distinct edge list
-        self._background_top_up()
+        # none is handed to SUMO before the first step: SUMO's insertion is blind to an agent in the step in
+        # which moveToXY first places it, and would insert a vehicle at full speed just behind a resting one
 
     def _background_top_up(self) -> None:
         while len(self.sim.background) < self.config.background:

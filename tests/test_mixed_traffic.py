@@ -1,0 +1,203 @@
+"""Mixed traffic (``make_env(..., background=N)``): SUMO-driven vehicles among the agents, real libsumo.
+
+Constructed cases on the `straight` road (100 m, two lanes, lane centres y = -5.25 and -1.75): two agents
+stopped side by side make a wall across both lanes, so a SUMO vehicle has no lane to change to. What the
+tests expect comes from the geometry and SUMO's documented defaults (minGap 2.5 m), not from a run.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import libsumo  # the tests read SUMO's own books to check the env's counts
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from coin_sumo.env.vehicle import LENGTH
+from coin_sumo.sim.sumo import BACKGROUND_TYPE
+
+LANES_Y = (-5.25, -1.75)
+HALF = LENGTH / 2
+SUMO_MIN_GAP = 2.5  # SUMO's default vType minGap (m), which the background vType keeps
+STOP = np.array([0.0, -1.0])  # full brake: an agent at rest stays at rest
+
+
+def _wall(make, x_wall: float, extra_agent_x: float | None = None, **kw):
+    """straight with one background vehicle and agents stopped at x_wall on both lanes (a third, if asked
+    for, parked at extra_agent_x on lane 0)."""
+    n = 2 if extra_agent_x is None else 3
+    env = make("straight", num_agents=n, background=1, **kw)
+    spawns = [(0, 5, None), (1, 5, None)] + ([(0, 4, None)] if n == 3 else [])
+    env.reset(seed=0, options={"spawns": spawns})
+    for a, y in zip(env.agents, LANES_Y):
+        env.place_agent(a, x_wall, y, 0.0)
+    if n == 3:
+        env.place_agent(env.agents[2], extra_agent_x, LANES_Y[0], 0.0)
+    return env
+
+
+def _run_until_stopped(env, steps: int = 200) -> np.ndarray:
+    """Step with every agent braking; the background vehicle's centre x per step."""
+    xs = []
+    for _ in range(steps):
+        env.step({a: STOP for a in env.agents})
+        tb = env.background_table()
+        xs.append(tb["x"][0] if len(tb["x"]) else np.nan)
+    return np.array(xs)
+
+
+@pytest.mark.parametrize("x_wall", [60.0, 88.0])
+def test_sumo_car_following_stops_behind_a_moveToXY_agent(make, x_wall):
+    """Krauss brakes for the agents: the SUMO vehicle stops minGap behind the wall's back, wherever the
+    wall is (at 60 m it never passes 60 m; with the wall at 88 m it does), and nothing collides."""
+    env = _wall(make, x_wall)
+    xs = _run_until_stopped(env)
+    tb = env.background_table()
+    assert len(tb["x"]) == 1 and tb["speed"][0] < 0.05
+    front, wall_back = tb["x"][0] + HALF, x_wall - HALF
+    assert abs((wall_back - front) - SUMO_MIN_GAP) < 0.5
+    assert np.nanmax(xs) + HALF < wall_back  # never ran into the wall
+    m = env.episode_metrics()
+    assert len(env.agents) == 2 and m["num_collision"] == 0 and m["background_collided"] == 0
+    assert (np.nanmax(xs) > 60.0) == (x_wall > 70.0)
+
+
+def test_car_following_model_is_the_one_named(make):
+    """IDM (named by background_model) drives a different approach to the same wall than Krauss, and stops too."""
+    runs = {}
+    for model in ("Krauss", "IDM"):
+        env = _wall(make, 60.0, background_model=model)
+        runs[model] = _run_until_stopped(env, 120)
+        env.close()
+    k, i = runs["Krauss"], runs["IDM"]
+    assert np.nanmax(np.abs(k - i)) > 1.0
+    assert np.nanmax(i) + HALF < 60.0 - HALF
+
+
+def test_background_vehicle_appears_in_the_lidar_at_its_distance(make):
+    """The agent on the background vehicle's lane sees it in its rear beam (beam 36, 180 deg) at the gap
+    from the agent's centre to the vehicle's front face, x_agent - x_bg - half length, over 40 m."""
+    env = _wall(make, 60.0)
+    seen = 0
+    for _ in range(150):
+        obs, *_ = env.step({a: STOP for a in env.agents})
+        tb = env.background_table()
+        if not len(tb["x"]):
+            continue
+        lane = int(np.argmin([abs(tb["y"][0] - y) for y in LANES_Y]))
+        ego = env.agents[lane]
+        expect = (60.0 - tb["x"][0] - HALF) / 40.0
+        beam = obs[ego][19 + 36]
+        if expect < 1.0:
+            assert beam == pytest.approx(expect, abs=1e-4)
+            seen += 1
+        else:
+            assert beam == 1.0
+    assert seen > 50
+
+
+def test_agent_driven_into_a_background_vehicle_ends_in_collision(make):
+    """A third agent driven at full throttle into the stopped SUMO vehicle ends with "collision"; the SUMO
+    vehicle's own collision is counted apart, and it is replaced (one is again in SUMO's books)."""
+    env = _wall(make, 60.0, extra_agent_x=90.0)
+    _run_until_stopped(env, 120)
+    tb = env.background_table()
+    bg_x, bg_y = tb["x"][0], tb["y"][0]
+    rammer = env.agents[2]
+    env.place_agent(rammer, bg_x - 15.0, bg_y, 0.0, speed=8.0)
+    outcome = None
+    for _ in range(40):
+        acts = {a: STOP for a in env.agents}
+        acts[rammer] = np.array([0.0, 1.0])
+        _, _, term, _, infos = env.step(acts)
+        if term.get(rammer):
+            outcome = infos[rammer]["outcome"]
+            break
+    assert outcome == "collision"
+    m = env.episode_metrics()
+    assert m["num_collision"] == 1 and m["background_collided"] == 1 and len(env.agents) == 2
+    assert len(env.sim.background) == 1
+
+
+def test_n_background_vehicles_are_kept_and_counted(make):
+    """Over an episode N vehicles are always in SUMO's books (running or waiting); those SUMO removes at the
+    road's end are counted as arrived (checked against SUMO's own arrived list) and replaced, ids never reused."""
+    n = 4
+    env = make("straight", num_agents=1, background=n)
+    env.reset(seed=3)
+    sumo_arrived, ids = 0, set()
+    for _ in range(600):
+        if not env.agents:
+            break
+        env.step({a: np.array([0.0, 0.3]) for a in env.agents})
+        sumo_arrived += sum(v.startswith("bg_") for v in libsumo.simulation.getArrivedIDList())
+        running = set(env.background_table()["name"])
+        assert len(env.sim.background) == n and running <= env.sim.background
+        assert {libsumo.vehicle.getTypeID(v) for v in running} <= {BACKGROUND_TYPE}
+        ids |= running
+    m = env.episode_metrics()
+    # SUMO's followers keep their gaps behind the slow agent: nothing collides, so every vehicle that left
+    # left at the road's end, and SUMO's own arrived list counts the same
+    assert m["background_collided"] == 0 and env.background_taken_back == 0 and m["num_collision"] == 0
+    assert m["background_arrived"] == sumo_arrived >= 10
+    assert m["background_entered"] == m["background_arrived"] + m["background_collided"] + len(env.background_table()["name"])
+    assert len(ids) >= m["background_arrived"]
+    state = env.state().reshape(-1, 11)
+    assert state.shape == (1 + n, 11) and env.state_space.shape == (11 * (1 + n),)
+    rows = state[1:][state[1:, 0] == 1.0]
+    tb = env.background_table()
+    assert sorted(rows[:, 1].tolist()) == pytest.approx(sorted(tb["x"].astype(np.float32).tolist()))
+
+
+#: sha256 of a seeded 60-step bottleneck episode (observations, states, rewards, metrics) computed with the
+#: env before background traffic existed (main at 9486d1e): with background=0 nothing may change
+BOTTLENECK_DIGEST = "131a2d407be2190864c31df1071d921c4e02d78bb652b2829447f9cd3137223a"
+
+
+def _digest(env, steps: int = 60, seed: int = 3) -> str:
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256()
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        for a in sorted(obs):
+            h.update(a.encode())
+            h.update(np.asarray(obs[a], np.float32).tobytes())
+        h.update(env.state().tobytes())
+        if not env.agents:
+            break
+        obs, rew, *_ = env.step({a: rng.uniform(-1, 1, 2) * (0.2, 1.0) for a in env.agents})
+        for a in sorted(rew):
+            h.update(a.encode())
+            h.update(np.float64(rew[a]).tobytes())
+    h.update(repr(sorted(env.episode_metrics().items())).encode())
+    return h.hexdigest()
+
+
+def test_off_by_default_is_byte_identical(make):
+    env = make("bottleneck")
+    assert env.config.background == 0 and env.sim.background_file is None
+    assert _digest(env) == BOTTLENECK_DIGEST
+    assert not [k for k in env.episode_metrics() if k.startswith("background")]  # the key set is unchanged
+    env.close()
+    for n, same in ((0, True), (6, False)):  # with traffic the digest changes: it does see the traffic
+        env = make("bottleneck", background=n)
+        assert (_digest(env) == BOTTLENECK_DIGEST) == same
+        env.close()
+
+
+@pytest.mark.filterwarnings("ignore:No agents present but not all possible_agents")
+@pytest.mark.filterwarnings("ignore:reset option 'options' ignored")
+def test_parallel_api_with_background(make):
+    env = make("bottleneck", background=6)
+    parallel_api_test(env, num_cycles=200)
+
+
+@pytest.mark.parametrize("kw, err, text", [
+    ({"background": -1}, ValueError, "background = -1"),
+    ({"background": 2.0}, TypeError, "background must be an integer"),
+    ({"background": True}, TypeError, "background must be an integer"),
+    ({"background_model": "Kraus"}, ValueError, "not a SUMO car-following model"),
+])
+def test_bad_background_options(make, kw, err, text):
+    with pytest.raises(err, match=text):
+        make("straight", **kw)
