@@ -201,3 +201,66 @@ def test_parallel_api_with_background(make):
 def test_bad_background_options(make, kw, err, text):
     with pytest.raises(err, match=text):
         make("straight", **kw)
+
+
+# ---- the [mixed] profile section: off in every built-in profile, a run with it, the report's label ----------
+def test_builtin_profiles_plan_no_background_and_bad_sections_are_refused(tmp_path):
+    from coin_sumo.bench.config import PROFILES, ConfigError, apply_overrides, load_profile, mixed_env
+    from coin_sumo.bench.jobs import plan_jobs
+
+    for name in PROFILES:
+        data = load_profile(name)
+        assert mixed_env(data) == {}
+        resolved = {**data, "methods": ["itd3"], "scenarios": ["bottleneck"]}
+        for job in plan_jobs(resolved, tmp_path):
+            assert "background" not in job["train_env"] and "background" not in job["test_env"]
+    on = apply_overrides(load_profile("smoke"), ["mixed.enabled=true", "mixed.background=5", 'mixed.model="IDM"'])
+    assert mixed_env(on) == {"background": 5, "background_model": "IDM"}
+    job = plan_jobs({**on, "methods": ["itd3"], "scenarios": ["bottleneck"]}, tmp_path)[0]
+    assert job["train_env"]["background"] == job["test_env"]["background"] == 5
+    assert job["test_env"]["horizon"] == on["test_env"]["horizon"]
+    for bad, text in ((["mixed.enabled=true"], "mixed.background is missing or below 1"),
+                      (["mixed.enabled=true", "mixed.background=3", 'mixed.model="Kraus"'], "not a SUMO car-following"),
+                      (["mixed.background=true"], "mixed.background must be int"),
+                      (["mixed.count=3"], "unknown key mixed.count")):
+        with pytest.raises(ConfigError, match=text):
+            apply_overrides(load_profile("smoke"), bad)
+
+
+def test_a_mixed_run_records_background_outcomes_and_the_report_labels_it(tmp_path):
+    """coin-bench run with [mixed] enabled: the test episodes carry the background_* columns; the report says
+    the run is mixed traffic in index.html and in Table 1's caption."""
+    import csv
+    import subprocess
+    import sys
+
+    out = tmp_path / "store"
+    tiny = ["--profile", "smoke", "--set", "protocol.train_env_steps=100", "--set", "protocol.checkpoint_every=50",
+            "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0]", "--set", "train_env.horizon=10",
+            "--set", "train_env.max_agent_steps=20", "--set", "test_env.horizon=40", "--set", "sweep.enabled=false",
+            "--set", "method_config.learning_starts=64", "--set", "method_config.warmup_transitions=64",
+            "--set", "mixed.enabled=true", "--set", "mixed.background=4"]
+    res = subprocess.run([sys.executable, "-m", "coin_sumo.cli", "run", "--methods", "itd3", "--scenarios",
+                          "bottleneck", *tiny, "--out", str(out), "--workers", "1"], capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr
+    rows = list(csv.DictReader((out / "jobs" / "itd3__bottleneck__seed0" / "test_episodes.csv").open()))
+    assert rows and {"background_arrived", "background_collided", "background_entered"} <= set(rows[0])
+    res = subprocess.run([sys.executable, "-m", "coin_sumo.cli", "report", str(out), "--bootstrap-resamples", "100",
+                          "--tsne-pairs", "50"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "Mixed traffic: 4 SUMO-driven vehicles (Krauss) among the agents" in (out / "report" / "index.html").read_text()
+    assert "mixed traffic: 4 SUMO-driven vehicles (Krauss)" in (out / "report" / "table1.tex").read_text()
+
+
+def test_mixed_perf_rows_say_what_was_measured():
+    """The benchmark's rows (a few steps on straight): both settings measured, the derived figures follow."""
+    from coin_sumo.bench.perf.mixed import format_mixed_rows, mixed_perf
+
+    (row,) = mixed_perf(("straight",), background=2, steps=40, rounds=1)
+    assert row["scenario"] == "straight" and row["background"] == 2 and row["env_steps"] == 40
+    assert 0 < row["mean_running_background"] <= 2 and row["mean_live_agents_0"] <= 1
+    assert row["n_over_0"] == pytest.approx(row["env_ms_per_step_n"] / row["env_ms_per_step_0"])
+    assert row["extra_ms_per_step"] == pytest.approx(row["env_ms_per_step_n"] - row["env_ms_per_step_0"])
+    assert row["raw_libsumo_mirror_ms_per_step"] > 0
+    assert "straight" in format_mixed_rows([row])

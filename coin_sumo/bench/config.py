@@ -24,6 +24,9 @@ SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "train_env": {"horizon": int, "max_agent_steps": int},
     "test_env": {"horizon": int, "max_agent_steps": int},
     "sweep": {"enabled": bool, "test_seeds": list, "intersection": list, "roundabout": list, "bottleneck": list},
+    #: mixed traffic (README "Mixed traffic"): SUMO-driven vehicles among the agents in training and test
+    #: episodes; absent or enabled = false (every built-in profile) is the paper's protocol
+    "mixed": {"enabled": bool, "background": int, "model": str},
     "method_config": {},
 }
 #: integer keys that must be at least 1
@@ -106,6 +109,30 @@ def validate(data: dict[str, Any], where: str) -> None:
     sweep = data.get("sweep", {})
     if sweep.get("enabled") and not sweep.get("test_seeds"):
         raise ConfigError(f"{where}: sweep.enabled is true but sweep.test_seeds is missing or empty")
+    _check_mixed(data.get("mixed", {}), where)
+
+
+def _check_mixed(mixed: dict[str, Any], where: str) -> None:
+    """An enabled [mixed] section needs background >= 1 and, if given, one of SUMO's car-following models."""
+    if not mixed.get("enabled"):
+        return
+    if mixed.get("background", 0) < 1:
+        raise ConfigError(f"{where}: mixed.enabled is true but mixed.background is missing or below 1 "
+                          f"(the number of SUMO-driven vehicles), got {mixed.get('background')!r}")
+    from coin_sumo.sim.sumo import CAR_FOLLOWING_MODELS
+
+    model = mixed.get("model", "Krauss")
+    if model not in CAR_FOLLOWING_MODELS:
+        raise ConfigError(f"{where}: mixed.model {model!r} is not a SUMO car-following model (accepted: "
+                          f"{', '.join(CAR_FOLLOWING_MODELS)})" + nearest(model, CAR_FOLLOWING_MODELS))
+
+
+def mixed_env(resolved: dict[str, Any]) -> dict[str, Any]:
+    """The make_env overrides of an enabled [mixed] section (none when it is absent or off)."""
+    mixed = resolved.get("mixed", {})
+    if not mixed.get("enabled"):
+        return {}
+    return {"background": int(mixed["background"]), "background_model": str(mixed.get("model", "Krauss"))}
 
 
 def scenario_capacity(scenario: str) -> int:

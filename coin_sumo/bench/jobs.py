@@ -25,8 +25,10 @@ def paired_env_seed(train_seed: int, test_seed: int) -> int:
 
 def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
     """The job specs of a resolved run config, in a fixed order (method, scenario, seed)."""
+    from coin_sumo.bench.config import mixed_env
     from coin_sumo.bench.store import job_id
 
+    mixed = mixed_env(resolved)  # {} unless the profile's [mixed] section is enabled
     proto = resolved["protocol"]
     sweep = resolved.get("sweep", {})
     jobs = []
@@ -39,7 +41,8 @@ def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
                     "train_env_steps": int(proto["train_env_steps"]),
                     "checkpoint_every": int(proto.get("checkpoint_every", 50_000)),
                     "test_seeds": [int(s) for s in proto["test_seeds"]],
-                    "train_env": dict(resolved.get("train_env", {})), "test_env": dict(resolved.get("test_env", {})),
+                    "train_env": {**resolved.get("train_env", {}), **mixed},
+                    "test_env": {**resolved.get("test_env", {}), **mixed},
                     "sweep_counts": [int(c) for c in sweep.get(scenario, [])] if sweep.get("enabled") else [],
                     "sweep_test_seeds": [int(s) for s in sweep.get("test_seeds", [])],
                     "method_config": dict(resolved.get("method_config", {})),

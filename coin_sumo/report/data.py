@@ -132,6 +132,16 @@ class StoreData:
         return self.table.display_name(method)
 
     @property
+    def mixed_label(self) -> str:
+        """The run's traffic, when it is not the paper's: its [mixed] section enabled ("" otherwise), e.g.
+        "mixed traffic: 10 SUMO-driven vehicles (Krauss) among the agents"."""
+        mixed = self.config.get("mixed", {})
+        if not isinstance(mixed, dict) or not mixed.get("enabled"):
+            return ""
+        return (f"mixed traffic: {mixed.get('background', '?')} SUMO-driven vehicles "
+                f"({mixed.get('model', 'Krauss')}) among the agents")
+
+    @property
     def scenarios(self) -> list[str]:
         """The run's scenarios in the paper's order (intersection, roundabout, bottleneck), others after."""
         from coin_sumo.scenarios import ALL_SCENARIOS

@@ -34,6 +34,10 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
              f"{', '.join(data.scenarios)}. Profile <code>{html.escape(str(data.config.get('profile', '?')))}</code>, "
              f"{proto.get('train_env_steps', '?')} training env steps per job, train seeds {proto.get('train_seeds')}, "
              f"test seeds {proto.get('test_seeds')}. Jobs finished: {done} of {total}.</p>"]
+    if data.mixed_label:  # every table and figure of such a run comes from episodes with SUMO-driven traffic
+        parts.append(f"<div class='warn'><b>{html.escape(data.mixed_label[:1].upper() + data.mixed_label[1:])}</b> (the profile's [mixed] "
+                     "section): not the paper's protocol; background vehicles' own outcomes are in the "
+                     "episodes' background_* columns.</div>")
     if rep.warnings:
         parts.append("<div class='warn'><b>Warnings</b><ul>" +
                      "".join(f"<li>{html.escape(w)}</li>" for w in rep.warnings) + "</ul></div>")
