@@ -30,6 +30,8 @@ warnings.filterwarnings("ignore", message="Module 'rtree' not available")
 VTYPE_XML = """<additional>
     <!-- the env's vehicle: {length} m x {width} m (the vType the env registers in SUMO) -->
     <vType id="coin_agent" length="{length}" width="{width}" minGap="0" maxSpeed="30" decel="20" emergencyDecel="20" color="0,0.4,1"/>
+    <!-- mixed traffic's SUMO-driven vehicles (make_env(..., background=N)); the replay device moves them too -->
+    <vType id="coin_background" length="{length}" width="{width}" color="0.6,0.6,0.6"/>
 </additional>
 """
 

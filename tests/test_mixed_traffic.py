@@ -264,3 +264,26 @@ def test_mixed_perf_rows_say_what_was_measured():
     assert row["extra_ms_per_step"] == pytest.approx(row["env_ms_per_step_n"] - row["env_ms_per_step_0"])
     assert row["raw_libsumo_mirror_ms_per_step"] > 0
     assert "straight" in format_mixed_rows([row])
+
+
+def test_mixed_episode_fcd_replays_in_sumo_and_frames_draw_the_traffic(make, tmp_path):
+    """SUMO's FCD of a mixed episode holds the background vehicles, and the replay config runs in sumo
+    (its vType file defines coin_background); render() draws them in their own colour."""
+    import subprocess
+
+    from coin_sumo.env.render import COLOURS
+    from coin_sumo.fcd import write_sumocfg
+
+    fcd = tmp_path / "ep.fcd.xml"
+    env = make("straight", num_agents=1, background=3, fcd_output=str(fcd), render_mode="rgb_array")
+    env.reset(seed=3)
+    drawn = 0
+    for t in range(120):
+        env.step({a: np.array([0.0, 0.3]) for a in env.agents})
+        if t % 20 == 19 and len(env.background_table()["x"]):
+            drawn += int(np.all(env.render() == COLOURS["background"], axis=-1).any())
+    env.close()
+    assert drawn >= 3 and 'type="coin_background"' in fcd.read_text()
+    cfg = write_sumocfg(tmp_path, "ep", fcd, env.sim.net_file, "mixed traffic test")
+    res = subprocess.run(["sumo", "-c", str(cfg), "--no-step-log"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr

@@ -9,6 +9,7 @@ COLOURS = {
     "agent": (40, 90, 200),
     "collision": (200, 30, 30),
     "off_road": (240, 150, 20),
+    "background": (110, 110, 110),  # SUMO-driven vehicles (mixed traffic)
 }
 MAX_PIXELS = 640
 
@@ -26,6 +27,11 @@ def render_frame(env) -> np.ndarray:
     for k in range(len(table["x"])):
         colour = COLOURS["agent"] if table["kind"][k] == 1 else COLOURS[table["wreck_outcome"][k] or "collision"]
         _fill_box(img, table["x"][k], table["y"][k], table["heading"][k], env.hl[0], env.hw[0], geo.origin, px, colour)
+    if env.config.background:
+        bg = env.background_table()
+        for k in range(len(bg["x"])):
+            _fill_box(img, bg["x"][k], bg["y"][k], bg["heading"][k], env.hl[0], env.hw[0], geo.origin, px,
+                      COLOURS["background"])
     return img[::-1].copy()  # north up
 
 
