@@ -179,10 +179,19 @@ def test_off_by_default_is_byte_identical(make):
     assert _digest(env) == BOTTLENECK_DIGEST
     assert not [k for k in env.episode_metrics() if k.startswith("background")]  # the key set is unchanged
     env.close()
-    for n, same in ((0, True), (6, False)):  # with traffic the digest changes: it does see the traffic
-        env = make("bottleneck", background=n)
-        assert (_digest(env) == BOTTLENECK_DIGEST) == same
-        env.close()
+    env = make("bottleneck", background=0)
+    assert _digest(env) == BOTTLENECK_DIGEST
+    env.close()
+
+
+def test_mixed_episodes_are_deterministic_and_survive_close(make):
+    """With traffic a seeded episode differs from the agents-only one (the digest sees the traffic) and is the
+    same bit for bit when run again, also after close() (a closed env may be reset)."""
+    env = make("bottleneck", background=6)
+    first = _digest(env)
+    assert first != BOTTLENECK_DIGEST and _digest(env) == first
+    env.close()
+    assert _digest(env) == first
 
 
 @pytest.mark.filterwarnings("ignore:No agents present but not all possible_agents")

@@ -36,7 +36,8 @@ class BackgroundTraffic:
     _bg_dir: tempfile.TemporaryDirectory | None = None
 
     def _background_type_file(self) -> Path | None:
-        """The additional file with the background vType (in a folder of this env's), None with background 0."""
+        """The additional file with the background vType, None with background 0. It lives in a temporary folder
+        of this env's that goes with the env (not at close(): a closed env may be reset again)."""
         if not self.config.background:
             return None
         from coin_sumo.env.vehicle import LENGTH, WIDTH

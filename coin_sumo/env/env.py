@@ -646,6 +646,3 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         self.sim.close()
         self._phase = "closed"
         self.agents = []
-        if self._bg_dir is not None:
-            self._bg_dir.cleanup()
-            self._bg_dir = None
