@@ -557,7 +557,8 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         g = self.geo
         return kernels.observe(
             idx, self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route, self.hint,
-            (self.kind == AGENT) | (self.kind == WRECK) | (self.kind == BACKGROUND), self.hl, self.hw, g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right,
+            (self.kind == AGENT) | (self.kind == WRECK) | (self.kind == BACKGROUND), self.hl, self.hw, g.pts, g.cum,
+            g.route_start, g.route_end, g.d_left, g.d_right,
             g.seg_of_vertex, g.nseg, g.seg_end_xy, g.seg_bend, MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM,
             N_BEAMS, LIDAR_RANGE, g.lane_width)
 
