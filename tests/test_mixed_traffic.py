@@ -124,6 +124,7 @@ def test_n_background_vehicles_are_kept_and_counted(make):
     road's end are counted as arrived (checked against SUMO's own arrived list) and replaced, ids never reused."""
     n = 4
     env = make("straight", num_agents=1, background=n)
+    assert env.sim.keep_route == 3  # the agents keep their SUMO routes (see the roundabout test below)
     env.reset(seed=3)
     sumo_arrived, ids = 0, set()
     for _ in range(600):
@@ -175,7 +176,7 @@ def _digest(env, steps: int = 60, seed: int = 3) -> str:
 
 def test_off_by_default_is_byte_identical(make):
     env = make("bottleneck")
-    assert env.config.background == 0 and env.sim.background_file is None
+    assert env.config.background == 0 and env.sim.background_file is None and env.sim.keep_route == 2
     assert _digest(env) == BOTTLENECK_DIGEST
     assert not [k for k in env.episode_metrics() if k.startswith("background")]  # the key set is unchanged
     env.close()
@@ -296,3 +297,63 @@ def test_mixed_episode_fcd_replays_in_sumo_and_frames_draw_the_traffic(make, tmp
     cfg = write_sumocfg(tmp_path, "ep", fcd, env.sim.net_file, "mixed traffic test")
     res = subprocess.run(["sumo", "-c", str(cfg), "--no-step-log"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
+
+
+def _roundabout_entry(tmp_path, agent_keep_route: int | None, stray: bool = False) -> tuple[float, int]:
+    """A SUMO vehicle enters the roundabout from E_in while an agent (moveToXY at 8 m/s along the ring's outer
+    lane from the start of rS2rE, route rS2rE -> rE2rN) approaches the same junction, reaching it about when
+    the vehicle would enter; with ``stray`` the agent's first placement is on another edge (rW2rS), as an
+    agent cutting a corner is for a step. Returns the vehicle's least speed on E_in and the step at which it
+    enters the junction (no agent: agent_keep_route None)."""
+    from coin_sumo.env.vehicle import WIDTH
+    from coin_sumo.scenarios import get_scenario
+    from coin_sumo.sim.sumo import SumoSimulation, write_background_type
+
+    add = write_background_type(tmp_path / "bg.add.xml", "Krauss", LENGTH, WIDTH)
+    routes = {"ring": ("rS2rE", "rE2rN"), "enter": ("E_in", "rE2rN", "rN2rW", "W_out")}
+    sim = SumoSimulation(get_scenario("roundabout").net_file, routes, LENGTH, WIDTH, background_file=add,
+                         keep_route=agent_keep_route or 2)
+    sim.reset(0)
+    lanes = ["rS2rE_0"] + [c for link in libsumo.lane.getLinks("rS2rE_0") if link[0] == "rE2rN_0"
+                           for c in (link[4], "rE2rN_0")]
+    pts = np.array([p for ln in lanes for p in libsumo.lane.getShape(ln)])
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    off_route = np.array(libsumo.lane.getShape("rW2rS_0")[len(libsumo.lane.getShape("rW2rS_0")) // 2])
+    sim.add_background("bg_0", "enter")
+    if agent_keep_route is not None:
+        sim.add("agent_0", "ring")
+    min_speed, entered, s = np.inf, -1, 0.0
+    try:
+        for t in range(100):
+            if agent_keep_route is not None:
+                k = int(np.searchsorted(cum, s, side="right") - 1)
+                d = pts[k + 1] - pts[k]
+                p = off_route if stray and t == 0 else pts[k] + (s - cum[k]) / np.hypot(*d) * d
+                sim.move(["agent_0"], p[:1], p[1:], np.array([np.arctan2(d[1], d[0])]), np.array([8.0]))
+                s += 0.8
+            else:
+                libsumo.simulationStep()
+            running, _ = sim.read_background()
+            if "bg_0" in running:
+                if libsumo.vehicle.getLaneID("bg_0").startswith("E_in"):
+                    min_speed = min(min_speed, running["bg_0"][3])
+                elif entered < 0:
+                    entered = t
+    finally:
+        sim.close()
+    return min_speed, entered
+
+
+def test_sumo_yields_to_an_approaching_agent_and_keep_route_3_keeps_it_so(tmp_path):
+    """Right of way (the ring has priority): the entering vehicle brakes for the agent approaching on the ring
+    and enters after it. An agent placed off its route for one step loses its SUMO route under keepRoute 2
+    (the route becomes the edge it was put on) and the vehicle then enters as if the ring were empty; under
+    keepRoute 3, mixed traffic's setting, the route is kept and the vehicle still yields (here less: it
+    slows down instead of stopping)."""
+    free = _roundabout_entry(tmp_path, None)
+    yielded = _roundabout_entry(tmp_path, 3)
+    assert yielded[0] < free[0] - 1.0 and yielded[1] > free[1]
+    assert _roundabout_entry(tmp_path, 2) == yielded  # on its route all along: the same with keepRoute 2
+    kept = _roundabout_entry(tmp_path, 3, stray=True)  # still brakes for the agent and enters after it
+    assert kept[0] < free[0] - 1.0 and kept[1] > free[1]
+    assert _roundabout_entry(tmp_path, 2, stray=True) == free  # does not see it at all

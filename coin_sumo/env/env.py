@@ -24,7 +24,7 @@ from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.names import nearest
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
-from coin_sumo.sim.sumo import SumoSimulation
+from coin_sumo.sim.sumo import KEEP_ROUTE_EXACT, KEEP_ROUTE_ON_ROUTE, SumoSimulation
 
 OBS_DIM = 91
 STATE_DIM = 10
@@ -188,7 +188,8 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         self._places = np.array([(sl.slot_xy[0, 0], sl.slot_xy[0, 1], sl.slot_heading[0]) for sl in self.geo.spawn_lanes])
         self._route_ids = {f"r{i}": edges for i, edges in enumerate(self.geo.route_edges)}
         self.sim = SumoSimulation(self.spec_.net_file if net_file is None else net_file, self._route_ids, LENGTH, WIDTH,
-                                  fcd_output=fcd_output, background_file=self._background_type_file())
+                                  fcd_output=fcd_output, background_file=self._background_type_file(),
+                                  keep_route=KEEP_ROUTE_ON_ROUTE if self.config.background else KEEP_ROUTE_EXACT)
         self._alloc()
         #: env.state(): [alive, state (10)] per row, num_agents rows (live agents never exceed num_agents), then
         #: with background > 0 one row per background vehicle ([1, state] of a running one, zeros otherwise)

@@ -19,6 +19,10 @@ import libsumo
 
 VEHICLE_TYPE = "coin_agent"
 KEEP_ROUTE_EXACT = 2  # bit1: exact position; bit0 clear: any lane, off-network allowed
+#: bit0 set as well: lanes of the vehicle's own route only, so SUMO keeps its route; with mixed traffic SUMO's
+#: drivers then yield to an agent approaching a junction (with 2 its route shrinks to the edge it is on, and
+#: they see it only once it is inside the junction: README "Mixed traffic")
+KEEP_ROUTE_ON_ROUTE = 3
 # the SWIG functions themselves: the env and the raw baseline both skip libsumo's Python wrappers
 _MOVE_TO_XY = getattr(libsumo, "_libsumo").vehicle_moveToXY
 _SET_SPEED = getattr(libsumo, "_libsumo").vehicle_setSpeed
@@ -67,7 +71,8 @@ class SumoSimulation:
     _active_owner: weakref.ref | None = None
 
     def __init__(self, net_file: Path, routes: dict[str, tuple[str, ...]], length: float, width: float,
-                 fcd_output: str | Path | None = None, background_file: Path | None = None):
+                 fcd_output: str | Path | None = None, background_file: Path | None = None,
+                 keep_route: int = KEEP_ROUTE_EXACT):
         SumoSimulation.check_free()
         self.net_file = Path(net_file)
         #: SUMO's own floating-car-data XML of each episode (rewritten at every reset), or None
@@ -79,6 +84,8 @@ class SumoSimulation:
         self.vehicles: set[str] = set()
         #: the additional file holding the background vType (written by `write_background_type`), or None
         self.background_file = background_file
+        #: moveToXY's keepRoute for the agents
+        self.keep_route = keep_route
         #: SUMO-driven vehicles added and not yet removed by us (waiting to be inserted, or running)
         self.background: set[str] = set()
         #: when a list, every libsumo command is appended to it (for `replay_raw`, the perf baseline)
@@ -155,9 +162,9 @@ class SumoSimulation:
         fy = (y + half * np.sin(heading)).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
         spd = speed.tolist()
-        move, set_speed = _MOVE_TO_XY, _SET_SPEED
+        move, set_speed, keep = _MOVE_TO_XY, _SET_SPEED, self.keep_route
         for i, vid in enumerate(ids):
-            move(vid, "", -1, fx[i], fy[i], ang[i], KEEP_ROUTE_EXACT, MATCH_THRESHOLD)
+            move(vid, "", -1, fx[i], fy[i], ang[i], keep, MATCH_THRESHOLD)
             set_speed(vid, spd[i])
         libsumo.simulationStep()
         if self.trace is not None:
