@@ -34,6 +34,10 @@ class BackgroundTraffic:
     """The env's background-traffic part (a mixin of CoinDrivingEnv: it uses the env's slot arrays)."""
 
     _bg_dir: tempfile.TemporaryDirectory | None = None
+    #: the counts of the episode so far (reset by reset(); zero without background traffic)
+    background_arrived: int = 0
+    background_collided: int = 0
+    background_taken_back: int = 0
 
     def _background_type_file(self) -> Path | None:
         """The additional file with the background vType, None with background 0. It lives in a temporary folder
@@ -152,4 +156,4 @@ class BackgroundTraffic:
     @property
     def background_waiting(self) -> int:
         """Background vehicles handed to SUMO and not yet inserted (waiting for room at their route's start)."""
-        return len(self.sim.background) - len(self._bg_slot)
+        return len(self.sim.background) - len(self._bg_slot) if self.config.background else 0
