@@ -25,9 +25,9 @@ def _cmd_perf(args: argparse.Namespace) -> int:
     from coin_sumo.bench import perf
 
     parts = set(args.only.split(",")) if args.only else {"env", "methods"}
-    unknown = parts - {"env", "methods"}
+    unknown = parts - {"env", "methods", "options"}
     if unknown:
-        raise ValueError(f"--only takes env and/or methods, not {', '.join(sorted(unknown))}")
+        raise ValueError(f"--only takes env, methods and/or options, not {', '.join(sorted(unknown))}")
     if args.steps < 1:
         raise ValueError(f"--steps must be at least 1, got {args.steps}")
     if args.scenarios is not None:
@@ -44,6 +44,8 @@ def _cmd_perf(args: argparse.Namespace) -> int:
         print("Environment throughput (agent-steps per second), beside raw libsumo doing the same moves:")
         print(perf.format_env_rows(rows))
         result["env"] = rows
+    if "options" in parts:
+        result["options"] = _perf_options(scenarios, args.steps, args.seed)
     if "methods" in parts:
         from coin_sumo.bench import cost
 
@@ -57,6 +59,22 @@ def _cmd_perf(args: argparse.Namespace) -> int:
         perf.write_json(result, Path(args.json))
         print(f"wrote {args.json}")
     return 0
+
+
+def _perf_options(scenarios: list[str] | None, steps: int, seed: int) -> dict:
+    """The env options' cost per env step beside the option-off env and raw libsumo's mirror: SUMO's SSM device
+    and 10 SUMO-driven background vehicles (README "Surrogate safety measures", "Mixed traffic")."""
+    from coin_sumo.bench.perf.mixed import format_mixed_rows, mixed_perf
+    from coin_sumo.bench.perf.ssm import format_ssm_rows, ssm_perf
+
+    kw = {"scenarios": tuple(scenarios)} if scenarios else {}
+    ssm_rows = ssm_perf(**kw, steps=steps, seed=seed)
+    print("SUMO's SSM device (ssm=True), env ms per step off / on, beside raw libsumo's mirror:")
+    print(format_ssm_rows(ssm_rows))
+    mixed_rows = mixed_perf(**kw, steps=steps, seed=seed)
+    print("Mixed traffic (background=10 SUMO-driven vehicles), env ms per step, beside raw libsumo's mirror:")
+    print(format_mixed_rows(mixed_rows))
+    return {"ssm": ssm_rows, "mixed": mixed_rows}
 
 
 # ---- coin-bench list ---------------------------------------------------------------------------------------
@@ -331,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_cmd_networks)
 
     p = sub.add_parser("perf", help="measure env throughput (vs raw libsumo) and method update costs")
-    p.add_argument("--only", help="comma list of: env, methods (default both)")
+    p.add_argument("--only", help="comma list of: env, methods, options (the env options' cost: SSM, mixed "
+                   "traffic); default env,methods")
     p.add_argument("--scenarios", help="comma list of scenarios (default the three benchmark scenarios)")
     p.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     p.add_argument("--seed", type=int, default=0)

@@ -69,9 +69,17 @@ LEARN_COIN = dict(LEARN_TD3, local_hidden=32, gat_dim=64, gat_mlp_hidden=32, nod
 #: KL penalty (kl_coeff 0) 10 epochs at lr 1e-3 let the policy collapse late in training (MFPO seed 1
 #: reached 53% training success, then its mean steering ran to 0.86 of lock: 0% at the end). With
 #: RLlib's adaptive KL penalty (CoPO's default, 0.2 towards KL 0.01) kept, those seeds learn.
-LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
-                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9)
+#: Second round (feature 8 lane-relative): half the runs solved only one of the two lanes. Their last
+#: policies wove across both lanes with a growing swing (from the right lane they crossed the left one and
+#: left the road), and the training episodes' success jumped between 0 and 100 up to the end: the last
+#: policy is a snapshot of one still moving at lr 1e-3. Decaying the learning rate to 0 over the run (CleanRL's anneal_lr,
+#: ``lr_anneal_updates`` = the run's 80 updates) gave 11 of 12 runs at >= 80% (t1, AMD EPYC), against 6 of 12;
+#: the one left (MFPO seed 1, 50%) still weaves.
+#: Tried and not kept (IPPO, seeds 0-2): a smaller initial std (-1.6) 50/100/50; 24,000 steps 100/50/67;
+#: both 50/0/50.
 LEARN_PPO_STEPS = 16_000
+LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
+                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9, lr_anneal_updates=LEARN_PPO_STEPS // 200)
 LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
 #: every method's learning test: name -> (config, env steps, env overrides); the seeds each one trains
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {

@@ -46,7 +46,7 @@ def test_perf_env_prints_the_table_and_writes_consistent_json(tmp_path):
 
 def test_perf_refuses_an_unknown_part():
     res = cli("perf", "--only", "gpu")
-    assert res.returncode != 0 and "--only takes env and/or methods, not gpu" in res.stderr
+    assert res.returncode != 0 and "--only takes env, methods and/or options, not gpu" in res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
 
@@ -95,3 +95,19 @@ def test_train_with_an_unregistered_method_is_one_clear_line(tmp_path):
     res = cli("train", "--method", "my-ddpg", "--scenario", "straight", "--steps", "10", "--out", str(tmp_path / "x"))
     assert res.returncode != 0 and "my-ddpg" in res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_perf_options_prints_both_options_beside_the_mirror_and_writes_json(tmp_path):
+    """`coin-bench perf --only options`: SSM off/on and background 0/10 rows per scenario, with raw libsumo's
+    mirror, their ratios consistent with their own figures."""
+    out = tmp_path / "perf.json"
+    res = cli("perf", "--only", "options", "--scenarios", "bottleneck", "--steps", "40", "--json", str(out), timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "SSM device" in res.stdout and "Mixed traffic" in res.stdout
+    data = json.loads(out.read_text())["options"]
+    (ssm,), (mixed,) = data["ssm"], data["mixed"]
+    assert ssm["scenario"] == mixed["scenario"] == "bottleneck"
+    assert ssm["ssm_on_over_off"] == pytest.approx(ssm["env_ms_per_step_ssm_on"] / ssm["env_ms_per_step_ssm_off"])
+    assert ssm["raw_libsumo_ms_per_step"] > 0 and mixed["raw_libsumo_mirror_ms_per_step"] > 0
+    assert mixed["background"] == 10 and mixed["n_over_0"] == pytest.approx(mixed["env_ms_per_step_n"] / mixed["env_ms_per_step_0"])
+    assert mixed["extra_ms_per_step"] == pytest.approx(mixed["env_ms_per_step_n"] - mixed["env_ms_per_step_0"])

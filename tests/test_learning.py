@@ -18,14 +18,19 @@ is in (MetaDrive's form), success % after training per seed (untrained 0% on eve
     itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  50       0        100
     traco   LEARN_TD3, 5000 steps             67       100      0
     coin    LEARN_COIN, 5000 steps            100      100      100
-    ippo    LEARN_PPO, 16000 steps            50       100      67
-    cppo    LEARN_PPO, 16000 steps            83       50       100
-    mfpo    LEARN_PPO, 16000 steps            100      100      50
-    copo    LEARN_PPO, 16000 steps            50       67       100
+    ippo    LEARN_PPO, 16000 steps            100      100      100      (AMD EPYC, t1)
+    cppo    LEARN_PPO, 16000 steps            100      100      100      (AMD EPYC, t1)
+    mfpo    LEARN_PPO, 16000 steps            100      50       100      (AMD EPYC, t1)
+    copo    LEARN_PPO, 16000 steps            83       100      100      (AMD EPYC, t1)
+
+The PPO rows are with ``lr_anneal_updates`` (the learning rate decayed to 0 over the run's 80 updates),
+measured on a 2-core AMD EPYC at load 7-9; without it (Intel Xeon, t1) they were IPPO 50/100/67, CPPO
+83/50/100, MFPO 100/100/50, CoPO 50/67/100: the runs at 50% drove one lane and left the road from the
+other, their last policies weaving with a growing swing (method_harness.py, at LEARN_PPO).
 
 So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 at four gradient
 steps per env step learns on 4 of 6 seeds, COIN on 3 of 3, TraCo on 1 of 3, and the PPO family reaches
->= 80% on 6 of 12 runs and >= 50% (one of the two lanes) on all 12. The rules below ask for what was
+>= 80% on 11 of 12 runs and >= 50% (one of the two lanes) on all 12. The rules below ask for what was
 measured, with a margin for another CPU's rounding.
 
 How the TD3 family got there (ITD3 seeds 0-3 unless said, 5000 steps, t1). With the first round's
@@ -66,9 +71,9 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
     "traco": (1, 0.0),
     # COIN (the TD3 settings, narrow widths) learned on all 3; another rounding path may turn one: 2 must
     "coin": (2, 0.0),
-    # the PPO family: every run solved at least one lane (>= 50%), each method both lanes (>= 80%) on at
-    # least one seed, 6 of 12 runs in all: 1 of 3 must reach 80%, all 3 must reach 50%
-    **{name: (1, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},
+    # the PPO family with the learning rate annealed: 11 of 12 runs reached >= 80%, the twelfth 50% (one lane):
+    # 2 of 3 must reach 80%, all 3 must reach 50%
+    **{name: (2, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},
 }
 
 
