@@ -104,7 +104,8 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
     for key in overrides:
         if key not in valid:
             raise TypeError(f"unknown env override {key!r}{nearest(key, valid)}; valid: {', '.join(valid)}")
-    defaults = EnvConfig()
+    # a scenario file may set the horizon (README "Your own network"); an explicit override still wins
+    defaults = EnvConfig() if spec.horizon is None else EnvConfig(horizon=spec.horizon)
     for key, v in overrides.items():
         default = getattr(defaults, key)
         if isinstance(default, bool):
@@ -141,7 +142,8 @@ def check_seed(seed: Any, name: str = "seed") -> None:
 
 
 class CoinDrivingEnv(ParallelEnv):
-    """PettingZoo ParallelEnv of one scenario (intersection, roundabout, bottleneck, straight).
+    """PettingZoo ParallelEnv of one scenario (intersection, roundabout, bottleneck, straight, or a scenario
+    file's: the path of a ``.toml``, or the name of one read before in this process).
 
     Actions are Box(-1, 1, (2,)) per agent: steering (x 40 deg) and throttle (>= 0) / brake (< 0).
     Finite out-of-range values are clipped; NaN or infinite values, wrong shapes, and actions for

@@ -28,6 +28,7 @@ LANE_OVERLAP = 0.01
 # raster origin offset so cell centres never fall exactly on lane boundaries (m)
 ORIGIN_JITTER = 0.0123
 SLOT_OFFSETS = (4.0, 12.0, 20.0, 28.0, 36.0, 44.0)  # m from the spawn lane's start (MetaDrive)
+MAX_RASTER_CELLS = 100_000_000  # 400 MB of uint32: a 1 km x 1 km route area
 
 
 class NetworkFileError(RuntimeError):
@@ -162,16 +163,20 @@ def _check_file(net_file: Path) -> None:
 
 
 @functools.lru_cache(maxsize=8)
-def _load_cached(scenario: str, net_file: str, mtime: float) -> Geometry:
+def _load_cached(scenario: str, net_file: str, mtime: float, source_mtime: float = 0.0) -> Geometry:
     from coin_sumo.scenarios import get_scenario
 
     return _build(get_scenario(scenario), Path(net_file))
 
 
 def load_geometry(spec: ScenarioSpec, net_file: Path | None = None) -> Geometry:
-    """Geometry of `spec`'s network (cached per process; rebuilt when the file changes)."""
+    """Geometry of `spec`'s network (cached per process; rebuilt when the network or scenario file changes).
+
+    A scenario file's spec is cached under the file's path, not its name: two files may share a name."""
     net_file = Path(net_file or spec.net_file)
     _check_file(net_file)
+    if spec.source is not None:
+        return _load_cached(str(spec.source), str(net_file), net_file.stat().st_mtime, spec.source.stat().st_mtime)
     return _load_cached(spec.name, str(net_file), net_file.stat().st_mtime)
 
 
@@ -184,19 +189,20 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
             raise NetworkFileError(f"network {net_file} lacks edge {eid!r} needed by scenario {spec.name}")
         return net.getEdge(eid)
 
-    region_names, region_of = _regions(net, net_file)
+    region_names, region_of = _regions(net, net_file, spec)
     lane_width = edge(spec.spawn_edges[0]).getLane(0).getWidth()
     routes: list[_RoutePath] = []
     spawn_lanes: list[SpawnLane] = []
     for spawn_edge in spec.spawn_edges:
         e0 = edge(spawn_edge)
-        for lane_idx in range(e0.getLaneNumber()):
+        lane_ids = range(e0.getLaneNumber()) if spec.spawn_lanes is None else spec.spawn_lanes[spawn_edge]
+        for lane_idx in lane_ids:
             lane_routes = []
             for route in spec.routes[spawn_edge]:
                 _, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
                 lane_routes.append(len(routes))
                 routes.append(_route_path(tuple(route), pieces, region_of))
-            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
+            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes, spec.slot_offsets or SLOT_OFFSETS))
     lengths = [len(r.pts) for r in routes]
     route_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     nseg, seg_bits, seg_end_s, seg_end_xy, seg_bend = _pack_segments(routes)
@@ -205,6 +211,11 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
     margin = 5.0
     bounds = (float(all_pts[:, 0].min() - margin + ORIGIN_JITTER), float(all_pts[:, 1].min() - margin + ORIGIN_JITTER),
               float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
+    cells = math.ceil((bounds[2] - bounds[0]) / RASTER_CELL) * math.ceil((bounds[3] - bounds[1]) / RASTER_CELL)
+    if cells > MAX_RASTER_CELLS:
+        raise NetworkFileError(f"network {net_file}: the routes of scenario {spec.name} span "
+                               f"{bounds[2] - bounds[0]:.0f} x {bounds[3] - bounds[1]:.0f} m, more than the "
+                               f"drivable raster holds ({MAX_RASTER_CELLS:,} cells of {RASTER_CELL} m); use shorter routes")
     raster = _rasterize(polys, bounds, RASTER_CELL)
 
     return Geometry(
@@ -230,19 +241,27 @@ def _read_net(net_file: Path):
         raise NetworkFileError(f"could not read network {net_file}: {exc}") from None
 
 
-def _regions(net, net_file: Path) -> tuple[list[str], dict[str, int]]:
-    """The raster's regions: every normal edge, then every junction (":" + node id) that is not a dead end."""
+def _regions(net, net_file: Path, spec: ScenarioSpec) -> tuple[list[str], dict[str, int]]:
+    """The raster's regions: every normal edge a route uses, then every junction (":" + node id) a route
+    passes, in the network's order. Only a route's own regions ever count as road for an agent on it, so
+    the rest of a large network (a user's own) is left out of the raster; the built-in networks' routes
+    use all of theirs."""
+    used_edges = {eid for routes in spec.routes.values() for r in routes for eid in r}
+    used_nodes = {net.getEdge(eid).getToNode().getID() for routes in spec.routes.values() for r in routes
+                  for eid in r[:-1] if net.hasEdge(eid)}
     region_names: list[str] = []
     region_of: dict[str, int] = {}
     for e in net.getEdges(withInternal=False):
-        region_of[e.getID()] = len(region_names)
-        region_names.append(e.getID())
+        if e.getID() in used_edges:
+            region_of[e.getID()] = len(region_names)
+            region_names.append(e.getID())
     for n in net.getNodes():
-        if n.getType() not in ("dead_end",):
+        if n.getType() not in ("dead_end",) and n.getID() in used_nodes:
             region_of[":" + n.getID()] = len(region_names)
             region_names.append(":" + n.getID())
     if len(region_names) > 32:
-        raise NetworkFileError(f"network {net_file} has {len(region_names)} regions; at most 32 are supported")
+        raise NetworkFileError(f"network {net_file}: the routes of scenario {spec.name} use {len(region_names)} "
+                               "edges and junctions; at most 32 are supported (use fewer or shorter routes)")
     return region_names, region_of
 
 
@@ -389,19 +408,23 @@ def _lane_path(net, edges, lane_idx: int, net_file: Path):
     if len(edges) == 1:
         cur = first.getLane(min(lane_idx, first.getLaneNumber() - 1))
         return [cur], [("edge", first.getID(), [cur])]
-    candidates = [ln for ln in first.getLanes() if any(c.getTo() == edges[1] for c in ln.getOutgoing())]
+    ok = _feasible_lanes(edges)
+    candidates = [ln for ln in first.getLanes() if ln.getID() in ok[0]]
     if not candidates:
-        raise NetworkFileError(f"network {net_file}: no connection from {first.getID()} to {edges[1].getID()}")
+        raise NetworkFileError(f"network {net_file}: no lane of {first.getID()} leads along the route "
+                               f"{[e.getID() for e in edges]} (its connections must follow the route lane by lane)")
     cur = min(candidates, key=lambda ln: (abs(ln.getIndex() - lane_idx), ln.getIndex()))
     lanes = [cur]
-    for nxt_edge in edges[1:]:
+    for k, nxt_edge in enumerate(edges[1:], start=1):
         pieces.append(("edge", cur.getEdge().getID(), [cur]))
-        conns = [c for c in cur.getOutgoing() if c.getTo() == nxt_edge]
-        if not conns:
-            raise NetworkFileError(f"network {net_file}: lane {cur.getID()} has no connection to {nxt_edge.getID()}")
+        conns = [c for c in cur.getOutgoing() if c.getTo() == nxt_edge and c.getToLane().getID() in ok[k]]
         conn = min(conns, key=lambda c: (abs(c.getToLane().getIndex() - lane_idx), c.getToLane().getIndex()))
         internal = []
         via = conn.getViaLaneID()
+        if not via:
+            raise NetworkFileError(f"network {net_file}: the connection {cur.getID()} -> {conn.getToLane().getID()} "
+                                   "has no internal lane (built with netconvert --no-internal-links?); rebuild "
+                                   "the network with internal links")
         while via:
             vl = net.getLane(via)
             internal.append(vl)
@@ -416,12 +439,23 @@ def _lane_path(net, edges, lane_idx: int, net_file: Path):
     return lanes, pieces
 
 
-def _spawn_lane(lane, routes: list[int]) -> SpawnLane:
+def _feasible_lanes(edges) -> list[set[str]]:
+    """Per route edge, the ids of its lanes from which connections lead lane by lane to the route's end
+    (computed backward), so a route that turns twice picks the lanes that make both turns."""
+    ok: list[set[str]] = [set() for _ in edges]
+    ok[-1] = {ln.getID() for ln in edges[-1].getLanes()}
+    for k in range(len(edges) - 2, -1, -1):
+        ok[k] = {ln.getID() for ln in edges[k].getLanes()
+                 if any(c.getTo() == edges[k + 1] and c.getToLane().getID() in ok[k + 1] for c in ln.getOutgoing())}
+    return ok
+
+
+def _spawn_lane(lane, routes: list[int], offsets: tuple[float, ...] = SLOT_OFFSETS) -> SpawnLane:
     from sumolib import geomhelper
 
     shape = lane.getShape()
     xy, hd, nm = [], [], []
-    for s in SLOT_OFFSETS:
+    for s in offsets:
         x, y = geomhelper.positionAtShapeOffset(shape, s)
         x2, y2 = geomhelper.positionAtShapeOffset(shape, s + 0.5)
         h = math.atan2(y2 - y, x2 - x)
