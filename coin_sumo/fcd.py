@@ -212,6 +212,10 @@ def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Pat
     ckpt = job / CHECKPOINT_NAME
     k = int(spec["train_seed"])
     name = f"{spec['method']}__{spec['scenario']}__seed{k}__test{j}"
+    if spec.get("scenario_file"):  # a user's scenario file (README "Your own network")
+        from coin_sumo.scenarios import register_scenario_file
+
+        register_scenario_file(spec["scenario_file"], spec["scenario"])
     net_file = Path(get_scenario(spec["scenario"]).net_file)
     comment = f"test episode (train seed {k}, test seed {j}) of {spec['method']} on {spec['scenario']}"
     out_dir = Path(out) if out is not None else job / "replay" / f"test_seed_{j}"

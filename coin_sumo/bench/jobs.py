@@ -46,6 +46,8 @@ def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
                     "plugins": list(resolved.get("plugins", [])), "device": resolved.get("device", "auto"),
                     "job_dir": str(root / "jobs" / jid),
                 })
+                if scenario in resolved.get("scenario_files", {}):  # a user's scenario: the job reads it again
+                    jobs[-1]["scenario_file"] = resolved["scenario_files"][scenario]
     ids = [j["id"] for j in jobs]
     if len(set(ids)) != len(ids):  # two workers in one job folder would write every row twice
         dup = next(i for i in ids if ids.count(i) > 1)
@@ -68,6 +70,10 @@ def build_method(spec: dict[str, Any]):
 def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
     set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
+    if spec.get("scenario_file"):  # a scenario file: known by its name here and in the processes it spawns
+        from coin_sumo.scenarios import register_scenario_file
+
+        register_scenario_file(spec["scenario_file"], spec["scenario"])
     out = Path(spec["job_dir"])
     out.mkdir(parents=True, exist_ok=True)
     with JobLock(out):

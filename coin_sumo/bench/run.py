@@ -31,8 +31,6 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     """The resolved config of a run: profile + choices + overrides, validated against the registry."""
     from coin_sumo.methods.base import ABLATION_GROUPS
     from coin_sumo.methods.registry import get_method, load_plugin
-    from coin_sumo.scenarios import BENCHMARK_SCENARIOS, get_scenario
-
     for p in args.plugin or []:
         if not Path(p).is_file():
             raise RunError(f"--plugin {p}: no such file")
@@ -51,9 +49,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         raise RunError("choose methods: --all-methods, --ablations or --methods a,b,...")
     methods = list(dict.fromkeys(methods))  # --all-methods and --ablations share coin
     classes = {m: get_method(m) for m in methods}  # an unknown name lists the registered ones
-    scenarios = _name_list(args.scenarios, "--scenarios") if args.scenarios is not None else list(BENCHMARK_SCENARIOS)
-    for s in scenarios:
-        get_scenario(s)
+    scenarios, scenario_files = _scenario_choice(args.scenarios)
     if args.workers < 1:
         raise RunError(f"--workers must be at least 1, got {args.workers}")
     if args.executor == "local":  # a Ray cluster's GPUs are checked once it is reached (execute)
@@ -66,6 +62,9 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     profile = cfgmod.apply_overrides(profile, args.set or [])
     resolved = {"profile": args.profile, "methods": methods, "scenarios": scenarios, "device": args.device,
                 "plugins": plugins}
+    if scenario_files:  # only runs on scenario files hold these sections: other stores stay as they were
+        resolved["scenario_files"] = {name: path for name, (path, _) in scenario_files.items()}
+        resolved["scenario_digests"] = {name: digest for name, (_, digest) in scenario_files.items()}
     for section in cfgmod.SCHEMA:
         resolved[section] = profile.get(section, {})
     explicit = {key.split(".", 1)[1] for key in cfgmod.parse_kv(args.set, "--set", dotted=True)
@@ -73,6 +72,36 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     cfgmod.check_method_config(resolved["method_config"], classes, _registered(), explicit)
     cfgmod.check_sweep_capacity(resolved)
     return resolved
+
+
+def _scenario_choice(text: str | None) -> tuple[list[str], dict[str, tuple[str, str]]]:
+    """--scenarios: built-in names and scenario files (.toml) -> the run's scenario names, and for each
+    scenario file its name -> (absolute path, digest of what the runs depend on: a changed file or network
+    makes a resumed run refuse the store, naming the scenario). Each file's network is traced here, so a
+    route that cannot be followed lane by lane stops the run before any job starts."""
+    import hashlib
+
+    from coin_sumo.scenarios import BENCHMARK_SCENARIOS, get_scenario
+    from coin_sumo.sim.geometry import NetworkFileError
+
+    names = _name_list(text, "--scenarios") if text is not None else list(BENCHMARK_SCENARIOS)
+    out: list[str] = []
+    files: dict[str, tuple[str, str]] = {}
+    for s in names:
+        spec = get_scenario(s)
+        if spec.name in out:
+            raise RunError(f"--scenarios names scenario {spec.name!r} twice ({s!r}): give each once")
+        out.append(spec.name)
+        if spec.source is None:
+            continue
+        try:
+            cfgmod.scenario_capacity(spec.name)
+        except NetworkFileError as exc:
+            raise RunError(f"--scenarios {s}: {exc}") from None
+        fields = (spec.spawn_edges, spec.routes, spec.spawn_lanes, spec.slot_offsets, spec.default_agents, spec.horizon)
+        digest = hashlib.sha256(repr(fields).encode() + spec.net_file.read_bytes()).hexdigest()[:16]
+        files[spec.name] = (str(spec.source), digest)
+    return out, files
 
 
 def methods_in_groups(groups: tuple[str, ...]) -> list[str]:

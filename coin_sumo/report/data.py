@@ -315,6 +315,18 @@ def _read_manifest(path: Path, warnings: list[str]) -> dict[str, Any]:
         return {"jobs": {}}
 
 
+def _register_scenario_files(config: dict[str, Any], warnings: list[str]) -> None:
+    """Make the run's scenario files known by name (the trajectory figures draw their networks)."""
+    from coin_sumo.scenarios import register_scenario_file
+
+    files = config.get("scenario_files", {})
+    for name, path in (files.items() if isinstance(files, dict) else ()):
+        try:
+            register_scenario_file(path, name)
+        except ValueError as exc:
+            warnings.append(f"scenario {name}: {str(exc).splitlines()[0]}")
+
+
 def load_store(root: str | Path) -> StoreData:
     """Read a store written by ``coin-bench run``; raise ReportError (one line) if ``root`` is not one.
 
@@ -339,6 +351,7 @@ def load_store(root: str | Path) -> StoreData:
     if not isinstance(config, dict) or "methods" not in config or "protocol" not in config:
         raise ReportError(f"{root}/run.json is not a coin-bench run config (no methods / protocol)")
     warnings: list[str] = []
+    _register_scenario_files(config, warnings)
     manifest = _read_manifest(man_path, warnings)
     table = read_method_table(root, warnings)
 
