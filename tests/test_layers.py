@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = (
     ("coin_sumo.atomic", "base"), ("coin_sumo.metrics", "base"), ("coin_sumo.names", "base"),
     ("coin_sumo.threads", "base"), ("coin_sumo.precision", "base"),
-    ("coin_sumo.scenarios", "scenario"), ("coin_sumo.netfile", "scenario"),
+    ("coin_sumo.scenarios", "scenario"), ("coin_sumo.scenario_file", "scenario"), ("coin_sumo.netfile", "scenario"),
     ("coin_sumo.sim", "sim"),
     ("coin_sumo", "env"),  # the package itself: make_env
     ("coin_sumo.env", "env"),
