@@ -179,8 +179,8 @@ def _routes(data: dict[str, Any], path: Path, net, where: str) -> dict[str, list
         if given is None:
             routes = from_file.get(edge, [])
             if not routes:
-                raise ScenarioFileError(f"{where}: spawn.{edge} has no routes, and "
-                                        + (f"no route of {rou.name} starts on it" if rou else "there is no routes_file"))
+                why = f"no route of {rou.name} starts on it" if rou else "there is no routes_file"
+                raise ScenarioFileError(f"{where}: spawn.{edge} has no routes, and {why}")
         else:
             if not isinstance(given, list) or not given or not all(
                     isinstance(r, list) and r and all(isinstance(e, str) for e in r) for r in given):

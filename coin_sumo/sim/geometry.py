@@ -215,7 +215,8 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
     if cells > MAX_RASTER_CELLS:
         raise NetworkFileError(f"network {net_file}: the routes of scenario {spec.name} span "
                                f"{bounds[2] - bounds[0]:.0f} x {bounds[3] - bounds[1]:.0f} m, more than the "
-                               f"drivable raster holds ({MAX_RASTER_CELLS:,} cells of {RASTER_CELL} m); use shorter routes")
+                               f"drivable raster holds ({MAX_RASTER_CELLS:,} cells of {RASTER_CELL} m); "
+                               "use shorter routes")
     raster = _rasterize(polys, bounds, RASTER_CELL)
 
     return Geometry(
