@@ -28,6 +28,10 @@ LANE_OVERLAP = 0.01
 # raster origin offset so cell centres never fall exactly on lane boundaries (m)
 ORIGIN_JITTER = 0.0123
 SLOT_OFFSETS = (4.0, 12.0, 20.0, 28.0, 36.0, 44.0)  # m from the spawn lane's start (MetaDrive)
+#: an internal lane shorter than this is a joint (a node that only joins two edges), not a junction passage
+JOINT_LENGTH = 0.5  # m; netconvert gives a joint's internal lane 0.1 m
+#: the farthest a footprint corner is from the vehicle's centre along the route (4.51 x 1.85 m: 2.44 m)
+CORNER_REACH = 3.0
 MAX_RASTER_CELLS = 100_000_000  # 400 MB of uint32: a 1 km x 1 km route area
 
 
@@ -103,6 +107,24 @@ def _offset_polygon(shape: list[tuple[float, float]], width: float) -> np.ndarra
         scale = np.ones(len(p))
     off = normal * ((width / 2 + LANE_OVERLAP) * scale)[:, None]
     return np.concatenate([p + off, (p - off)[::-1]], axis=0)
+
+
+def _disc(centre: tuple[float, float], radius: float, n: int = 24) -> np.ndarray:
+    """A polygon of the disc around a joint: it covers the wedge that two lanes meeting at an angle leave
+    open on the outside of the bend, where a junction would otherwise have its own shape."""
+    t = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    return np.stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)], axis=1)
+
+
+def _lane_gap(a, b) -> np.ndarray | None:
+    """The strip between two adjacent lanes whose centre lines lie further apart than half their widths
+    summed (some imported networks); None where they touch, as in every network netconvert builds from
+    plain widths, or where their shapes have different vertices."""
+    pa, pb = np.asarray(a.getShape(), float)[:, :2], np.asarray(b.getShape(), float)[:, :2]
+    if pa.shape != pb.shape:
+        return None
+    gap = float(np.linalg.norm(pa - pb, axis=1).min()) - (a.getWidth() + b.getWidth()) / 2
+    return _offset_polygon((pa + pb) / 2, gap + 2 * LANE_OVERLAP) if gap > LANE_OVERLAP else None
 
 
 def _rasterize(polys: list[tuple[np.ndarray, int]], bounds, cell: float):
@@ -202,6 +224,9 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
                 _, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
                 lane_routes.append(len(routes))
                 routes.append(_route_path(tuple(route), pieces, region_of))
+                behind = ":" + e0.getFromNode().getID()  # the junction behind the spawn slots, if any:
+                if behind in region_of:  # a turning start may swing a rear corner into it
+                    routes[-1].seg_bits[0] |= 1 << region_of[behind]
             spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes, spec.slot_offsets or SLOT_OFFSETS))
     lengths = [len(r.pts) for r in routes]
     route_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
@@ -250,6 +275,7 @@ def _regions(net, net_file: Path, spec: ScenarioSpec) -> tuple[list[str], dict[s
     used_edges = {eid for routes in spec.routes.values() for r in routes for eid in r}
     used_nodes = {net.getEdge(eid).getToNode().getID() for routes in spec.routes.values() for r in routes
                   for eid in r[:-1] if net.hasEdge(eid)}
+    used_nodes |= {net.getEdge(eid).getFromNode().getID() for eid in spec.spawn_edges if net.hasEdge(eid)}
     region_names: list[str] = []
     region_of: dict[str, int] = {}
     for e in net.getEdges(withInternal=False):
@@ -348,9 +374,25 @@ def _route_path(route: tuple[str, ...], pieces: list, region_of: dict[str, int])
     seg_bend = [_bend(p_arr[a:b + 1]) if kind == "edge" else  # a junction: between the lanes it joins
                 _bend(p_arr[a:b + 1], p_arr[a - 1] if a > 0 else None, p_arr[b + 1] if b + 1 < len(p_arr) else None)
                 for (a, b), kind in zip(seg_pts_idx, kinds, strict=True)]
+    seg_end_s = [c_arr[b] for _, b in seg_pts_idx]
     return _RoutePath(route, [ln.getID() for _, _, lns in pieces for ln in lns], p_arr, c_arr, np.asarray(line.dl),
-                      np.asarray(line.dr), np.asarray(line.seg, dtype=np.int32), seg_bits,
-                      [c_arr[b] for _, b in seg_pts_idx], [p_arr[b] for _, b in seg_pts_idx], seg_bend)
+                      np.asarray(line.dr), np.asarray(line.seg, dtype=np.int32), _reach_bits(seg_bits, seg_end_s),
+                      seg_end_s, [p_arr[b] for _, b in seg_pts_idx], seg_bend)
+
+
+def _reach_bits(seg_bits: list[int], seg_end_s: list[float]) -> list[int]:
+    """Each segment's bits with those of the segments beyond its neighbours that lie within CORNER_REACH of it.
+
+    The off-road check allows a corner the regions of the centre's segment and its two neighbours; where a
+    segment is shorter than a corner's reach (a joint of 0.1 m between two edges of a user's network), the
+    corner can be two segments on. The built-in networks have no segment that short: their bits stay."""
+    starts = [0.0, *seg_end_s[:-1]]
+    out = list(seg_bits)
+    for i in range(len(seg_bits)):
+        for j in range(len(seg_bits)):
+            if abs(j - i) >= 2 and max(starts[j] - seg_end_s[i], starts[i] - seg_end_s[j]) < CORNER_REACH:
+                out[i] |= seg_bits[j]
+    return out
 
 
 def _pack_segments(routes: list[_RoutePath]) -> tuple[np.ndarray, ...]:
@@ -387,6 +429,11 @@ def _region_polygons(net, region_of: dict[str, int]) -> tuple[list[tuple[np.ndar
             polys.append((poly, region_of[region]))
             if e.getFunction() != "internal":
                 lane_polygons.append(poly)
+            elif ln.getLength() < JOINT_LENGTH:  # a node that only joins two edges at a bend (no junction area)
+                polys.append((_disc(ln.getShape()[0], ln.getWidth() / 2 + LANE_OVERLAP), region_of[region]))
+        if e.getFunction() != "internal":  # a strip between lanes drawn further apart than their widths
+            polys += [(gap, region_of[region]) for a, b in zip(e.getLanes(), e.getLanes()[1:])
+                      if (gap := _lane_gap(a, b)) is not None]
     for n in net.getNodes():
         key = ":" + n.getID()
         shape = n.getShape()

@@ -58,7 +58,7 @@ def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) ->
         env.close()
         t_raw, raw_steps = replay_raw(net_file, routes, trace, seed)
         rows.append({
-            "scenario": scenario, "agents": env.n_init, "env_steps": n,
+            "scenario": env.spec_.name, "agents": env.n_init, "env_steps": n,  # a scenario file's name, not its path
             "mean_live_agents": ag_rand / n,
             "random_agent_steps_per_s": ag_rand / t_rand,
             "scripted_agent_steps_per_s": ag_script / t_script,
