@@ -236,3 +236,58 @@ def test_run_refuses_a_bad_scenario_file_in_one_line(tmp_path, grid_dir):
               "--out", str(tmp_path / "store"))
     assert res.returncode != 0 and "no such file" in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def braunschweig(tmp_path_factory) -> Path:
+    """A real city network the pinned eclipse-sumo wheel ships (its bs3d game: Braunschweig, with the
+    routes of its .rou.xml): joints where a node only splits a road at a bend, lanes set a little wider
+    apart than their widths, a cluster junction joined by netconvert, left turns through internal junctions."""
+    import sumo
+
+    src = Path(sumo.__file__).parent / "tools" / "game" / "bs3d"
+    if not (src / "bs.net.xml").is_file():
+        pytest.skip(f"{src} is not in this eclipse-sumo wheel")
+    tmp_path = tmp_path_factory.mktemp("bs")
+    (tmp_path / "bs.toml").write_text(f'name = "braunschweig"\nnet_file = "{src / "bs.net.xml"}"\n'
+                                      f'routes_file = "{src / "bs3d.rou.xml"}"\nagents = 8\n'
+                                      "slots = [4.0, 12.0, 20.0, 28.0]\n")  # the shortest spawn edge is 45.9 m
+    return tmp_path / "bs.toml"
+
+
+@pytest.mark.parametrize("spawn_edge, route_end", [
+    ("166445412", "23204862"),  # lane 0 spawn, a left turn that only lane 1 makes: the strip between the lanes
+    ("61734682#3", "30425847#0"),  # through a joint at a bend (node 1778997188, a 0.1 m internal lane)
+    ("166445406", "23204862"),  # the same at node 1778997184, 46 m after the spawn slots
+])
+def test_a_lone_scripted_driver_succeeds_on_a_real_city_network(make, braunschweig, spawn_edge, route_end):
+    from coin_sumo.scripted import ScriptedDriver
+
+    env = make(str(braunschweig), num_agents=1, allow_respawn=False)
+    li = next(k for k, sl in enumerate(env.geo.spawn_lanes) if sl.edge == spawn_edge and sl.lane == 0)
+    route = next(r for r in env.geo.spawn_lanes[li].routes if env.geo.route_edges[r][-1] == route_end)
+    obs, _ = env.reset(seed=0, options={"spawns": [(li, 0, route)]})
+    driver, outcome = ScriptedDriver(), None
+    for _ in range(1500):
+        obs, _, _, _, infos = env.step(driver.act(env, obs))
+        outcome = next((i["outcome"] for i in infos.values() if "outcome" in i), None)
+        if outcome:
+            break
+    assert outcome == "success"
+
+
+@pytest.mark.parametrize("joint", ["1778997184", "1778997188"])
+def test_a_joint_at_a_bend_is_road_all_round(braunschweig, joint):
+    """Where a node only joins two edges at a bend, the lanes' rectangles leave a wedge open on the outer
+    side; every point within half a lane width of the joint (on each of its lanes) must be road."""
+    import sumolib
+
+    spec = get_scenario(str(braunschweig))
+    geo = load_geometry(spec)
+    net = sumolib.net.readNet(str(spec.net_file), withInternal=True)
+    for ln in net.getEdge(f":{joint}_0").getLanes():
+        centre, r = np.asarray(ln.getShape()[0]), ln.getWidth() / 2 - 0.05
+        for t in np.linspace(0, 2 * math.pi, 72, endpoint=False):
+            x, y = centre + r * np.array([math.cos(t), math.sin(t)])
+            cell = geo.raster[int((y - geo.origin[1]) / geo.cell), int((x - geo.origin[0]) / geo.cell)]
+            assert cell != 0, (ln.getID(), round(math.degrees(t)))
