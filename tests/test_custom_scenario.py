@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coin_sumo.scripted import ScriptedDriver
 from coin_sumo.scenarios import FILES_ENV, ScenarioFileError, UnknownScenarioError, get_scenario
 from coin_sumo.sim.geometry import load_geometry
 
@@ -291,3 +292,51 @@ def test_a_joint_at_a_bend_is_road_all_round(braunschweig, joint):
             x, y = centre + r * np.array([math.cos(t), math.sin(t)])
             cell = geo.raster[int((y - geo.origin[1]) / geo.cell), int((x - geo.origin[0]) / geo.cell)]
             assert cell != 0, (ln.getID(), round(math.degrees(t)))
+
+
+#: two streets crossing, as OpenStreetMap data (a 4-lane secondary road with a geometry node, a residential
+#: street, a footway that the import must drop); 200 m arms
+OSM = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6" generator="test_custom_scenario">
+  <bounds minlat="52.2600" minlon="10.5200" maxlat="52.2645" maxlon="10.5260"/>
+  <node id="1" lat="52.2620" lon="10.5200"/><node id="2" lat="52.2620" lon="10.5230"/>
+  <node id="3" lat="52.2620" lon="10.5260"/><node id="4" lat="52.2600" lon="10.5230"/>
+  <node id="5" lat="52.2640" lon="10.5230"/><node id="6" lat="52.2621" lon="10.5215"/>
+  <node id="7" lat="52.2645" lon="10.5235"/>
+  <way id="10"><nd ref="1"/><nd ref="6"/><nd ref="2"/><nd ref="3"/>
+    <tag k="highway" v="secondary"/><tag k="lanes" v="4"/></way>
+  <way id="20"><nd ref="4"/><nd ref="2"/><nd ref="5"/><tag k="highway" v="residential"/></way>
+  <way id="30"><nd ref="5"/><nd ref="7"/><tag k="highway" v="footway"/></way>
+</osm>
+"""
+#: the README's netconvert import of an OSM file (section "Your own network")
+OSM_IMPORT = ["--geometry.remove", "--ramps.guess", "--junctions.join", "--tls.guess-signals", "--tls.discard-simple",
+              "--tls.join", "--no-turnarounds", "--keep-edges.by-vclass", "passenger", "--remove-edges.isolated",
+              "--default.lanewidth", "3.5"]
+
+
+def test_an_osm_import_by_the_readme_recipe_is_a_scenario(make, tmp_path):
+    """netconvert --osm-files with the README's options: the ways become edges 10#0 ... (the way id, '-' for
+    the opposite direction, '#k' the piece), the footway is gone, and a right turn from the 2-lane road
+    into the 1-lane street is drivable (with SUMO's default 3.2 m lanes the scripted car grazes the edge)."""
+    import sumolib
+
+    (tmp_path / "map.osm").write_text(OSM)
+    subprocess.run([sumolib.checkBinary("netconvert"), "--osm-files", str(tmp_path / "map.osm"), *OSM_IMPORT,
+                    "--no-warnings", "-o", str(tmp_path / "map.net.xml")], check=True, capture_output=True)
+    edges = {e.getID() for e in sumolib.net.readNet(str(tmp_path / "map.net.xml")).getEdges()}
+    assert edges == {"10#0", "10#1", "-10#0", "-10#1", "20#0", "20#1", "-20#0", "-20#1"}
+    (tmp_path / "map.toml").write_text('net_file = "map.net.xml"\nagents = 4\n'
+                                       '[spawn."10#0"]\nroutes = [["10#0", "10#1"], ["10#0", "-20#0"]]\n')
+    env = make(str(tmp_path / "map.toml"), num_agents=1, allow_respawn=False)
+    assert env.spec_.name == "map"
+    right = env.geo.spawn_lanes[0].routes[1]
+    assert env.geo.route_edges[right] == ("10#0", "-20#0")
+    obs, _ = env.reset(seed=0, options={"spawns": [(0, 0, right)]})
+    driver, outcome = ScriptedDriver(), None
+    for _ in range(1500):
+        obs, _, _, _, infos = env.step(driver.act(env, obs))
+        outcome = next((i["outcome"] for i in infos.values() if "outcome" in i), None)
+        if outcome:
+            break
+    assert outcome == "success"
