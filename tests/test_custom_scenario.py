@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coin_sumo.scripted import ScriptedDriver
 from coin_sumo.scenarios import FILES_ENV, ScenarioFileError, UnknownScenarioError, get_scenario
+from coin_sumo.scripted import ScriptedDriver
 from coin_sumo.sim.geometry import load_geometry
 
 GRID = ["--grid", "--grid.number", "3", "--grid.length", "100", "--default.lanenumber", "2", "--no-turnarounds",
