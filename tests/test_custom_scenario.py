@@ -340,3 +340,27 @@ def test_an_osm_import_by_the_readme_recipe_is_a_scenario(make, tmp_path):
         if outcome:
             break
     assert outcome == "success"
+
+
+def test_a_file_restating_the_intersection_gives_its_episode(tmp_path):
+    """A scenario file naming the built-in intersection's network, spawn edges and routes (in its order)
+    is the same scenario: the same geometry, and the same episode from the same seed, step for step."""
+    import coin_sumo
+    from coin_sumo.scenarios import networks_dir
+
+    arms = ("N", "E", "S", "W")
+    spawn = "".join(f"[spawn.{a}_in]\nroutes = {[[f'{a}_in', f'{b}_out'] for b in arms]}\n" for a in arms)
+    (tmp_path / "ix.toml").write_text(f'net_file = "{networks_dir() / "intersection" / "intersection.net.xml"}"\n'
+                                      f"agents = 30\n{spawn}".replace("'", '"'))
+    runs = []
+    for scenario in ("intersection", str(tmp_path / "ix.toml")):
+        env = coin_sumo.make_env(scenario, horizon=30, max_agent_steps=40)
+        rng = np.random.default_rng(0)
+        obs, _ = env.reset(seed=3)
+        trace = [sorted((a, o.tobytes()) for a, o in obs.items())]
+        while env.agents:
+            obs, rew, *_ = env.step(dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)))))
+            trace.append(sorted((a, o.tobytes(), rew.get(a)) for a, o in obs.items()))
+        env.close()
+        runs.append(trace)
+    assert len(runs[0]) > 30 and runs[0] == runs[1]
