@@ -82,7 +82,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
 def _add_train(sub: Any) -> None:
     p = sub.add_parser("train", help="train one method on one scenario and seed, then evaluate it")
     p.add_argument("--method", required=True, help="registered method name (see `coin-bench list`)")
-    p.add_argument("--scenario", required=True, help="intersection | roundabout | bottleneck (or straight)")
+    p.add_argument("--scenario", required=True,
+                   help="intersection | roundabout | bottleneck (or straight), or a scenario file (.toml)")
     p.add_argument("--steps", type=int, default=100_000, help="total env steps")
     p.add_argument("--seed", type=int, default=0, help="train seed")
     p.add_argument("--out", required=True, help="output folder (resumes if it holds a checkpoint)")
@@ -161,7 +162,8 @@ def _add_run(sub: Any) -> None:
                    help="the methods of the paper's Table 1 (table_group \"table1\"), COIN first")
     p.add_argument("--methods", help="comma list of registered method names (ablations and plugins included)")
     p.add_argument("--ablations", action="store_true", help="COIN and its variants")
-    p.add_argument("--scenarios", help="comma list (default: intersection,roundabout,bottleneck)")
+    p.add_argument("--scenarios",
+                   help="comma list of scenarios and scenario files (.toml) (default: intersection,roundabout,bottleneck)")
     p.add_argument("--profile", default="paper", help="smoke | quick | paper, or a .toml file (default paper)")
     p.add_argument("--train-seeds", help="override the profile's train seeds: 0,1,2 or 0-7")
     p.add_argument("--test-seeds", help="override the profile's test seeds")
@@ -332,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("perf", help="measure env throughput (vs raw libsumo) and method update costs")
     p.add_argument("--only", help="comma list of: env, methods (default both)")
-    p.add_argument("--scenarios", help="comma list of scenarios (default the three benchmark scenarios)")
+    p.add_argument("--scenarios", help="comma list of scenarios and scenario files (.toml) (default the three benchmark scenarios)")
     p.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the figures to this JSON file")
