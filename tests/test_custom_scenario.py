@@ -364,3 +364,28 @@ def test_a_file_restating_the_intersection_gives_its_episode(tmp_path):
         env.close()
         runs.append(trace)
     assert len(runs[0]) > 30 and runs[0] == runs[1]
+
+
+def road_holes(geo) -> list[tuple[int, float]]:
+    """(route, s) of every point within a lane width less 0.3 m of a route's reference line, every 0.05 m
+    (its first and last 0.5 m left out), whose raster cell holds no region."""
+    holes = []
+    for r in range(len(geo.route_edges)):
+        pts, cum = geo.pts[geo.route_start[r]:geo.route_end[r] + 1], geo.cum[geo.route_start[r]:geo.route_end[r] + 1]
+        s = np.arange(0.5, cum[-1] - 0.5, 0.05)
+        xy = np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], axis=1)
+        tangent = np.stack([np.interp(s + 0.1, cum, pts[:, k]) - xy[:, k] for k in (0, 1)], axis=1)
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1) / np.linalg.norm(tangent, axis=1, keepdims=True)
+        for off in np.linspace(-(geo.lane_width / 2 - 0.15), geo.lane_width / 2 - 0.15, 15):
+            q = xy + off * normal
+            cells = geo.raster[((q[:, 1] - geo.origin[1]) / geo.cell).astype(int),
+                               ((q[:, 0] - geo.origin[0]) / geo.cell).astype(int)]
+            holes += [(r, float(x)) for x in s[cells == 0]]
+    return holes
+
+
+def test_every_route_is_road_across_its_lane(braunschweig, grid_dir):
+    """No hole in the road along any route: where a lane's end and a junction's outline do not quite meet
+    (Braunschweig's cluster junction), the sliver between them is road too."""
+    for path in (braunschweig, grid_dir / "grid.toml"):
+        assert road_holes(load_geometry(get_scenario(str(path)))) == [], path

@@ -127,6 +127,25 @@ def _lane_gap(a, b) -> np.ndarray | None:
     return _offset_polygon((pa + pb) / 2, gap + 2 * LANE_OVERLAP) if gap > LANE_OVERLAP else None
 
 
+def _fill_slivers(raster: np.ndarray, min_neighbours: int = 6) -> np.ndarray:
+    """Road cells for the empty cells that road surrounds: at least ``min_neighbours`` of their 8 neighbours.
+
+    Where a lane's end and a junction's outline do not quite meet (imported networks), the raster keeps
+    slivers one or two cells wide that a corner can fall into mid-road; such a cell takes the regions of
+    its neighbours. A cell outside a straight road edge has 3 road neighbours, one in a corner 5 at most,
+    so road edges stay where they are; the built-in networks have no sliver and keep their raster."""
+    pad = np.pad(raster, 1)
+    h, w = raster.shape
+    shifts = [pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
+    count = sum((sh != 0).astype(np.int8) for sh in shifts)
+    fill = (raster == 0) & (count >= min_neighbours)
+    if fill.any():
+        where = np.nonzero(fill)
+        raster = raster.copy()
+        raster[where] = np.bitwise_or.reduce(np.stack([sh[where] for sh in shifts]), axis=0)
+    return raster
+
+
 def _rasterize(polys: list[tuple[np.ndarray, int]], bounds, cell: float):
     from matplotlib.path import Path as MplPath
 
@@ -224,9 +243,6 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
                 _, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
                 lane_routes.append(len(routes))
                 routes.append(_route_path(tuple(route), pieces, region_of))
-                behind = ":" + e0.getFromNode().getID()  # the junction behind the spawn slots, if any:
-                if behind in region_of:  # a turning start may swing a rear corner into it
-                    routes[-1].seg_bits[0] |= 1 << region_of[behind]
             spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes, spec.slot_offsets or SLOT_OFFSETS))
     lengths = [len(r.pts) for r in routes]
     route_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
@@ -242,7 +258,7 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
                                f"{bounds[2] - bounds[0]:.0f} x {bounds[3] - bounds[1]:.0f} m, more than the "
                                f"drivable raster holds ({MAX_RASTER_CELLS:,} cells of {RASTER_CELL} m); "
                                "use shorter routes")
-    raster = _rasterize(polys, bounds, RASTER_CELL)
+    raster = _fill_slivers(_rasterize(polys, bounds, RASTER_CELL))
 
     return Geometry(
         scenario=spec.name, lane_width=lane_width,
@@ -275,7 +291,6 @@ def _regions(net, net_file: Path, spec: ScenarioSpec) -> tuple[list[str], dict[s
     used_edges = {eid for routes in spec.routes.values() for r in routes for eid in r}
     used_nodes = {net.getEdge(eid).getToNode().getID() for routes in spec.routes.values() for r in routes
                   for eid in r[:-1] if net.hasEdge(eid)}
-    used_nodes |= {net.getEdge(eid).getFromNode().getID() for eid in spec.spawn_edges if net.hasEdge(eid)}
     region_names: list[str] = []
     region_of: dict[str, int] = {}
     for e in net.getEdges(withInternal=False):
