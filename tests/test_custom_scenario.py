@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -206,37 +205,42 @@ def test_name_reaches_spawned_processes(grid_dir):
         vec.close()
 
 
-def cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "coin_sumo.cli", *args], capture_output=True, text=True,
-                          timeout=600, env=env)
+def test_run_trains_tests_and_reports_on_a_scenario_file(tmp_path, grid_dir, capsys):
+    """`coin-bench run` then `coin-bench report` (in this process; the run's job in its own worker process,
+    which finds the file again by the scenario's name)."""
+    from coin_sumo.cli import main
 
-
-def test_run_trains_tests_and_reports_on_a_scenario_file(tmp_path, grid_dir):
     out = tmp_path / "store"
     small = ["--profile", "smoke", "--set", "protocol.train_env_steps=200", "--set", "protocol.checkpoint_every=100",
              "--set", "protocol.train_seeds=[0]", "--set", "protocol.test_seeds=[0]", "--set", "train_env.horizon=20",
              "--set", "train_env.max_agent_steps=40", "--set", "test_env.horizon=30", "--set",
              "test_env.max_agent_steps=40", "--set", "method_config.learning_starts=64",
-             "--set", "method_config.warmup_transitions=64", "--out", str(out)]
-    res = cli("run", "--methods", "itd3", "--scenarios", str(grid_dir / "grid.toml"), *small)
-    assert res.returncode == 0, res.stderr
+             "--set", "method_config.warmup_transitions=64", "--out", str(out), "--workers", "1"]
+    assert main(["run", "--methods", "itd3", "--scenarios", str(grid_dir / "grid.toml"), *small]) == 0, \
+        capsys.readouterr().err
     job = out / "jobs" / "itd3__grid3__seed0"
     assert json.loads((job / "result.json").read_text())["env_steps"] == 200
     rows = (job / "test_episodes.csv").read_text().splitlines()
     assert len(rows) == 2 and rows[1].startswith("itd3,grid3,0,0,8,")
     assert json.loads((out / "run.json").read_text())["scenario_files"] == {"grid3": str(grid_dir / "grid.toml")}
-    rep = cli("report", str(out), "--out", str(tmp_path / "report"))
-    assert rep.returncode == 0, rep.stderr
+    import os
+
+    os.environ.pop(FILES_ENV, None)  # the report finds the file from the store alone
+    assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0, capsys.readouterr().err
     assert (tmp_path / "report" / "figures" / "trajectories_grid3.png").is_file()
     assert "grid3" in (tmp_path / "report" / "summary.csv").read_text()
 
 
-def test_run_refuses_a_bad_scenario_file_in_one_line(tmp_path, grid_dir):
+def test_run_refuses_a_bad_scenario_file_in_one_line(tmp_path, grid_dir, capsys):
+    from coin_sumo.cli import main
+
     (tmp_path / "bad.toml").write_text('net_file = "grid.net.xml"\nagents = 4\n')
-    res = cli("run", "--methods", "itd3", "--scenarios", str(tmp_path / "bad.toml"), "--profile", "smoke",
-              "--out", str(tmp_path / "store"))
-    assert res.returncode != 0 and "no such file" in res.stderr and "Traceback" not in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1
+    code = main(["run", "--methods", "itd3", "--scenarios", str(tmp_path / "bad.toml"), "--profile", "smoke",
+                 "--out", str(tmp_path / "store")])
+    err = capsys.readouterr().err
+    assert code != 0 and "no such file" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "store").exists()  # refused before anything was written
 
 
 @pytest.fixture(scope="module")
