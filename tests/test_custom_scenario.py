@@ -393,3 +393,20 @@ def test_every_route_is_road_across_its_lane(braunschweig, grid_dir):
     (Braunschweig's cluster junction), the sliver between them is road too."""
     for path in (braunschweig, grid_dir / "grid.toml"):
         assert road_holes(load_geometry(get_scenario(str(path)))) == [], path
+
+
+def test_a_route_no_lane_can_follow_is_refused(tmp_path, grid_dir, capsys):
+    """B2B1 -> B1C1 -> C1C0: the edges connect, but the left turn into B1C1 arrives on its lane 1 and only
+    lane 0 turns right at C1 (the .net.xml's connections): no lane leads along the whole route."""
+    from coin_sumo.cli import main
+    from coin_sumo.sim.geometry import NetworkFileError
+
+    (tmp_path / "lanes.toml").write_text(f'net_file = "{grid_dir / "grid.net.xml"}"\nagents = 2\n'
+                                         '[spawn.B2B1]\nroutes = [["B2B1", "B1C1", "C1C0"]]\n')
+    with pytest.raises(NetworkFileError, match=r"no lane of B2B1 leads along the route"):
+        load_geometry(get_scenario(str(tmp_path / "lanes.toml")))
+    code = main(["run", "--methods", "itd3", "--scenarios", str(tmp_path / "lanes.toml"), "--profile", "smoke",
+                 "--out", str(tmp_path / "store")])
+    err = capsys.readouterr().err
+    assert code != 0 and "no lane of B2B1 leads along the route" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "store").exists()
