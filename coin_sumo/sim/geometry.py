@@ -132,8 +132,8 @@ def _fill_slivers(raster: np.ndarray, min_neighbours: int = 6) -> np.ndarray:
 
     Where a lane's end and a junction's outline do not quite meet (imported networks), the raster keeps
     slivers one or two cells wide that a corner can fall into mid-road; such a cell takes the regions of
-    its neighbours. A cell outside a straight road edge has 3 road neighbours, one in a corner 5 at most,
-    so road edges stay where they are; the built-in networks have no sliver and keep their raster."""
+    its neighbours. A cell outside a straight road edge has 3 road neighbours, one outside a right-angled
+    corner 5, so road edges stay where they are; the built-in networks have no sliver and keep their raster."""
     pad = np.pad(raster, 1)
     h, w = raster.shape
     shifts = [pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
