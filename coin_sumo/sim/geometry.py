@@ -28,6 +28,11 @@ LANE_OVERLAP = 0.01
 # raster origin offset so cell centres never fall exactly on lane boundaries (m)
 ORIGIN_JITTER = 0.0123
 SLOT_OFFSETS = (4.0, 12.0, 20.0, 28.0, 36.0, 44.0)  # m from the spawn lane's start (MetaDrive)
+#: an internal lane shorter than this is a joint (a node that only joins two edges), not a junction passage
+JOINT_LENGTH = 0.5  # m; netconvert gives a joint's internal lane 0.1 m
+#: the farthest a footprint corner is from the vehicle's centre along the route (4.51 x 1.85 m: 2.44 m)
+CORNER_REACH = 3.0
+MAX_RASTER_CELLS = 100_000_000  # 400 MB of uint32: a 1 km x 1 km route area
 
 
 class NetworkFileError(RuntimeError):
@@ -104,6 +109,43 @@ def _offset_polygon(shape: list[tuple[float, float]], width: float) -> np.ndarra
     return np.concatenate([p + off, (p - off)[::-1]], axis=0)
 
 
+def _disc(centre: tuple[float, float], radius: float, n: int = 24) -> np.ndarray:
+    """A polygon of the disc around a joint: it covers the wedge that two lanes meeting at an angle leave
+    open on the outside of the bend, where a junction would otherwise have its own shape."""
+    t = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    return np.stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)], axis=1)
+
+
+def _lane_gap(a, b) -> np.ndarray | None:
+    """The strip between two adjacent lanes whose centre lines lie further apart than half their widths
+    summed (some imported networks); None where they touch, as in every network netconvert builds from
+    plain widths, or where their shapes have different vertices."""
+    pa, pb = np.asarray(a.getShape(), float)[:, :2], np.asarray(b.getShape(), float)[:, :2]
+    if pa.shape != pb.shape:
+        return None
+    gap = float(np.linalg.norm(pa - pb, axis=1).min()) - (a.getWidth() + b.getWidth()) / 2
+    return _offset_polygon((pa + pb) / 2, gap + 2 * LANE_OVERLAP) if gap > LANE_OVERLAP else None
+
+
+def _fill_slivers(raster: np.ndarray, min_neighbours: int = 6) -> np.ndarray:
+    """Road cells for the empty cells that road surrounds: at least ``min_neighbours`` of their 8 neighbours.
+
+    Where a lane's end and a junction's outline do not quite meet (imported networks), the raster keeps
+    slivers one or two cells wide that a corner can fall into mid-road; such a cell takes the regions of
+    its neighbours. A cell outside a straight road edge has 3 road neighbours, one outside a right-angled
+    corner 5, so road edges stay where they are; the built-in networks have no sliver and keep their raster."""
+    pad = np.pad(raster, 1)
+    h, w = raster.shape
+    shifts = [pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
+    count = sum((sh != 0).astype(np.int8) for sh in shifts)
+    fill = (raster == 0) & (count >= min_neighbours)
+    if fill.any():
+        where = np.nonzero(fill)
+        raster = raster.copy()
+        raster[where] = np.bitwise_or.reduce(np.stack([sh[where] for sh in shifts]), axis=0)
+    return raster
+
+
 def _rasterize(polys: list[tuple[np.ndarray, int]], bounds, cell: float):
     from matplotlib.path import Path as MplPath
 
@@ -162,16 +204,20 @@ def _check_file(net_file: Path) -> None:
 
 
 @functools.lru_cache(maxsize=8)
-def _load_cached(scenario: str, net_file: str, mtime: float) -> Geometry:
+def _load_cached(scenario: str, net_file: str, mtime: float, source_mtime: float = 0.0) -> Geometry:
     from coin_sumo.scenarios import get_scenario
 
     return _build(get_scenario(scenario), Path(net_file))
 
 
 def load_geometry(spec: ScenarioSpec, net_file: Path | None = None) -> Geometry:
-    """Geometry of `spec`'s network (cached per process; rebuilt when the file changes)."""
+    """Geometry of `spec`'s network (cached per process; rebuilt when the network or scenario file changes).
+
+    A scenario file's spec is cached under the file's path, not its name: two files may share a name."""
     net_file = Path(net_file or spec.net_file)
     _check_file(net_file)
+    if spec.source is not None:
+        return _load_cached(str(spec.source), str(net_file), net_file.stat().st_mtime, spec.source.stat().st_mtime)
     return _load_cached(spec.name, str(net_file), net_file.stat().st_mtime)
 
 
@@ -184,19 +230,20 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
             raise NetworkFileError(f"network {net_file} lacks edge {eid!r} needed by scenario {spec.name}")
         return net.getEdge(eid)
 
-    region_names, region_of = _regions(net, net_file)
+    region_names, region_of = _regions(net, net_file, spec)
     lane_width = edge(spec.spawn_edges[0]).getLane(0).getWidth()
     routes: list[_RoutePath] = []
     spawn_lanes: list[SpawnLane] = []
     for spawn_edge in spec.spawn_edges:
         e0 = edge(spawn_edge)
-        for lane_idx in range(e0.getLaneNumber()):
+        lane_ids = range(e0.getLaneNumber()) if spec.spawn_lanes is None else spec.spawn_lanes[spawn_edge]
+        for lane_idx in lane_ids:
             lane_routes = []
             for route in spec.routes[spawn_edge]:
                 _, pieces = _lane_path(net, [edge(eid) for eid in route], lane_idx, net_file)
                 lane_routes.append(len(routes))
                 routes.append(_route_path(tuple(route), pieces, region_of))
-            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes))
+            spawn_lanes.append(_spawn_lane(e0.getLane(lane_idx), lane_routes, spec.slot_offsets or SLOT_OFFSETS))
     lengths = [len(r.pts) for r in routes]
     route_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     nseg, seg_bits, seg_end_s, seg_end_xy, seg_bend = _pack_segments(routes)
@@ -205,7 +252,13 @@ def _build(spec: ScenarioSpec, net_file: Path) -> Geometry:
     margin = 5.0
     bounds = (float(all_pts[:, 0].min() - margin + ORIGIN_JITTER), float(all_pts[:, 1].min() - margin + ORIGIN_JITTER),
               float(all_pts[:, 0].max() + margin), float(all_pts[:, 1].max() + margin))
-    raster = _rasterize(polys, bounds, RASTER_CELL)
+    cells = math.ceil((bounds[2] - bounds[0]) / RASTER_CELL) * math.ceil((bounds[3] - bounds[1]) / RASTER_CELL)
+    if cells > MAX_RASTER_CELLS:
+        raise NetworkFileError(f"network {net_file}: the routes of scenario {spec.name} span "
+                               f"{bounds[2] - bounds[0]:.0f} x {bounds[3] - bounds[1]:.0f} m, more than the "
+                               f"drivable raster holds ({MAX_RASTER_CELLS:,} cells of {RASTER_CELL} m); "
+                               "use shorter routes")
+    raster = _fill_slivers(_rasterize(polys, bounds, RASTER_CELL))
 
     return Geometry(
         scenario=spec.name, lane_width=lane_width,
@@ -230,19 +283,27 @@ def _read_net(net_file: Path):
         raise NetworkFileError(f"could not read network {net_file}: {exc}") from None
 
 
-def _regions(net, net_file: Path) -> tuple[list[str], dict[str, int]]:
-    """The raster's regions: every normal edge, then every junction (":" + node id) that is not a dead end."""
+def _regions(net, net_file: Path, spec: ScenarioSpec) -> tuple[list[str], dict[str, int]]:
+    """The raster's regions: every normal edge a route uses, then every junction (":" + node id) a route
+    passes, in the network's order. Only a route's own regions ever count as road for an agent on it, so
+    the rest of a large network (a user's own) is left out of the raster; the built-in networks' routes
+    use all of theirs."""
+    used_edges = {eid for routes in spec.routes.values() for r in routes for eid in r}
+    used_nodes = {net.getEdge(eid).getToNode().getID() for routes in spec.routes.values() for r in routes
+                  for eid in r[:-1] if net.hasEdge(eid)}
     region_names: list[str] = []
     region_of: dict[str, int] = {}
     for e in net.getEdges(withInternal=False):
-        region_of[e.getID()] = len(region_names)
-        region_names.append(e.getID())
+        if e.getID() in used_edges:
+            region_of[e.getID()] = len(region_names)
+            region_names.append(e.getID())
     for n in net.getNodes():
-        if n.getType() not in ("dead_end",):
+        if n.getType() not in ("dead_end",) and n.getID() in used_nodes:
             region_of[":" + n.getID()] = len(region_names)
             region_names.append(":" + n.getID())
     if len(region_names) > 32:
-        raise NetworkFileError(f"network {net_file} has {len(region_names)} regions; at most 32 are supported")
+        raise NetworkFileError(f"network {net_file}: the routes of scenario {spec.name} use {len(region_names)} "
+                               "edges and junctions; at most 32 are supported (use fewer or shorter routes)")
     return region_names, region_of
 
 
@@ -328,9 +389,25 @@ def _route_path(route: tuple[str, ...], pieces: list, region_of: dict[str, int])
     seg_bend = [_bend(p_arr[a:b + 1]) if kind == "edge" else  # a junction: between the lanes it joins
                 _bend(p_arr[a:b + 1], p_arr[a - 1] if a > 0 else None, p_arr[b + 1] if b + 1 < len(p_arr) else None)
                 for (a, b), kind in zip(seg_pts_idx, kinds, strict=True)]
+    seg_end_s = [c_arr[b] for _, b in seg_pts_idx]
     return _RoutePath(route, [ln.getID() for _, _, lns in pieces for ln in lns], p_arr, c_arr, np.asarray(line.dl),
-                      np.asarray(line.dr), np.asarray(line.seg, dtype=np.int32), seg_bits,
-                      [c_arr[b] for _, b in seg_pts_idx], [p_arr[b] for _, b in seg_pts_idx], seg_bend)
+                      np.asarray(line.dr), np.asarray(line.seg, dtype=np.int32), _reach_bits(seg_bits, seg_end_s),
+                      seg_end_s, [p_arr[b] for _, b in seg_pts_idx], seg_bend)
+
+
+def _reach_bits(seg_bits: list[int], seg_end_s: list[float]) -> list[int]:
+    """Each segment's bits with those of the segments beyond its neighbours that lie within CORNER_REACH of it.
+
+    The off-road check allows a corner the regions of the centre's segment and its two neighbours; where a
+    segment is shorter than a corner's reach (a joint of 0.1 m between two edges of a user's network), the
+    corner can be two segments on. The built-in networks have no segment that short: their bits stay."""
+    starts = [0.0, *seg_end_s[:-1]]
+    out = list(seg_bits)
+    for i in range(len(seg_bits)):
+        for j in range(len(seg_bits)):
+            if abs(j - i) >= 2 and max(starts[j] - seg_end_s[i], starts[i] - seg_end_s[j]) < CORNER_REACH:
+                out[i] |= seg_bits[j]
+    return out
 
 
 def _pack_segments(routes: list[_RoutePath]) -> tuple[np.ndarray, ...]:
@@ -367,6 +444,11 @@ def _region_polygons(net, region_of: dict[str, int]) -> tuple[list[tuple[np.ndar
             polys.append((poly, region_of[region]))
             if e.getFunction() != "internal":
                 lane_polygons.append(poly)
+            elif ln.getLength() < JOINT_LENGTH:  # a node that only joins two edges at a bend (no junction area)
+                polys.append((_disc(ln.getShape()[0], ln.getWidth() / 2 + LANE_OVERLAP), region_of[region]))
+        if e.getFunction() != "internal":  # a strip between lanes drawn further apart than their widths
+            polys += [(gap, region_of[region]) for a, b in zip(e.getLanes(), e.getLanes()[1:])
+                      if (gap := _lane_gap(a, b)) is not None]
     for n in net.getNodes():
         key = ":" + n.getID()
         shape = n.getShape()
@@ -389,19 +471,23 @@ def _lane_path(net, edges, lane_idx: int, net_file: Path):
     if len(edges) == 1:
         cur = first.getLane(min(lane_idx, first.getLaneNumber() - 1))
         return [cur], [("edge", first.getID(), [cur])]
-    candidates = [ln for ln in first.getLanes() if any(c.getTo() == edges[1] for c in ln.getOutgoing())]
+    ok = _feasible_lanes(edges)
+    candidates = [ln for ln in first.getLanes() if ln.getID() in ok[0]]
     if not candidates:
-        raise NetworkFileError(f"network {net_file}: no connection from {first.getID()} to {edges[1].getID()}")
+        raise NetworkFileError(f"network {net_file}: no lane of {first.getID()} leads along the route "
+                               f"{[e.getID() for e in edges]} (its connections must follow the route lane by lane)")
     cur = min(candidates, key=lambda ln: (abs(ln.getIndex() - lane_idx), ln.getIndex()))
     lanes = [cur]
-    for nxt_edge in edges[1:]:
+    for k, nxt_edge in enumerate(edges[1:], start=1):
         pieces.append(("edge", cur.getEdge().getID(), [cur]))
-        conns = [c for c in cur.getOutgoing() if c.getTo() == nxt_edge]
-        if not conns:
-            raise NetworkFileError(f"network {net_file}: lane {cur.getID()} has no connection to {nxt_edge.getID()}")
+        conns = [c for c in cur.getOutgoing() if c.getTo() == nxt_edge and c.getToLane().getID() in ok[k]]
         conn = min(conns, key=lambda c: (abs(c.getToLane().getIndex() - lane_idx), c.getToLane().getIndex()))
         internal = []
         via = conn.getViaLaneID()
+        if not via:
+            raise NetworkFileError(f"network {net_file}: the connection {cur.getID()} -> {conn.getToLane().getID()} "
+                                   "has no internal lane (built with netconvert --no-internal-links?); rebuild "
+                                   "the network with internal links")
         while via:
             vl = net.getLane(via)
             internal.append(vl)
@@ -416,12 +502,23 @@ def _lane_path(net, edges, lane_idx: int, net_file: Path):
     return lanes, pieces
 
 
-def _spawn_lane(lane, routes: list[int]) -> SpawnLane:
+def _feasible_lanes(edges) -> list[set[str]]:
+    """Per route edge, the ids of its lanes from which connections lead lane by lane to the route's end
+    (computed backward), so a route that turns twice picks the lanes that make both turns."""
+    ok: list[set[str]] = [set() for _ in edges]
+    ok[-1] = {ln.getID() for ln in edges[-1].getLanes()}
+    for k in range(len(edges) - 2, -1, -1):
+        ok[k] = {ln.getID() for ln in edges[k].getLanes()
+                 if any(c.getTo() == edges[k + 1] and c.getToLane().getID() in ok[k + 1] for c in ln.getOutgoing())}
+    return ok
+
+
+def _spawn_lane(lane, routes: list[int], offsets: tuple[float, ...] = SLOT_OFFSETS) -> SpawnLane:
     from sumolib import geomhelper
 
     shape = lane.getShape()
     xy, hd, nm = [], [], []
-    for s in SLOT_OFFSETS:
+    for s in offsets:
         x, y = geomhelper.positionAtShapeOffset(shape, s)
         x2, y2 = geomhelper.positionAtShapeOffset(shape, s + 0.5)
         h = math.atan2(y2 - y, x2 - x)
