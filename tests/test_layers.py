@@ -197,3 +197,22 @@ def test_imports_inside_functions_count():
     graph = import_graph()
     assert "coin_sumo.rollout" in graph["coin_sumo.bench.latents"]  # imported inside collect_latents
     assert "coin_sumo.bench.latents" in graph["coin_sumo.bench.jobs"]  # imported inside _run_job
+
+
+#: the longest function body the package allows (docs/design.md: one job per function, readable top to bottom)
+MAX_FUNCTION_LINES = 80
+
+
+def long_functions(source: str, limit: int = MAX_FUNCTION_LINES) -> list[tuple[str, int]]:
+    """(name, lines) of every function or method in ``source`` longer than ``limit`` lines, decorators excluded."""
+    return [(n.name, n.end_lineno - n.lineno + 1) for n in ast.walk(ast.parse(source))
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > limit]
+
+
+def test_no_function_is_longer_than_80_lines():
+    found = {str(f.relative_to(ROOT)): long for pkg in ("coin_sumo", "baselines") for f in sorted((ROOT / pkg).rglob("*.py"))
+             if (long := long_functions(f.read_text()))}
+    assert not found, found
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))  # 1 def line + 80 = 81 lines: caught
+    assert long_functions(f"def f():\n{body}\n") == [("f", MAX_FUNCTION_LINES + 1)]
+    assert long_functions(f"def f():\n{body[:body.rindex(chr(10))]}\n") == []
