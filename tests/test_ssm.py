@@ -4,6 +4,7 @@ report's surrogate safety table."""
 from __future__ import annotations
 
 import math
+import shutil
 import subprocess
 import sys
 
@@ -194,6 +195,10 @@ def test_ssm_profile_key_reaches_the_test_episodes_and_the_report(tmp_path):
     assert "Surrogate safety" in (out / "report" / "index.html").read_text()
     summary = pd.read_csv(out / "report" / "summary.csv")
     assert set(SSM_KEYS) <= set(summary["metric"])
+    if shutil.which("pdflatex"):  # where the report's LaTeX tests run (README "Tests"), the table compiles too
+        res = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "ssm_table.tex"],
+                             cwd=out / "report", capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stdout[-1500:]
 
 
 def test_ssm_perf_rows_have_both_figures_and_their_ratio():
