@@ -119,9 +119,12 @@ def _rate(summary: dict[str, Any]) -> str:
     rate = summary.get("env_steps_per_s_to_budget")
     if rate is None:
         return "-"
+    # the 1-minute load at each piece's start, and the 1-, 5- and 15-minute loads at its end (the last 15 minutes)
     loads = [p["load_avg_start"][0] for p in summary.get("pieces", [])] + \
-            [p["load_avg_end"][0] for p in summary.get("pieces", [])]
-    return f"{rate:.0f} (load {min(loads):.0f}-{max(loads):.0f})" if loads else f"{rate:.0f}"
+            [x for p in summary.get("pieces", []) for x in p["load_avg_end"]]
+    cpu = summary.get("cpu", "")
+    where = f", {cpu.replace('(R)', '').replace(' Processor', '')}" if cpu else ""
+    return f"{rate:.0f} (load {min(loads):.0f}-{max(loads):.0f}{where})" if loads else f"{rate:.0f}{where}"
 
 
 def table(runs: dict[str, dict[str, Any]]) -> str:
