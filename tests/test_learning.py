@@ -18,7 +18,7 @@ is in (MetaDrive's form), success % after training per seed (untrained 0% on eve
     itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  50       0        100
     traco   LEARN_TD3, 5000 steps             67       100      0
     coin    LEARN_COIN, 5000 steps            100      100      100
-    ippo    LEARN_PPO, 16000 steps            100      100      100      (AMD EPYC, t1)
+    ippo    LEARN_PPO, 16000 steps            100/50   100/100  100/100  (AMD EPYC, t1/t2)
     cppo    LEARN_PPO, 16000 steps            100      100      100      (AMD EPYC, t1)
     mfpo    LEARN_PPO, 16000 steps            100      50       100      (AMD EPYC, t1)
     copo    LEARN_PPO, 16000 steps            83       100      100      (AMD EPYC, t1)
