@@ -7,6 +7,7 @@ calls, so the ratio compares the env against exactly the same moves.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,7 @@ from coin_sumo.scripted import ScriptedDriver
 from coin_sumo.sim.sumo import replay_raw
 
 
-def _run(env, steps: int, seed: int, policy) -> tuple[float, int, int]:
+def timed_run(env, steps: int, seed: int, policy) -> tuple[float, int, int]:
     """(seconds, env steps, agent steps) of `steps` env steps, resetting when an episode ends."""
     obs, _ = env.reset(seed=seed)
     agent_steps = 0
@@ -31,29 +32,36 @@ def _run(env, steps: int, seed: int, policy) -> tuple[float, int, int]:
     return time.perf_counter() - t0, steps, agent_steps
 
 
+def random_policy(seed: int) -> Callable[[Any, Any], dict[str, np.ndarray]]:
+    """Seeded random actions for every live agent (steering x 0.1, pedal in [-1, 1]), drawn in one batch per
+    step so that the figure is the env's cost, not the sampler's; the env options' perfs use the same one."""
+    rng = np.random.default_rng(seed)
+
+    def policy(env, obs):
+        return dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)) * (0.1, 1.0)))
+
+    return policy
+
+
 def env_perf(scenarios=BENCHMARK_SCENARIOS, steps: int = 1000, seed: int = 0) -> list[dict[str, Any]]:
     """Per scenario: agent-steps/s with random actions, the scripted driver and every agent at rest, and the
     random run's ms per env step beside raw libsumo replaying the same recorded calls."""
     rows = []
     for scenario in scenarios:
         env = coin_sumo.make_env(scenario, horizon=10**6)  # keep traffic dense for the whole run
-        rng = np.random.default_rng(seed)
-
-        def random_policy(env, obs):  # batched, so the figure is the env's cost, not the sampler's
-            return dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)) * (0.1, 1.0)))
+        rand = random_policy(seed)
 
         def still_policy(env, obs):  # nobody moves or ends: exactly `agents` live agents every step
             return dict(zip(env.agents, np.zeros((len(env.agents), 2))))
 
         driver = ScriptedDriver()
-        _run(env, 50, seed, random_policy)  # warm-up: numba compilation, caches
-        t_still, _, ag_still = _run(env, steps, seed, still_policy)
-        t_rand, n, ag_rand = _run(env, steps, seed, random_policy)
-        rng = np.random.default_rng(seed)
+        timed_run(env, 50, seed, rand)  # warm-up: numba compilation, caches
+        t_still, _, ag_still = timed_run(env, steps, seed, still_policy)
+        t_rand, n, ag_rand = timed_run(env, steps, seed, rand)
         env.sim.trace = []
-        _run(env, steps, seed, random_policy)  # the same episode again, recorded
+        timed_run(env, steps, seed, random_policy(seed))  # the same episode again, recorded
         trace, env.sim.trace = env.sim.trace, None
-        t_script, _, ag_script = _run(env, steps, seed, driver.act)
+        t_script, _, ag_script = timed_run(env, steps, seed, driver.act)
         net_file, routes = env.sim.net_file, env.sim.routes
         env.close()
         t_raw, raw_steps = replay_raw(net_file, routes, trace, seed)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 import coin_sumo
+from coin_sumo.bench.perf.env import random_policy
 from coin_sumo.env.background import BACKGROUND
 from coin_sumo.scenarios import BENCHMARK_SCENARIOS
 from coin_sumo.sim.sumo import replay_raw
@@ -21,14 +22,14 @@ from coin_sumo.sim.sumo import replay_raw
 def _timed_run(env, steps: int, seed: int, record: bool = False) -> tuple[float, float, float, list | None]:
     """(seconds, mean live agents, mean running background vehicles, the libsumo trace if asked) of
     ``steps`` env steps with random actions (batched, so the figure is the env's), resetting when an episode ends."""
-    rng = np.random.default_rng(seed)
+    policy = random_policy(seed)
     if record:
         env.sim.trace = []
     env.reset(seed=seed)
     live = running = 0
     t0 = time.perf_counter()
     for _ in range(steps):
-        acts = dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)) * (0.1, 1.0)))
+        acts = policy(env, None)
         live += len(acts)
         env.step(acts)
         running += int(np.count_nonzero(env.kind == BACKGROUND)) if env.config.background else 0

@@ -18,20 +18,14 @@ import numpy as np
 
 import coin_sumo
 from coin_sumo.bench.cost import cpu_model
+from coin_sumo.bench.perf.env import random_policy, timed_run
 from coin_sumo.scenarios import BENCHMARK_SCENARIOS
 from coin_sumo.sim.sumo import replay_raw
 
 
 def _random_steps(env, steps: int, seed: int) -> float:
-    """Seconds of ``steps`` env steps with seeded random actions (the env perf's policy), from a reset."""
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.step(dict(zip(env.agents, rng.uniform(-1, 1, (len(env.agents), 2)) * (0.1, 1.0))))
-        if not env.agents:
-            env.reset(seed=seed + 1)
-    return time.perf_counter() - t0
+    """Seconds of ``steps`` env steps with the env perf's seeded random actions, from a reset."""
+    return timed_run(env, steps, seed, random_policy(seed))[0]
 
 
 def _episode_end_ms(scenario: str, ssm: bool, repeats: int, seed: int) -> float:
