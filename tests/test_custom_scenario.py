@@ -65,6 +65,18 @@ def lane_shape(net_file: Path, lane_id: str) -> np.ndarray:
     return np.asarray(sumolib.net.readNet(str(net_file)).getLane(lane_id).getShape())
 
 
+def scripted_outcome(env, spawn: tuple[int, int, int], max_steps: int = 1500) -> str | None:
+    """The outcome of one scripted agent started at ``spawn`` (spawn lane, slot, route), None if none in time."""
+    obs, _ = env.reset(seed=0, options={"spawns": [spawn]})
+    driver = ScriptedDriver()
+    for _ in range(max_steps):
+        obs, _, _, _, infos = env.step(driver.act(env, obs))
+        outcome = next((i["outcome"] for i in infos.values() if "outcome" in i), None)
+        if outcome:
+            return outcome
+    return None
+
+
 def test_scenario_file_passes_pettingzoos_parallel_api_test(make, grid_dir):
     from pettingzoo.test import parallel_api_test
 
@@ -92,8 +104,6 @@ def test_keys_reach_the_env(make, grid_dir):
 def test_agents_spawn_on_the_named_lanes_and_drive_the_route(make, grid_dir):
     """A lone scripted agent on slot 0 of A0A1 lane 0, straight route A0A1 -> A1A2: it starts 4 m along the
     lane (hand calculation on the lane's shape from the .net.xml) and arrives at the end of A1A2."""
-    from coin_sumo.scripted import ScriptedDriver
-
     net = grid_dir / "grid.net.xml"
     env = make(str(grid_dir / "grid.toml"), num_agents=1, allow_respawn=False)
     route = env.geo.spawn_lanes[0].routes[0]
@@ -266,19 +276,10 @@ def braunschweig(tmp_path_factory) -> Path:
     ("166445406", "23204862"),  # the same at node 1778997184, 46 m after the spawn slots
 ])
 def test_a_lone_scripted_driver_succeeds_on_a_real_city_network(make, braunschweig, spawn_edge, route_end):
-    from coin_sumo.scripted import ScriptedDriver
-
     env = make(str(braunschweig), num_agents=1, allow_respawn=False)
     li = next(k for k, sl in enumerate(env.geo.spawn_lanes) if sl.edge == spawn_edge and sl.lane == 0)
     route = next(r for r in env.geo.spawn_lanes[li].routes if env.geo.route_edges[r][-1] == route_end)
-    obs, _ = env.reset(seed=0, options={"spawns": [(li, 0, route)]})
-    driver, outcome = ScriptedDriver(), None
-    for _ in range(1500):
-        obs, _, _, _, infos = env.step(driver.act(env, obs))
-        outcome = next((i["outcome"] for i in infos.values() if "outcome" in i), None)
-        if outcome:
-            break
-    assert outcome == "success"
+    assert scripted_outcome(env, (li, 0, route)) == "success"
 
 
 @pytest.mark.parametrize("joint", ["1778997184", "1778997188"])
@@ -336,14 +337,7 @@ def test_an_osm_import_by_the_readme_recipe_is_a_scenario(make, tmp_path):
     assert env.spec_.name == "map"
     right = env.geo.spawn_lanes[0].routes[1]
     assert env.geo.route_edges[right] == ("10#0", "-20#0")
-    obs, _ = env.reset(seed=0, options={"spawns": [(0, 0, right)]})
-    driver, outcome = ScriptedDriver(), None
-    for _ in range(1500):
-        obs, _, _, _, infos = env.step(driver.act(env, obs))
-        outcome = next((i["outcome"] for i in infos.values() if "outcome" in i), None)
-        if outcome:
-            break
-    assert outcome == "success"
+    assert scripted_outcome(env, (0, 0, right)) == "success"
 
 
 def test_a_file_restating_the_intersection_gives_its_episode(tmp_path):
