@@ -77,18 +77,32 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
 }
 
 
-def run_seeds(name: str) -> dict[int, tuple[float, float]]:
-    """(success before, after) per seed of ``LEARN_SEEDS``, two workers at a time."""
-    config, steps, env = LEARN_CASES[name]
-    n = len(LEARN_SEEDS)
+#: seconds one seed takes (one core, AMD EPYC), so the pool starts the longest jobs first and the two workers
+#: finish together; only the order depends on these figures
+SECONDS_PER_SEED = {"coin": 70, "itd3": 60, "traco": 45, "copo": 40, "cppo": 35, "mfpo": 30, "ippo": 30}
+
+
+@pytest.fixture(scope="module")
+def learning_results(request) -> dict[str, dict[int, tuple[float, float]]]:
+    """(success before, after) per method and seed of ``LEARN_SEEDS``, for every method whose test is selected.
+
+    All the selected methods' seeds go to ONE pool of two workers, longest first: with a pool per method,
+    3 seeds on 2 workers left one core idle for a third of every method's time (about 3 of the suite's minutes)."""
+    names = [item.callspec.params["name"] for item in request.session.items
+             if item.module is request.module and "name" in getattr(getattr(item, "callspec", None), "params", {})]
+    jobs = sorted(((name, seed) for name in dict.fromkeys(names) for seed in LEARN_SEEDS),
+                  key=lambda job: -SECONDS_PER_SEED.get(job[0], 60))
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        results = list(pool.map(learn_straight, [name] * n, LEARN_SEEDS, [config] * n, [steps] * n, [env] * n))
-    return dict(zip(LEARN_SEEDS, results, strict=True))
+        futures = {(name, seed): pool.submit(learn_straight, name, seed, *LEARN_CASES[name]) for name, seed in jobs}
+        results: dict[str, dict[int, tuple[float, float]]] = {}
+        for (name, seed), future in futures.items():
+            results.setdefault(name, {})[seed] = future.result()
+    return results
 
 
 @pytest.mark.parametrize("name", list(LEARN_CASES))
-def test_learns_the_straight_road_on_several_seeds(name):
-    per_seed = run_seeds(name)
+def test_learns_the_straight_road_on_several_seeds(name, learning_results):
+    per_seed = learning_results[name]
     need, floor = LEARN_RULES[name]
     assert all(before <= 20.0 for before, _ in per_seed.values()), per_seed
     assert all(after >= floor for _, after in per_seed.values()), per_seed
