@@ -83,7 +83,10 @@ LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr
 LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
 #: every method's learning test: name -> (config, env steps, env overrides); the seeds each one trains
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
-    "itd3": (LEARN_ITD3, LEARN_STEPS, LEARN_ENV), "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV),
+    "itd3": (LEARN_ITD3, LEARN_STEPS, LEARN_ENV),
+    # TraCo with the PPO family's 15 s to reach the end: 5 of 6 seeds learned (AMD EPYC, t1), against 1-2 of 3
+    # with 10 s (ITD3 did worse with 15 s: 3 of 6, against 4 of 6, so it keeps 10 s)
+    "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV_PPO),
     "coin": (LEARN_COIN, LEARN_STEPS, LEARN_ENV),
     **{name: (LEARN_PPO, LEARN_PPO_STEPS, LEARN_ENV_PPO) for name in ("ippo", "cppo", "mfpo", "copo")},
 }

@@ -1,7 +1,7 @@
 """Every method learns the 100 m "straight" road, on several seeds.
 
 One agent, episodes without respawn; success = reaching the last 5 m on the road within the step
-limit (10 s for the TD3 family, 15 s for the PPO family). Each method trains the seeds ``LEARN_SEEDS``
+limit (10 s for ITD3 and COIN, 15 s for TraCo and the PPO family). Each method trains the seeds ``LEARN_SEEDS``
 (the seed is both the method's and the train seed) and is evaluated deterministically on six test
 episodes (seeds 100-105; 100, 103 and 104 start in the left lane, the others in the right one). Every
 seed must start at <= 20% success untrained, and ``LEARN_RULES[name]`` says how many of them must
@@ -16,7 +16,7 @@ is in (MetaDrive's form), success % after training per seed (untrained 0% on eve
 
     method  settings                          seed 0   seed 1   seed 2   seed 3   seed 4   seed 5
     itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  50       0        100
-    traco   LEARN_TD3, 5000 steps             67       100      0
+    traco   LEARN_TD3, 5000 steps, 15 s       100/100  100/100  83/83    100      0        100   (AMD EPYC)
     coin    LEARN_COIN, 5000 steps            100      100      100
     ippo    LEARN_PPO, 16000 steps            100/50   100/100  100/100  (AMD EPYC, t1/t2)
     cppo    LEARN_PPO, 16000 steps            100      100      100      (AMD EPYC, t1)
@@ -28,8 +28,12 @@ measured on a 2-core AMD EPYC at load 7-9; without it (Intel Xeon, t1) they were
 83/50/100, MFPO 100/100/50, CoPO 50/67/100: the runs at 50% drove one lane and left the road from the
 other, their last policies weaving with a growing swing (method_harness.py, at LEARN_PPO).
 
+TraCo with 10 s, as ITD3 and COIN: 67/100/0 (Intel Xeon); at 10,000 steps 33/100/100 (AMD EPYC). Its t2
+runs gave exactly its t1 results: at hidden 64 and batch 64 torch runs the TD3 family's products on one
+thread, so for these three methods a second thread count is not a second rounding path.
+
 So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 at four gradient
-steps per env step learns on 4 of 6 seeds, COIN on 3 of 3, TraCo on 1 of 3, and the PPO family reaches
+steps per env step learns on 4 of 6 seeds, COIN on 3 of 3, TraCo on 5 of 6, and the PPO family reaches
 >= 80% on 11 of 12 runs and >= 50% (one of the two lanes) on all 12. The rules below ask for what was
 measured, with a margin for another CPU's rounding.
 
@@ -45,6 +49,17 @@ are 80-100, and nearly linear in the steering: tau 0.005 leaves the targets too 
 time (``exploration_noise_rho`` 0.9): 100/100/100/0, seeds 4-7 50/0/0/0 (3 of 8); the same with four
 gradient steps per env step (LEARN_ITD3): 100/100/100/50/0/100 (seeds 0-5; 4 of 6); four gradient steps
 with tau 0.02 and plain noise: 0/0/0/0/100/100.
+
+Why a TD3 seed fails, third round (AMD EPYC, t1). Not only by never driving: ITD3 seed 4 (0% at 5,000
+steps) passed every training episode from env step 1,858 to 4,985, and its policy kept at 4,500 steps
+passes all six test episodes at full throttle; by 4,985 its throttle had fallen to 0.4 at the start and
+0.05 after a second (timeouts), by 5,000 to full brake. The learned policy decays within the last
+few hundred env steps, with the critic's Q steady (about 60): training longer makes it worse, not
+better (ITD3 at 10,000 steps with the learning rates annealed to 0: 0/0/0/0/100/50). Tried and not
+kept: both learning rates annealed linearly to 0 over the run (the PPO family's fix): ITD3 100/100/50/0/
+100/0 (seed 4 kept, seeds 2 and 5 lost), TraCo 0/83/0; 15 s for ITD3 0/0/83/100/100/0; an L2 penalty on
+the actor's tanh pre-activation (0.01), so it cannot sit on the saturated full brake: TraCo at 10,000
+steps 100/50/0. The decay is the open bug of this family's learning on this task.
 
 The first round (feature 8 then measured from the route's lane, so a car in the left lane read 1 for
 the whole episode): ITD3 100/100/100/0 at noise 0.1, tau 0.005 (earlier settings 0/0/0); TraCo 0/100/50;
@@ -67,8 +82,8 @@ from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
 LEARN_RULES: dict[str, tuple[int, float]] = {
     # ITD3: 4 of the 6 seeds tried learned (seeds 0-2 at both thread counts, 100% each): 2 of 3 must
     "itd3": (2, 0.0),
-    # TraCo learned on 1 of 3 seeds (67% on another): 1 must
-    "traco": (1, 0.0),
+    # TraCo (15 s to the end) learned on 5 of 6 seeds at t1 and on seeds 0-2 at t2 (the sixth 0%): 2 of 3 must
+    "traco": (2, 0.0),
     # COIN (the TD3 settings, narrow widths) learned on all 3; another rounding path may turn one: 2 must
     "coin": (2, 0.0),
     # the PPO family with the learning rate annealed: 11 of 12 runs reached >= 80%, the twelfth 50% (one lane):
