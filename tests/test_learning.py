@@ -59,7 +59,12 @@ better (ITD3 at 10,000 steps with the learning rates annealed to 0: 0/0/0/0/100/
 kept: both learning rates annealed linearly to 0 over the run (the PPO family's fix): ITD3 100/100/50/0/
 100/0 (seed 4 kept, seeds 2 and 5 lost), TraCo 0/83/0; 15 s for ITD3 0/0/83/100/100/0; an L2 penalty on
 the actor's tanh pre-activation (0.01), so it cannot sit on the saturated full brake: TraCo at 10,000
-steps 100/50/0. The decay is the open bug of this family's learning on this task.
+steps 100/50/0; a ten times stronger speed term (``speed_reward`` 1.0 instead of 0.1, ITD3): 100/0/100/0/100/100.
+That last one tested a suspicion: the return of a successful run hardly depends on its speed (the progress
+term sums to the road's length, the speed term to 0.1 x length / (80 km/h x 0.1 s) whatever the speed) and
+the time limit is not in the observation, so only discounting rewards driving fast and the throttle is free
+to drift; a stronger push to speed did not make more seeds learn, so that is not the whole story. The
+decay is the open bug of this family's learning on this task.
 
 The first round (feature 8 then measured from the route's lane, so a car in the left lane read 1 for
 the whole episode): ITD3 100/100/100/0 at noise 0.1, tau 0.005 (earlier settings 0/0/0); TraCo 0/100/50;
