@@ -47,3 +47,12 @@ def _isolated_method_registry():
     yield
     registry._RUNTIME.clear()
     registry._RUNTIME.update(saved)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One torch and one numba thread in the test process (the test modules already ask torch for one): with
+    numba's default of a thread per core, each of COIN's parallel kernels waits for a thread on the other
+    core, and a test that took 1-2 s took 35-42 s while a nice'd process held that core."""
+    from coin_sumo.threads import set_threads
+
+    set_threads(1)
