@@ -76,7 +76,7 @@ coin_sumo/threads.py), so their t1 may have been t2.
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -97,14 +97,15 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
 }
 
 
-#: seconds one seed takes (one core, AMD EPYC), so the pool starts the longest jobs first and the two workers
-#: finish together; only the order depends on these figures
+#: rough seconds one seed takes on one core (ITD3 and TraCo measured on the AMD EPYC, the rest estimated), so the
+#: pool starts the longest jobs first and the two workers finish together; only the order depends on these
 SECONDS_PER_SEED = {"coin": 70, "itd3": 60, "traco": 45, "copo": 40, "cppo": 35, "mfpo": 30, "ippo": 30}
 
 
 @pytest.fixture(scope="module")
-def learning_results(request) -> dict[str, dict[int, tuple[float, float]]]:
-    """(success before, after) per method and seed of ``LEARN_SEEDS``, for every method whose test is selected.
+def learning_runs(request) -> dict[str, dict[int, Future]]:
+    """The finished run of every method and seed of ``LEARN_SEEDS`` whose test is selected, each future holding
+    (success before, after) or the run's exception, so that one method's crash fails its own test only.
 
     All the selected methods' seeds go to ONE pool of two workers, longest first: with a pool per method,
     3 seeds on 2 workers left one core idle for a third of every method's time (about 3 of the suite's minutes)."""
@@ -113,16 +114,15 @@ def learning_results(request) -> dict[str, dict[int, tuple[float, float]]]:
     jobs = sorted(((name, seed) for name in dict.fromkeys(names) for seed in LEARN_SEEDS),
                   key=lambda job: -SECONDS_PER_SEED.get(job[0], 60))
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {(name, seed): pool.submit(learn_straight, name, seed, *LEARN_CASES[name]) for name, seed in jobs}
-        results: dict[str, dict[int, tuple[float, float]]] = {}
-        for (name, seed), future in futures.items():
-            results.setdefault(name, {})[seed] = future.result()
-    return results
+        runs: dict[str, dict[int, Future]] = {}
+        for name, seed in jobs:
+            runs.setdefault(name, {})[seed] = pool.submit(learn_straight, name, seed, *LEARN_CASES[name])
+    return runs  # the pool's exit waited for every run
 
 
 @pytest.mark.parametrize("name", list(LEARN_CASES))
-def test_learns_the_straight_road_on_several_seeds(name, learning_results):
-    per_seed = learning_results[name]
+def test_learns_the_straight_road_on_several_seeds(name, learning_runs):
+    per_seed = {seed: run.result() for seed, run in sorted(learning_runs[name].items())}
     need, floor = LEARN_RULES[name]
     assert all(before <= 20.0 for before, _ in per_seed.values()), per_seed
     assert all(after >= floor for _, after in per_seed.values()), per_seed
