@@ -53,9 +53,29 @@ FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
                  policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
                  target_noise=0.1, tau=0.05, actor_init_scale=3e-3)
+#: Third round, ITD3 (why its seeds still failed, found with a probe of the critic's hidden units and its slope
+#: dQ/dthrottle over the replay): three different failures. (1) A dead critic: the inputs barely vary on a
+#: lone straight road (72 lidar beams read 1, the route features are constant), so each ReLU unit of the
+#: critic's first layer is on for every sample or for none (44% none at init), and at critic lr 1e-3 Adam
+#: pushed the rest off within ~800 updates (ITD3 seed 2: 0 of 64 units alive at env step 1,100); a constant
+#: critic gives the actor no gradient, and it parked at full brake. The paper's critic lr, 3e-4, keeps about
+#: a third alive. (2) A parked actor: even with a live critic, an early noisy critic slope drove the throttle
+#: deep into tanh's saturation at full brake (pre-activation 5-10), where neither the critic's gradient nor
+#: the exploration noise (std 0.2 after the tanh) can bring it back, and a car that never moves teaches the
+#: critic nothing: ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty) keeps the pre-activation
+#: near the bound instead of far past it. (3) The late decay (ITD3 seed 4: all training episodes successful
+#: from env step 1,858, full brake at 5,000): at gamma 0.99 the critic's slope in throttle turned negative at
+#: every speed above 30 km/h while its values were still rising towards the returns, and the saturated actor
+#: flipped to full brake within ~150 env steps; gamma 0.95 (a 2 s horizon, the PPO settings' too) keeps the
+#: slope positive (gamma 0.95 alone, at 10,000 steps: 5 of 6 seeds at 100%, the sixth the dead critic of (1)).
+#: Left: seeds 6 and 7 (0% and 17%) drive at full throttle and weave off the road at speed, a steering
+#: failure not yet understood. Per-seed results for each change in tests/test_learning.py.
 #: ITD3's network is small enough for four gradient steps per env step (4 of 6 seeds learned, against 3 of 8
-#: with one)
-LEARN_ITD3 = dict(LEARN_TD3, gradient_steps=4)
+#: with one); with the third round's three changes it learned on 10 of 12 seeds. TraCo and COIN keep
+#: LEARN_TD3: at their one gradient step per env step the same three changes made them worse (TraCo 2 of 6
+#: seeds, 0/0/100/100/0/50; COIN 3 of 6, 83/0/100/0/100/17; against 5 of 6 and 3 of 3): with a quarter of
+#: ITD3's critic updates, the slower critic (3e-4) does not get there in 5,000 env steps
+LEARN_ITD3 = dict(LEARN_TD3, gradient_steps=4, gamma=0.95, critic_lr=3e-4, actor_preact_l2=0.01)
 LEARN_STEPS = 5000
 LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
 #: COIN's learning test keeps the narrow widths explicitly (the paper's 256 would only slow it down)

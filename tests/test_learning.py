@@ -15,7 +15,8 @@ is in (MetaDrive's form), success % after training per seed (untrained 0% on eve
 ``torch.set_num_threads(1)`` / ``(2)``; measured on the 2-core Intel Xeon at load 4-13:
 
     method  settings                          seed 0   seed 1   seed 2   seed 3   seed 4   seed 5
-    itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  50       0        100
+    itd3    LEARN_ITD3, 5000 steps            100/100  100/100  100/100  100      100      100   (AMD EPYC)
+            the same, seeds 6-11              0        17       100      100      100      100   (AMD EPYC)
     traco   LEARN_TD3, 5000 steps, 15 s       100/100  100/100  83/83    100      0        100   (AMD EPYC)
     coin    LEARN_COIN, 5000 steps            100      100      100
     ippo    LEARN_PPO, 16000 steps            100/50   100/100  100/100  (AMD EPYC, t1/t2)
@@ -32,8 +33,11 @@ TraCo with 10 s, as ITD3 and COIN: 67/100/0 (Intel Xeon); at 10,000 steps 33/100
 runs gave exactly its t1 results: at hidden 64 and batch 64 torch runs the TD3 family's products on one
 thread, so for these three methods a second thread count is not a second rounding path.
 
-So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 at four gradient
-steps per env step learns on 4 of 6 seeds, COIN on 3 of 3, TraCo on 5 of 6, and the PPO family reaches
+The ITD3 rows are the third round's settings (gamma 0.95, critic lr 3e-4, ``actor_preact_l2`` 0.01, see
+"Why a TD3 seed fails" below); at the second round's they were 100/100 100/100 100/100 50 0 100 (Intel Xeon).
+
+So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 learns on 10 of 12
+seeds, COIN on 3 of 3, TraCo on 5 of 6, and the PPO family reaches
 >= 80% on 11 of 12 runs and >= 50% (one of the two lanes) on all 12. The rules below ask for what was
 measured, with a margin for another CPU's rounding.
 
@@ -63,8 +67,39 @@ steps 100/50/0; a ten times stronger speed term (``speed_reward`` 1.0 instead of
 That last one tested a suspicion: the return of a successful run hardly depends on its speed (the progress
 term sums to the road's length, the speed term to 0.1 x length / (80 km/h x 0.1 s) whatever the speed) and
 the time limit is not in the observation, so only discounting rewards driving fast and the throttle is free
-to drift; a stronger push to speed did not make more seeds learn, so that is not the whole story. The
-decay is the open bug of this family's learning on this task.
+to drift; a stronger push to speed did not make more seeds learn, so that is not the whole story.
+
+Why a TD3 seed fails, fourth round: the bugs found (AMD EPYC, t1, ITD3 at LEARN_ITD3's second-round
+settings, seeds 0-5 unless said). A probe trained a seed while keeping the actor and critic every ~500
+env steps, then for each kept pair tested the policy, counted the critic's first-layer ReLU units active on
+any replay sample, and took the critic's slope dQ/dthrottle at the actor's action over the whole replay,
+by speed. Three failures, each with its cure:
+
+- a dead critic (seed 2): the lone car's inputs hardly vary (the 72 lidar beams read 1, the route features
+  are constant), so each first-layer unit is on for every sample or for none: 44% none at init, and at
+  critic lr 1e-3 the rest went off within ~800 updates (0 of 64 alive at env step 1,100). A constant
+  critic gives the actor no gradient; it parked at full brake and stayed. With the paper's critic lr,
+  3e-4, about a third of the units stay alive.
+- a parked actor (seed 2 again, live critic): an early, noisy critic slope drove the throttle deep into
+  tanh's saturation at full brake (pre-activation 5-10), where neither the critic's gradient nor the
+  exploration noise (std 0.2, added after the tanh) reaches it; a car that never moves teaches the critic
+  nothing. ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty) keeps it near the bound instead.
+- the late decay (seed 4): every training episode successful from env step 1,858; at gamma 0.99 the
+  critic's slope in throttle, positive over 97% of the replay at 2,100 env steps, was negative at every
+  speed above 30 km/h by 4,300 (mean -2, where the true effect of one step's throttle is small and
+  positive), while its values were still rising towards the returns; the actor, saturated at full
+  throttle, flipped to full brake within ~150 env steps (Adam's steps do not shrink with tanh's
+  vanishing gradient). Gamma 0.95 (a 2 s horizon, as the PPO settings) kept the slope positive.
+
+Single changes: exploration noise independent in time (rho 0): 50/100/100/100/100/100; the navigation
+distances uncapped (120 m instead of MetaDrive's 50 m, so the position on the road is observable):
+100/100/0/0/100/100; gamma 0.95: 100/100/0/83/100/100, and at 10,000 steps 100/100/0/100/100/100 (no
+decay; seed 2 the dead critic); gamma 0.95 with the penalty: 100/100/0/100/100/100 (seed 2's critic dead,
+its actor now at 0 instead of full brake); gamma 0.95 with critic lr 3e-4: 100/100/0/100/100/100 (seed 2
+parked); all three: 100 on all six, and on seeds 6-11 0/17/100/100/100/100: seeds 6 and 7 drive at full
+throttle and weave off the road at speed, with the critic's throttle slope positive everywhere, a steering
+failure not understood yet. TraCo and COIN, at one gradient step per env step, got worse with the three
+changes (TraCo 0/0/100/100/0/50, COIN 83/0/100/0/100/17) and keep the second round's settings.
 
 The first round (feature 8 then measured from the route's lane, so a car in the left lane read 1 for
 the whole episode): ITD3 100/100/100/0 at noise 0.1, tau 0.005 (earlier settings 0/0/0); TraCo 0/100/50;
@@ -85,7 +120,7 @@ from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # ITD3: 4 of the 6 seeds tried learned (seeds 0-2 at both thread counts, 100% each): 2 of 3 must
+    # ITD3 (third-round settings): 10 of the 12 seeds tried learned (seeds 0-2 at both thread counts): 2 of 3 must
     "itd3": (2, 0.0),
     # TraCo (15 s to the end) learned on 5 of 6 seeds at t1 and on seeds 0-2 at t2 (the sixth 0%): 2 of 3 must
     "traco": (2, 0.0),
@@ -174,3 +209,62 @@ def test_correlated_exploration_noise_keeps_its_std_and_drifts_per_agent():
     assert np.array_equal(x0, plain)
     with pytest.raises(ValueError, match="exploration_noise_rho"):
         make_method("itd3", device="cpu", seed=0, hidden=16, exploration_noise_rho=1.0)
+
+
+@pytest.mark.parametrize("method_name", ["itd3", "traco", "coin"])
+def test_actor_preact_l2_pulls_a_saturated_actor_off_its_bound(method_name):
+    """``actor_preact_l2`` (the learning settings' cure for the car parked at full brake): with a critic that
+    ignores the action, TD3's plain actor loss has no gradient, so an actor saturated at full brake stays
+    there; the penalty brings its pre-activation back towards 0, where the exploration noise reaches positive
+    throttle. The term added is c x the mean square of the tanh's input (for ITD3 against a hand computation)."""
+    from method_harness import feed_random_frames
+
+    from coin_sumo.methods.registry import make_method
+    from coin_sumo.methods.td3 import last_tanh
+
+    cfg, _, _ = LEARN_CASES[method_name]
+    small = {k: v for k, v in cfg.items() if k != "actor_preact_l2"}
+
+    def saturated(c: float):
+        m = make_method(method_name, device="cpu", seed=0, **{**small, "actor_preact_l2": c, "actor_lr": 1e-2})
+        feed_random_frames(m, n_frames=30, n_agents=4)
+        with torch.no_grad():
+            for p in m.critic.parameters():  # Q = 0 whatever the action: no gradient for the actor
+                p.zero_()
+            head = [mod for mod in m.actor.modules() if isinstance(mod, torch.nn.Linear)][-1]
+            head.bias[1] = -8.0  # throttle at full brake, deep in tanh's saturation
+        return m
+
+    def throttle_preact(m) -> float:
+        seen: list[torch.Tensor] = []
+        handle = last_tanh(m.actor).register_forward_pre_hook(lambda _mod, args: seen.append(args[0]))
+        with torch.no_grad():
+            m.actor_loss(batch)
+        handle.remove()
+        return float(seen[0][:, 1].mean())
+
+    for c in (0.0, 0.01):
+        m = saturated(c)
+        batch = m.replay.sample(64, m.device, others=m.sample_others, others_next_obs=m.sample_others_next_obs)
+        before = [p.detach().clone() for p in m.actor.parameters()]
+        start = throttle_preact(m)
+        for _ in range(100):
+            loss, stats = m.regularised_actor_loss(batch)
+            m.actor_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            m.actor_opt.step()
+        end = throttle_preact(m)
+        assert start < -7.0
+        if c == 0:
+            assert "actor_preact_sq" not in stats
+            assert all(torch.equal(p, q) for p, q in zip(before, m.actor.parameters(), strict=True))  # parked
+        else:
+            assert stats["actor_preact_sq"] > 0
+            assert end > start / 2, (start, end)  # more than halfway back to 0
+    if method_name == "itd3":
+        m = saturated(0.01)
+        plain, _ = m.actor_loss(batch)
+        penalised, stats = m.regularised_actor_loss(batch)
+        with torch.no_grad():
+            hand = 0.01 * m.actor.net[:-1](batch.obs).pow(2).mean()
+        assert torch.allclose(penalised - plain, hand, rtol=1e-5), (penalised - plain, hand)

@@ -52,6 +52,7 @@ class TD3Config:
     update_schedule: str = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
+    actor_preact_l2: float = 0.0  #: > 0: adds this times the mean square of the actor's tanh pre-activations to the actor loss (rlkit's DDPG ``policy_pre_activation_weight``), so the actor cannot sit deep in tanh's saturation, where the critic's gradient no longer reaches it and the exploration noise cannot leave the bound (a car parked at full brake stays parked); 0 = TD3's plain loss (the paper's)
     actor_init_scale: float = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
     precision: str = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
 
@@ -70,6 +71,14 @@ def init_output_layer(module: nn.Module, scale: float) -> None:
     with torch.no_grad():
         last.weight.uniform_(-scale, scale)
         last.bias.uniform_(-scale, scale)
+
+
+def last_tanh(module: nn.Module) -> nn.Tanh:
+    """The last ``nn.Tanh`` of ``module`` (the actor's action squashing; its input is the pre-activation)."""
+    found = [m for m in module.modules() if isinstance(m, nn.Tanh)]
+    if not found:
+        raise ValueError(f"{type(module).__name__} has no nn.Tanh: actor_preact_l2 needs the actor's tanh head")
+    return found[-1]
 
 
 def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q1: torch.Tensor, next_q2: torch.Tensor,
@@ -242,7 +251,7 @@ class TD3Core(Method):
                     p.requires_grad_(False)
                 try:
                     with self.precision_context():
-                        aloss, ast = self.actor_loss(batch)
+                        aloss, ast = self.regularised_actor_loss(batch)
                     self.actor_opt.zero_grad(set_to_none=True)
                     aloss.backward()
                     self.actor_opt.step()
@@ -256,6 +265,25 @@ class TD3Core(Method):
         stats["n_updates"] = float(self.n_updates)
         stats["gradient_steps"] = float(steps)
         return stats
+
+    def regularised_actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        """``actor_loss(batch)`` plus ``actor_preact_l2`` x the mean square of every pre-activation that entered the
+        actor's last tanh with a gradient during it (a hook on that module, so it holds for any subclass's loss)."""
+        c = self.config.actor_preact_l2
+        if c <= 0:
+            return self.actor_loss(batch)
+        seen: list[torch.Tensor] = []
+        handle = last_tanh(self.actor).register_forward_pre_hook(lambda _module, args: seen.append(args[0]))
+        try:
+            loss, stats = self.actor_loss(batch)
+        finally:
+            handle.remove()
+        pre = [x for x in seen if x.requires_grad]
+        if not pre:
+            raise RuntimeError(f"{type(self).__name__}.actor_loss did not run the actor's tanh with a gradient: "
+                               "actor_preact_l2 has nothing to act on")
+        penalty = torch.stack([x.float().pow(2).mean() for x in pre]).mean()
+        return loss + c * penalty, {**stats, "actor_preact_sq": float(penalty.detach())}
 
     def state_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
