@@ -99,7 +99,9 @@ its actor now at 0 instead of full brake); gamma 0.95 with critic lr 3e-4: 100/1
 parked); all three: 100 on all six, and on seeds 6-11 0/17/100/100/100/100: seeds 6 and 7 drive at full
 throttle and weave off the road at speed, with the critic's throttle slope positive everywhere, a steering
 failure not understood yet (the penalty at 0.1 instead of 0.01: seeds 6 and 7 83/83, but seeds 0-5
-50/83/100/100/100/0). TraCo and COIN, at one gradient step per env step, got worse with the three
+50/83/100/100/100/0). A lead, measured last and not yet adopted: a slower actor fixes seeds 6 and 7 (actor lr
+1e-4: 100/100; policy_delay 4: 100/100, and on seeds 0-5 and 8-11 100 x 6 and 100/100/0/100, so 11 of 12,
+t2 not measured). TraCo and COIN, at one gradient step per env step, got worse with the three
 changes (TraCo 0/0/100/100/0/50, COIN 83/0/100/0/100/17) and keep the second round's settings.
 
 The first round (feature 8 then measured from the route's lane, so a car in the left lane read 1 for
