@@ -53,8 +53,9 @@ FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
                  policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
                  target_noise=0.1, tau=0.05, actor_init_scale=3e-3)
-#: Third round, ITD3 (why its seeds still failed, found with a probe of the critic's hidden units and its slope
-#: dQ/dthrottle over the replay): three different failures. (1) A dead critic: the inputs barely vary on a
+#: Third round of settings, ITD3 (tests/test_learning.py, "Why a TD3 seed fails, fourth round": why its seeds
+#: still failed, found with a probe of the critic's hidden units and its slope dQ/dthrottle over the replay):
+#: three different failures. (1) A dead critic: the inputs barely vary on a
 #: lone straight road (72 lidar beams read 1, the route features are constant), so each ReLU unit of the
 #: critic's first layer is on for every sample or for none (44% none at init), and at critic lr 1e-3 Adam
 #: pushed the rest off within ~800 updates (ITD3 seed 2: 0 of 64 units alive at env step 1,100); a constant

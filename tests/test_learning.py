@@ -33,8 +33,9 @@ TraCo with 10 s, as ITD3 and COIN: 67/100/0 (Intel Xeon); at 10,000 steps 33/100
 runs gave exactly its t1 results: at hidden 64 and batch 64 torch runs the TD3 family's products on one
 thread, so for these three methods a second thread count is not a second rounding path.
 
-The ITD3 rows are the third round's settings (gamma 0.95, critic lr 3e-4, ``actor_preact_l2`` 0.01, see
-"Why a TD3 seed fails" below); at the second round's they were 100/100 100/100 100/100 50 0 100 (Intel Xeon).
+The ITD3 rows are at its third round of settings (gamma 0.95, critic lr 3e-4, ``actor_preact_l2`` 0.01, from
+"Why a TD3 seed fails, fourth round" below); at the second round's they were 100/100 100/100 100/100 50 0 100
+(Intel Xeon).
 
 So the issue's aim, every seed learning on both thread counts, is not reached: ITD3 learns on 10 of 12
 seeds, COIN on 3 of 3, TraCo on 5 of 6, and the PPO family reaches
@@ -123,7 +124,7 @@ from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # ITD3 (third-round settings): 10 of the 12 seeds tried learned (seeds 0-2 at both thread counts): 2 of 3 must
+    # ITD3 (its third round of settings): 10 of the 12 seeds tried learned (seeds 0-2 at both thread counts): 2 of 3 must
     "itd3": (2, 0.0),
     # TraCo (15 s to the end) learned on 5 of 6 seeds at t1 and on seeds 0-2 at t2 (the sixth 0%): 2 of 3 must
     "traco": (2, 0.0),
