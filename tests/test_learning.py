@@ -224,7 +224,7 @@ def test_actor_preact_l2_pulls_a_saturated_actor_off_its_bound(method_name):
     from method_harness import feed_random_frames
 
     from coin_sumo.methods.registry import make_method
-    from coin_sumo.methods.td3 import last_tanh
+    from coin_sumo.methods.td3 import last_module
 
     cfg, _, _ = LEARN_CASES[method_name]
     small = {k: v for k, v in cfg.items() if k != "actor_preact_l2"}
@@ -235,13 +235,13 @@ def test_actor_preact_l2_pulls_a_saturated_actor_off_its_bound(method_name):
         with torch.no_grad():
             for p in m.critic.parameters():  # Q = 0 whatever the action: no gradient for the actor
                 p.zero_()
-            head = [mod for mod in m.actor.modules() if isinstance(mod, torch.nn.Linear)][-1]
+            head = last_module(m.actor, torch.nn.Linear)
             head.bias[1] = -8.0  # throttle at full brake, deep in tanh's saturation
         return m
 
     def throttle_preact(m) -> float:
         seen: list[torch.Tensor] = []
-        handle = last_tanh(m.actor).register_forward_pre_hook(lambda _mod, args: seen.append(args[0]))
+        handle = last_module(m.actor, torch.nn.Tanh).register_forward_pre_hook(lambda _mod, args: seen.append(args[0]))
         with torch.no_grad():
             m.actor_loss(batch)
         handle.remove()

@@ -67,17 +67,17 @@ def init_output_layer(module: nn.Module, scale: float) -> None:
     With PyTorch's default init the actor's first steering is a few tenths of lock, a constant bias
     that leaves a 3.5 m lane within about 2 s; see tests/test_learning.py for what that does to learning.
     """
-    last = [m for m in module.modules() if isinstance(m, nn.Linear)][-1]
+    last = last_module(module, nn.Linear)
     with torch.no_grad():
         last.weight.uniform_(-scale, scale)
         last.bias.uniform_(-scale, scale)
 
 
-def last_tanh(module: nn.Module) -> nn.Tanh:
-    """The last ``nn.Tanh`` of ``module`` (the actor's action squashing; its input is the pre-activation)."""
-    found = [m for m in module.modules() if isinstance(m, nn.Tanh)]
+def last_module(module: nn.Module, kind: type[nn.Module]) -> nn.Module:
+    """The last submodule of type ``kind`` in ``module`` (an actor's output layer, its action-squashing tanh)."""
+    found = [m for m in module.modules() if isinstance(m, kind)]
     if not found:
-        raise ValueError(f"{type(module).__name__} has no nn.Tanh: actor_preact_l2 needs the actor's tanh head")
+        raise ValueError(f"{type(module).__name__} has no {kind.__name__}")
     return found[-1]
 
 
@@ -273,7 +273,7 @@ class TD3Core(Method):
         if c <= 0:
             return self.actor_loss(batch)
         seen: list[torch.Tensor] = []
-        handle = last_tanh(self.actor).register_forward_pre_hook(lambda _module, args: seen.append(args[0]))
+        handle = last_module(self.actor, nn.Tanh).register_forward_pre_hook(lambda _module, args: seen.append(args[0]))
         try:
             loss, stats = self.actor_loss(batch)
         finally:
