@@ -29,85 +29,52 @@ MethodFactory = Callable[..., Method]
 #: small-but-real budgets so that every check stays fast on 2 shared cores
 FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions=64, learning_starts=64)
 
-#: the small learning task: one agent on the 100 m "straight" road, episodes of <= 100 steps (no respawn).
-#: Success needs about full throttle from the first slots (91 m in 10 s) and the lane kept to +-0.8 m, so
-#: the policy must steer back, not just hold the wheel: a constant steering of 0.02 of lock leaves the
-#: road within 50 m. What made about half the seeds fail with the earlier settings (exploration noise
-#: 0.3, actor lr 1e-3, PyTorch's default output init): the untrained actor steers a constant few tenths of
-#: lock, every early trajectory ends off the road (-5) while standing still earns 0, so the critic prefers
-#: braking, and the actor runs into its tanh's saturation (Adam rescales the vanishing gradient there) and
-#: stays: failing seeds gave the SAME action on all six test episodes (e.g. full brake and full lock, or
-#: 0.02 of lock at 0.7 throttle), a policy that no longer reads its observation. The fixes: the actor's
-#: output layer starts near 0 (``actor_init_scale``, DDPG's 3e-3), so it first drives straight; noise 0.1
-#: (0.3 of lock, the old noise, leaves the lane in about 2 s); a slower actor (3e-4) and the paper's
-#: target noise (0.1). Per-seed results in tests/test_learning.py.
-#: Second round, after feature 8 became MetaDrive's lane-relative offset (the absolute lateral position,
-#: which decides when the car leaves the road, is now only in the edge distances / 18 m): at the settings
-#: above ITD3 learned on 0 of 4 seeds. A probe of the critic showed why: after 4,000 updates its Q values
-#: were 1-4 where successful returns are 80-100 (Polyak tau 0.005 lets about 20 target "iterations" pass
-#: in 4,000 updates) and nearly linear in the steering, so the actor's steering wandered to full lock and
-#: back; the cars left the road, then stood still. What helped, measured on seeds 0-7: tau 0.05 (values
-#: propagate 10x faster), exploration noise of std 0.2 correlated in time (``exploration_noise_rho`` 0.9,
-#: a drift of about 1 s as DDPG's Ornstein-Uhlenbeck noise, instead of a jitter that averages out), and
-#: for ITD3 four gradient steps per env step.
+#: The small learning task (``learn_straight``): one agent on the 100 m "straight" road, no respawn.
+#: Success needs about full throttle from the first steps (91 m in 10 s) and the lane kept to +-0.8 m, so
+#: the policy must steer back, not just hold the wheel. Why every setting below is what it is, and every
+#: seed measured with it: docs/learning-tests.md.
+#:
+#: The TD3 family's base: a small network, a short warm-up, the actor's output layer started near 0
+#: (``actor_init_scale``, DDPG's 3e-3, so the untrained car drives straight), Polyak tau 0.05 (at 0.005
+#: the critic's values were still at 1-4 of the returns' 80-100 after 4,000 updates) and exploration
+#: noise 0.2 correlated in time (``exploration_noise_rho`` 0.9, a drift of about 1 s instead of a jitter
+#: that averages out).
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
                  policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
                  target_noise=0.1, tau=0.05, actor_init_scale=3e-3)
-#: Third round of settings, ITD3 (tests/test_learning.py, "Why a TD3 seed fails, fourth round": why its seeds
-#: still failed, found with a probe of the critic's hidden units and its slope dQ/dthrottle over the replay):
-#: three different failures. (1) A dead critic: the inputs barely vary on a
-#: lone straight road (72 lidar beams read 1, the route features are constant), so each ReLU unit of the
-#: critic's first layer is on for every sample or for none (44% none at init), and at critic lr 1e-3 Adam
-#: pushed the rest off within ~800 updates (ITD3 seed 2: 0 of 64 units alive at env step 1,100); a constant
-#: critic gives the actor no gradient, and it parked at full brake. The paper's critic lr, 3e-4, keeps about
-#: a third alive. (2) A parked actor: even with a live critic, an early noisy critic slope drove the throttle
-#: deep into tanh's saturation at full brake (pre-activation 5-10), where neither the critic's gradient nor
-#: the exploration noise (std 0.2 after the tanh) can bring it back, and a car that never moves teaches the
-#: critic nothing: ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty) keeps the pre-activation
-#: near the bound instead of far past it. (3) The late decay (ITD3 seed 4: all training episodes successful
-#: from env step 1,858, full brake at 5,000): at gamma 0.99 the critic's slope in throttle turned negative at
-#: every speed above 30 km/h while its values were still rising towards the returns, and the saturated actor
-#: flipped to full brake within ~150 env steps; gamma 0.95 (a 2 s horizon, the PPO settings' too) keeps the
-#: slope positive (gamma 0.95 alone, at 10,000 steps: 5 of 6 seeds at 100%, the sixth the dead critic of (1)).
-#: Left: seeds 6 and 7 (0% and 17%) drive at full throttle and weave off the road at speed, a steering
-#: failure not yet understood. Per-seed results for each change in tests/test_learning.py.
-#: ITD3's network is small enough for four gradient steps per env step (4 of 6 seeds learned, against 3 of 8
-#: with one); with the third round's three changes it learned on 10 of 12 seeds. TraCo and COIN keep
-#: LEARN_TD3: at their one gradient step per env step the same three changes made them worse (TraCo 2 of 6
-#: seeds, 0/0/100/100/0/50; COIN 3 of 6, 83/0/100/0/100/17; against 5 of 6 and 3 of 3): with a quarter of
-#: ITD3's critic updates, the slower critic (3e-4) does not get there in 5,000 env steps
-LEARN_ITD3 = dict(LEARN_TD3, gradient_steps=4, gamma=0.95, critic_lr=3e-4, actor_preact_l2=0.01)
+#: ITD3 and TraCo: four gradient steps per env step (their networks are small enough) and the cures for
+#: the four ways their seeds failed: critic lr 3e-4 (at 1e-3 every first-layer ReLU of the critic died on
+#: the lone car's barely varying inputs), ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty:
+#: an actor parked deep in tanh's saturation at full brake gets no gradient back), gamma 0.95 (at 0.99 the
+#: critic's throttle slope turned negative at speed and the saturated actor flipped to braking) and a
+#: slower actor, lr 1e-4 (at 3e-4 two ITD3 seeds in twelve drove at full throttle and wove off the road).
+#: At one gradient step per env step the slower critic and actor do not get there in 5,000 env steps
+#: (TraCo with only the slower actor: 1 of 6 seeds).
+LEARN_TD3_FOUR_STEPS = dict(LEARN_TD3, gradient_steps=4, gamma=0.95, critic_lr=3e-4, actor_preact_l2=0.01,
+                            actor_lr=1e-4)
 LEARN_STEPS = 5000
 LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
-#: COIN's learning test keeps the narrow widths explicitly (the paper's 256 would only slow it down)
-LEARN_COIN = dict(LEARN_TD3, local_hidden=32, gat_dim=64, gat_mlp_hidden=32, node_feat_dim=128)
-#: the same road for the PPO family, with 15 s instead of 10 s to reach its end (a policy that drives
-#: straight but not yet at full throttle still counts; the untrained one does not move). PPO settings for
-#: a small budget: 200-step rollouts, 10 epochs at lr 1e-3, no value clip, a smaller initial std (0.37)
-#: and a shorter horizon (gamma 0.95, lambda 0.9); CoPO's 1M-step defaults would barely move here.
-#: What made seeds fail before: 8000 steps (40 updates) were too few (the policies still steered a
-#: constant 0.02-0.08 of lock off the road while their training success was rising), and without the
-#: KL penalty (kl_coeff 0) 10 epochs at lr 1e-3 let the policy collapse late in training (MFPO seed 1
-#: reached 53% training success, then its mean steering ran to 0.86 of lock: 0% at the end). With
-#: RLlib's adaptive KL penalty (CoPO's default, 0.2 towards KL 0.01) kept, those seeds learn.
-#: Second round (feature 8 lane-relative): half the runs solved only one of the two lanes. Their last
-#: policies wove across both lanes with a growing swing (from the right lane they crossed the left one and
-#: left the road), and the training episodes' success jumped between 0 and 100 up to the end: the last
-#: policy is a snapshot of one still moving at lr 1e-3. Decaying the learning rate to 0 over the run (CleanRL's anneal_lr,
-#: ``lr_anneal_updates`` = the run's 80 updates) gave 11 of 12 runs at >= 80% (t1, AMD EPYC), against 6 of 12;
-#: the one left (MFPO seed 1, 50%) still weaves.
-#: Tried and not kept (IPPO, seeds 0-2): a smaller initial std (-1.6) 50/100/50; 24,000 steps 100/50/67;
-#: both 50/0/50.
+#: COIN: the same at two gradient steps per env step (its update costs about four times ITD3's; at one step
+#: 4 of 6 seeds learned, its steering swinging to full lock within its first 300 actor updates on one that
+#: did not), and the narrow widths (the paper's 256 would only slow it down)
+LEARN_COIN = dict(LEARN_TD3_FOUR_STEPS, gradient_steps=2, local_hidden=32, gat_dim=64, gat_mlp_hidden=32,
+                  node_feat_dim=128)
+#: The PPO family: 15 s instead of 10 s to reach the end, 200-step rollouts, 10 epochs at lr 1e-3, no
+#: value clip, a smaller initial std (0.37), a shorter horizon (gamma 0.95, lambda 0.9), RLlib's adaptive
+#: KL penalty kept (without it 10 epochs at lr 1e-3 let a policy collapse late), and the learning rate
+#: decayed to 0 over the run's 80 updates (CleanRL's anneal_lr: the last policy of a run at a constant
+#: lr 1e-3 was still moving, and half the runs solved one lane only). CoPO's 1M-step defaults would
+#: barely move in this budget.
 LEARN_PPO_STEPS = 16_000
 LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
                  kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9, lr_anneal_updates=LEARN_PPO_STEPS // 200)
 LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
-#: every method's learning test: name -> (config, env steps, env overrides); the seeds each one trains
+#: every method's learning test: name -> (config, env steps, env overrides); TraCo gets the PPO family's
+#: 15 s (at LEARN_TD3: 5 of 6 seeds, against 1-2 of 3 with 10 s), ITD3 and COIN keep 10 s (ITD3 at
+#: LEARN_TD3 with four gradient steps: 3 of 6 with 15 s, 4 of 6 with 10 s)
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
-    "itd3": (LEARN_ITD3, LEARN_STEPS, LEARN_ENV),
-    # TraCo with the PPO family's 15 s to reach the end: 5 of 6 seeds learned (AMD EPYC, t1), against 1-2 of 3
-    # with 10 s (ITD3 did worse with 15 s: 3 of 6, against 4 of 6, so it keeps 10 s)
-    "traco": (LEARN_TD3, LEARN_STEPS, LEARN_ENV_PPO),
+    "itd3": (LEARN_TD3_FOUR_STEPS, LEARN_STEPS, LEARN_ENV),
+    "traco": (LEARN_TD3_FOUR_STEPS, LEARN_STEPS, LEARN_ENV_PPO),
     "coin": (LEARN_COIN, LEARN_STEPS, LEARN_ENV),
     **{name: (LEARN_PPO, LEARN_PPO_STEPS, LEARN_ENV_PPO) for name in ("ippo", "cppo", "mfpo", "copo")},
 }
