@@ -54,7 +54,7 @@ LEARN_TD3_FOUR_STEPS = dict(LEARN_TD3, gradient_steps=4, gamma=0.95, critic_lr=3
                             actor_lr=1e-4)
 LEARN_STEPS = 5000
 LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
-#: COIN: the same at two gradient steps per env step (its update costs about four times ITD3's; at one step
+#: COIN: the same at two gradient steps per env step (at four one seed took 306 s, ITD3's about 40; at one step
 #: 4 of 6 seeds learned, its steering swinging to full lock within its first 300 actor updates on one that
 #: did not), and the narrow widths (the paper's 256 would only slow it down)
 LEARN_COIN = dict(LEARN_TD3_FOUR_STEPS, gradient_steps=2, local_hidden=32, gat_dim=64, gat_mlp_hidden=32,
