@@ -36,6 +36,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.neighbours import neighbour_matrix, squared_distances, within
 from coin_sumo.methods.nets import diag_gaussian_kl
+from coin_sumo.methods.obs_norm import ObsNormaliser
 
 
 @dataclass
@@ -57,6 +58,7 @@ class PPOConfig:
     kl_target: float = 0.01  #: KL target of the adaptive penalty (RLlib: 0.01)
     entropy_coeff: float = 0.0  #: entropy bonus weight (RLlib: 0)
     max_grad_norm: float = 0.0  #: clip the global gradient norm to this, 0 = off (RLlib grad_clip: None)
+    obs_norm: bool = False  #: True: observations divided by their running std after the running mean is taken off (clipped to +-10) before the policy and critic inputs are built, as CleanRL's PPO (gymnasium's NormalizeObservation); the statistics advance after each frame is observed, so an action and its stored input use the same ones (coin_sumo/methods/obs_norm.py); False = raw observations (CoPO's)
     lr_anneal_updates: int = 0  #: decay the learning rate linearly to 0 over this many updates (CleanRL's anneal_lr, over a run's updates), so the last policy is not a snapshot of a still-moving one; 0 = constant (CoPO's)
 
     def validate(self) -> None:
@@ -305,6 +307,8 @@ class PPOCore(Method):
         self.gen.manual_seed(self.seed + 1)
         self.np_rng = np.random.default_rng(self.seed + 2)  # method-specific draws (CoPO's LCFs)
         self.rollout = Rollout()
+        #: running observation statistics (``obs_norm``), None = the networks read raw observations
+        self.obs_normaliser = ObsNormaliser(obs_dim) if cfg.obs_norm else None
         self._raw_actions: dict[str, np.ndarray] = {}  # agent id -> its unclipped sampled action
         self.n_updates = 0
         self.sgd_steps = 0
@@ -367,6 +371,8 @@ class PPOCore(Method):
         obs = self._check_obs(obs, len(agent_ids), "obs")
         if len(obs) == 0:
             return np.zeros((0, self.act_dim), np.float32)
+        if self.obs_normaliser is not None:
+            obs = self.obs_normaliser(obs)
         x = torch.as_tensor(self.policy_inputs(obs, list(agent_ids), deterministic), device=self.device)
         with torch.no_grad():
             mu, log_std = self.policy(x)
@@ -402,6 +408,10 @@ class PPOCore(Method):
             raise ValueError(f"{self.name}: frame.actions must have shape [N, {self.act_dim}], got {frame.actions.shape}")
         if not (np.isfinite(frame.rewards).all() and np.isfinite(frame.actions).all()):
             raise ValueError(f"{self.name}: frame rewards/actions contain NaN or infinite values")
+        raw_obs = frame.obs
+        if self.obs_normaliser is not None:  # the statistics the step's act() used; they advance below
+            frame = dataclasses.replace(frame, obs=self.obs_normaliser(frame.obs),
+                                        next_obs=self.obs_normaliser(frame.next_obs))
         pol_in = np.asarray(self.policy_inputs(frame.obs, frame.ids, False), np.float32)
         crit_now, crit_next = self.critic_inputs(frame, pol_in)
         rewards = {f"r_{h}": np.asarray(r, np.float32) for h, r in self.head_rewards(frame).items()}
@@ -412,6 +422,8 @@ class PPOCore(Method):
         ended = [a for a, d in zip(frame.ids, frame.dones, strict=True) if d]
         if ended:
             self.forget(ended)
+        if self.obs_normaliser is not None:
+            self.obs_normaliser.update(raw_obs)
 
     def update_due(self, env_steps: int) -> bool:
         return self.rollout.frames >= self.config.batch_size
@@ -518,7 +530,8 @@ class PPOCore(Method):
         return {"policy": self.policy.state_dict(), "values": self.values.state_dict(), "opt": self.opt.state_dict(),
                 "kl_coeff": self.kl_coeff, "n_updates": self.n_updates, "sgd_steps": self.sgd_steps,
                 "torch_gen": self.gen.get_state(), "np_rng": self.np_rng.bit_generator.state,
-                "config": dataclasses.asdict(self.config), **self.extra_state()}
+                "config": dataclasses.asdict(self.config), **self.extra_state(),
+                **({"obs_norm": self.obs_normaliser.state_dict()} if self.obs_normaliser is not None else {})}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.policy.load_state_dict(state["policy"])
@@ -530,6 +543,10 @@ class PPOCore(Method):
         self.gen.set_state(state["torch_gen"])
         self.np_rng.bit_generator.state = state["np_rng"]
         self.load_extra_state(state)
+        if self.obs_normaliser is not None:
+            if "obs_norm" not in state:
+                raise ValueError("this checkpoint has no observation statistics, but the method's obs_norm is on")
+            self.obs_normaliser.load_state_dict(state["obs_norm"])
         self.rollout.clear()
         self._raw_actions.clear()
 

@@ -198,17 +198,17 @@ class TraCo(TD3Core):
         if not deterministic and self.transitions_seen < self.config.warmup_transitions:
             return self.np_rng.uniform(-1.0, 1.0, (n, self.act_dim)).astype(np.float32)
         with torch.no_grad():
-            o = torch.as_tensor(np.asarray(obs, np.float32), device=self.device)
+            o = self.norm_obs(obs)
             s = torch.as_tensor(np.asarray(states, np.float32), device=self.device)
             z = self.execution_domain(o, s).attend(self.actor.coordinator)
             a = self.actor(o, z).cpu().numpy()
         if not deterministic and self.config.exploration_noise > 0:
-            a = a + self.np_rng.normal(0.0, self.config.exploration_noise, a.shape)
+            a = a + self.exploration_noise(agent_ids, a.shape)  # TD3Core's: honours exploration_noise_rho
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     # ---- pieces (public so tests can check each equation) ----------------------------------
     def _rows_obs(self, rows: np.ndarray, source: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(source[rows], np.float32)).to(self.device)
+        return self.norm_obs(torch.from_numpy(np.ascontiguousarray(source[rows], np.float32)))
 
     def domain(self, batch: ReplayBatch) -> Domain:
         """The egos' in-domain neighbours at the sampled step (the others of the frame within the radius)."""

@@ -175,7 +175,7 @@ class COIN(TD3Core):
             return
         rows = slice(self.replay.write_row - n, self.replay.write_row)  # where the replay just put the frame
         with torch.no_grad():
-            a = self.actor(torch.as_tensor(np.asarray(frame.next_obs, np.float32), device=self.device)).cpu().numpy()
+            a = self.actor(self.norm_obs(frame.next_obs)).cpu().numpy()
         noise = self.np_rng.normal(0.0, self.config.exploration_noise, a.shape) if self.config.exploration_noise > 0 else 0.0
         self.next_actions[rows] = np.clip(a + noise, -1.0, 1.0)
 
@@ -277,7 +277,7 @@ class COIN(TD3Core):
             return None
         n = len(frame)
         dev = self.device
-        obs = torch.as_tensor(frame.obs, device=dev)
+        obs = self.norm_obs(frame.obs)
         st = torch.as_tensor(frame.states, device=dev)
         ac = torch.as_tensor(frame.actions, device=dev)
         # ego i's nodes: itself first, then every agent in frame order (so j = k - 1 for k >= 1)

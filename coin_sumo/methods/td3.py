@@ -25,6 +25,7 @@ from torch import nn
 
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
+from coin_sumo.methods.obs_norm import ObsNormaliser
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
 from coin_sumo.precision import autocast, input_and_output_layers, keep_fp32, resolve_precision
 
@@ -53,6 +54,7 @@ class TD3Config:
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
     actor_preact_l2: float = 0.0  #: > 0: adds this times the mean square of the actor's tanh pre-activations to the actor loss (rlkit's DDPG ``policy_pre_activation_weight``), so the actor cannot sit deep in tanh's saturation, where the critic's gradient no longer reaches it and the exploration noise cannot leave the bound (a car parked at full brake stays parked); 0 = TD3's plain loss (the paper's)
+    obs_norm: bool = False  #: True: every network reads observations divided by their running std (after the running mean is taken off; clipped to +-10), as gymnasium's NormalizeObservation / SB3's VecNormalize; the replay keeps raw observations (coin_sumo/methods/obs_norm.py); False = raw observations (the paper's)
     actor_init_scale: float = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
     precision: str = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
 
@@ -128,6 +130,8 @@ class TD3Core(Method):
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
                                   np.float16 if cfg.obs_float16 else np.float32, seed=self.seed)
+        #: running observation statistics (``obs_norm``), None = networks read raw observations
+        self.obs_normaliser = ObsNormaliser(obs_dim) if cfg.obs_norm else None
         self.np_rng = np.random.default_rng(self.seed + 1)  # exploration / warm-up actions
         self.gen = torch.Generator(device=self.device)  # target policy smoothing noise
         self.gen.manual_seed(self.seed + 2)
@@ -160,6 +164,24 @@ class TD3Core(Method):
         return input_and_output_layers(self.actor, self.act_dim) + input_and_output_layers(self.critic, self.act_dim)
 
     # ---- shared TD3 pieces -----------------------------------------------------------------
+    def norm_obs(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Observations [..., obs_dim] as the networks read them: a float32 tensor on the method's device,
+        normalised with the running statistics where ``obs_norm`` is on. Every network input that is an
+        observation goes through here."""
+        x = torch.as_tensor(np.asarray(obs, np.float32) if not isinstance(obs, torch.Tensor) else obs,
+                            device=self.device)
+        return x if self.obs_normaliser is None else self.obs_normaliser(x)
+
+    def sample_batch(self) -> ReplayBatch:
+        """One replay batch of ``batch_size``, its observation fields read through ``norm_obs``."""
+        batch = self.replay.sample(self.config.batch_size, self.device, others=self.sample_others,
+                                   others_next_obs=self.sample_others_next_obs)
+        if self.obs_normaliser is None:
+            return batch
+        return dataclasses.replace(
+            batch, obs=self.norm_obs(batch.obs), next_obs=self.norm_obs(batch.next_obs),
+            others_next_obs=None if batch.others_next_obs is None else self.norm_obs(batch.others_next_obs))
+
     @torch.no_grad()
     def smoothed_target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
         """a' = clip(mu_targ(o') + clip(eps, -c, c), -1, 1), eps ~ N(0, target_noise) (paper Eq. 8)."""
@@ -177,7 +199,7 @@ class TD3Core(Method):
         if not deterministic and self.transitions_seen < self.config.warmup_transitions:
             return self.np_rng.uniform(-1.0, 1.0, (n, self.act_dim)).astype(np.float32)
         with torch.no_grad():
-            a = self.actor(torch.as_tensor(np.asarray(obs, np.float32), device=self.device)).cpu().numpy()
+            a = self.actor(self.norm_obs(obs)).cpu().numpy()
         if not deterministic and self.config.exploration_noise > 0:
             a = a + self.exploration_noise(agent_ids, a.shape)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -201,6 +223,8 @@ class TD3Core(Method):
 
     def observe(self, frame: JointFrame) -> None:
         self.replay.add(frame)
+        if self.obs_normaliser is not None:
+            self.obs_normaliser.update(frame.obs)
         self.transitions_seen += len(frame)
         self.last_frame_agents = len(frame)
 
@@ -236,8 +260,7 @@ class TD3Core(Method):
         stats: dict[str, float] = {}
         steps = self.gradient_steps_due()
         for _ in range(steps):
-            batch = self.replay.sample(cfg.batch_size, self.device, others=self.sample_others,
-                                       others_next_obs=self.sample_others_next_obs)
+            batch = self.sample_batch()
             self.n_updates += 1
             with self.precision_context():
                 loss, cst = self.critic_loss(batch)
@@ -296,6 +319,8 @@ class TD3Core(Method):
             "noise_state": {k: v.copy() for k, v in self.noise_state.items()},
             "config": dataclasses.asdict(self.config),
         }
+        if self.obs_normaliser is not None:
+            out["obs_norm"] = self.obs_normaliser.state_dict()
         if self.config.checkpoint_replay:
             out["replay"] = self.replay.state_dict()
         return out
@@ -315,6 +340,10 @@ class TD3Core(Method):
         self.noise_state = {k: np.asarray(v) for k, v in state.get("noise_state", {}).items()}
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
+        if self.obs_normaliser is not None:
+            if "obs_norm" not in state:
+                raise ValueError("this checkpoint has no observation statistics, but the method's obs_norm is on")
+            self.obs_normaliser.load_state_dict(state["obs_norm"])
 
 
 def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
