@@ -38,10 +38,12 @@ FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions
 #: (``actor_init_scale``, DDPG's 3e-3, so the untrained car drives straight), Polyak tau 0.05 (at 0.005
 #: the critic's values were still at 1-4 of the returns' 80-100 after 4,000 updates) and exploration
 #: noise 0.2 correlated in time (``exploration_noise_rho`` 0.9, a drift of about 1 s instead of a jitter
-#: that averages out).
+#: that averages out), and the observations normalised (``obs_norm``: the road-edge distances, the only
+#: features that tell the lanes apart, move by 0.19 per lane; without it the failing seeds drove one
+#: lane's path from both lanes).
 LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
                  policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
-                 target_noise=0.1, tau=0.05, actor_init_scale=3e-3)
+                 target_noise=0.1, tau=0.05, actor_init_scale=3e-3, obs_norm=True)
 #: ITD3 and TraCo: four gradient steps per env step (their networks are small enough) and the cures for
 #: the four ways their seeds failed: critic lr 3e-4 (at 1e-3 every first-layer ReLU of the critic died on
 #: the lone car's barely varying inputs), ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty:
@@ -64,10 +66,11 @@ LEARN_COIN = dict(LEARN_TD3_FOUR_STEPS, gradient_steps=2, local_hidden=32, gat_d
 #: KL penalty kept (without it 10 epochs at lr 1e-3 let a policy collapse late), and the learning rate
 #: decayed to 0 over the run's 80 updates (CleanRL's anneal_lr: the last policy of a run at a constant
 #: lr 1e-3 was still moving, and half the runs solved one lane only). CoPO's 1M-step defaults would
-#: barely move in this budget.
+#: barely move in this budget. The observations normalised, as for the TD3 family (``obs_norm``, CleanRL's PPO).
 LEARN_PPO_STEPS = 16_000
 LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
-                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9, lr_anneal_updates=LEARN_PPO_STEPS // 200)
+                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9, lr_anneal_updates=LEARN_PPO_STEPS // 200,
+                 obs_norm=True)
 LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
 #: every method's learning test: name -> (config, env steps, env overrides); TraCo gets the PPO family's
 #: 15 s (at LEARN_TD3: 5 of 6 seeds, against 1-2 of 3 with 10 s), ITD3 and COIN keep 10 s (ITD3 at

@@ -9,7 +9,8 @@ one seed would test one CPU's rounding path, not the method.
 
 docs/learning-tests.md is the record behind the settings and the rules: every seed measured at the
 current settings, the failures found on the way (a dead critic, an actor parked in tanh's saturation, a
-late flip to braking, a policy still moving at the end of a PPO run) and what was tried and not kept.
+late flip to braking, a policy still moving at the end of a PPO run, a car that could not tell the lanes
+apart) and what was tried and not kept.
 """
 from __future__ import annotations
 
@@ -23,18 +24,11 @@ from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # ITD3 (with the slower actor): 17 of 18 seeds reached 100%, the 18th 67% (docs/learning-tests.md):
-    # 2 of 3 must reach 80%, all 3 must reach 50%
-    "itd3": (2, 50.0),
-    # TraCo (ITD3's settings, 15 s to the end): 12 of 12 seeds reached 100%; as ITD3: 2 of 3 must reach 80%,
-    # all 3 must reach 50%
-    "traco": (2, 50.0),
-    # COIN (ITD3's settings at two gradient steps): 7 of 9 seeds reached 100%, the others 50% and 67%; seed 1 sits
-    # at exactly 50% here, so no floor: 2 of 3 must reach 80%
-    "coin": (2, 0.0),
-    # the PPO family with the learning rate annealed: 11 of 12 runs reached >= 80%, the twelfth 50% (one lane):
-    # 2 of 3 must reach 80%, all 3 must reach 50%
-    **{name: (2, 50.0) for name in ("ippo", "cppo", "mfpo", "copo")},
+    # with the observations normalised every seed measured learned (docs/learning-tests.md): ITD3 18 of 18
+    # seeds, TraCo 12 of 12, COIN 9 of 9, the PPO family all at >= 80% (IPPO's seed 1 at 83%), at one and two
+    # threads. Every method: 2 of 3 seeds must reach 80% and all 3 must reach 50%, a margin for another
+    # CPU's rounding that still fails a method that learns on one seed only or leaves a seed untrained
+    **{name: (2, 50.0) for name in ("itd3", "traco", "coin", "ippo", "cppo", "mfpo", "copo")},
 }
 
 
