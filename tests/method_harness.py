@@ -30,8 +30,8 @@ MethodFactory = Callable[..., Method]
 FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions=64, learning_starts=64)
 
 #: The small learning task (``learn_straight``): one agent on the 100 m "straight" road, no respawn.
-#: Success needs about full throttle from the first steps (91 m in 10 s) and the lane kept to +-0.8 m, so
-#: the policy must steer back, not just hold the wheel. Why every setting below is what it is, and every
+#: Success needs about full throttle from the first steps (91 m in 10 s) and the car kept on the two-lane,
+#: 7 m road (changing lanes is allowed), so the policy must steer back, not just hold the wheel. Why every setting below is what it is, and every
 #: seed measured with it: docs/learning-tests.md.
 #:
 #: The TD3 family's base: a small network, a short warm-up, the actor's output layer started near 0
