@@ -36,7 +36,7 @@ from torch import nn
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.neighbours import neighbour_matrix, squared_distances, within
 from coin_sumo.methods.nets import diag_gaussian_kl
-from coin_sumo.methods.obs_norm import ObsNormaliser
+from coin_sumo.methods import obs_norm
 
 
 @dataclass
@@ -308,7 +308,7 @@ class PPOCore(Method):
         self.np_rng = np.random.default_rng(self.seed + 2)  # method-specific draws (CoPO's LCFs)
         self.rollout = Rollout()
         #: running observation statistics (``obs_norm``), None = the networks read raw observations
-        self.obs_normaliser = ObsNormaliser(obs_dim) if cfg.obs_norm else None
+        self.obs_normaliser = obs_norm.ObsNormaliser(obs_dim) if cfg.obs_norm else None
         self._raw_actions: dict[str, np.ndarray] = {}  # agent id -> its unclipped sampled action
         self.n_updates = 0
         self.sgd_steps = 0
@@ -531,7 +531,7 @@ class PPOCore(Method):
                 "kl_coeff": self.kl_coeff, "n_updates": self.n_updates, "sgd_steps": self.sgd_steps,
                 "torch_gen": self.gen.get_state(), "np_rng": self.np_rng.bit_generator.state,
                 "config": dataclasses.asdict(self.config), **self.extra_state(),
-                **({"obs_norm": self.obs_normaliser.state_dict()} if self.obs_normaliser is not None else {})}
+                **obs_norm.checkpoint_entry(self.obs_normaliser)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.policy.load_state_dict(state["policy"])
@@ -543,10 +543,7 @@ class PPOCore(Method):
         self.gen.set_state(state["torch_gen"])
         self.np_rng.bit_generator.state = state["np_rng"]
         self.load_extra_state(state)
-        if self.obs_normaliser is not None:
-            if "obs_norm" not in state:
-                raise ValueError("this checkpoint has no observation statistics, but the method's obs_norm is on")
-            self.obs_normaliser.load_state_dict(state["obs_norm"])
+        obs_norm.restore(self.obs_normaliser, state)
         self.rollout.clear()
         self._raw_actions.clear()
 

@@ -29,7 +29,8 @@ class ObsNormaliser:
         self.dim, self.clip, self.eps = int(dim), float(clip), float(eps)
         # a negligible prior count (gymnasium's default is 1e-4 of mean 0 and var 1): the statistics are the data's
         self.stats = RunningMeanStd(epsilon=1e-12, shape=(self.dim,))
-        self._cache: dict[torch.device, tuple[torch.Tensor, torch.Tensor]] = {}  # device -> (mean, 1/std), float32
+        #: (mean, 1/std) in float32, as numpy arrays and per torch device; dropped whenever the statistics change
+        self._cache: dict[str | torch.device, tuple[Any, Any]] = {}
 
     def update(self, obs: np.ndarray) -> None:
         """Add a batch of raw observations [n, dim] to the statistics."""
@@ -38,16 +39,21 @@ class ObsNormaliser:
             self.stats.update(obs)
             self._cache.clear()
 
-    def _scale(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.stats.mean.astype(np.float32), (1.0 / np.sqrt(self.stats.var + self.eps)).astype(np.float32)
+    def _scale(self, device: torch.device | None = None) -> tuple[Any, Any]:
+        """(mean, 1/std) as float32 numpy arrays (device None) or tensors on ``device``, computed once per update."""
+        key = "numpy" if device is None else device
+        if key not in self._cache:
+            if "numpy" not in self._cache:
+                self._cache["numpy"] = (self.stats.mean.astype(np.float32),
+                                        (1.0 / np.sqrt(self.stats.var + self.eps)).astype(np.float32))
+            if device is not None:
+                self._cache[device] = tuple(torch.from_numpy(a).to(device) for a in self._cache["numpy"])
+        return self._cache[key]
 
     def __call__(self, obs: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
         """Normalised float32 copy of raw observations [..., dim] (a numpy array or a tensor, as given)."""
         if isinstance(obs, torch.Tensor):
-            if obs.device not in self._cache:
-                mean, inv = self._scale()
-                self._cache[obs.device] = (torch.from_numpy(mean).to(obs.device), torch.from_numpy(inv).to(obs.device))
-            mean_t, inv_t = self._cache[obs.device]
+            mean_t, inv_t = self._scale(obs.device)
             return ((obs.float() - mean_t) * inv_t).clamp(-self.clip, self.clip)
         mean, inv = self._scale()
         return np.clip((np.asarray(obs, np.float32) - mean) * inv, -self.clip, self.clip).astype(np.float32)
@@ -63,4 +69,20 @@ class ObsNormaliser:
         self._cache.clear()
 
 
-__all__ = ["ObsNormaliser"]
+
+def checkpoint_entry(normaliser: ObsNormaliser | None) -> dict[str, Any]:
+    """The method checkpoint's ``obs_norm`` entry (none without the option), for a method's ``state_dict``."""
+    return {} if normaliser is None else {"obs_norm": normaliser.state_dict()}
+
+
+def restore(normaliser: ObsNormaliser | None, state: dict[str, Any]) -> None:
+    """Load a method checkpoint's statistics into ``normaliser``; a checkpoint without them is refused when the
+    option is on (its networks were trained on other inputs)."""
+    if normaliser is None:
+        return
+    if "obs_norm" not in state:
+        raise ValueError("this checkpoint has no observation statistics, but the method's obs_norm is on")
+    normaliser.load_state_dict(state["obs_norm"])
+
+
+__all__ = ["ObsNormaliser", "checkpoint_entry", "restore"]

@@ -25,7 +25,7 @@ from torch import nn
 
 from coin_sumo.methods.base import ACT_DIM, OBS_DIM, STATE_DIM, JointFrame, Method
 from coin_sumo.methods.nets import freeze, soft_update
-from coin_sumo.methods.obs_norm import ObsNormaliser
+from coin_sumo.methods import obs_norm
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
 from coin_sumo.precision import autocast, input_and_output_layers, keep_fp32, resolve_precision
 
@@ -131,7 +131,7 @@ class TD3Core(Method):
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,
                                   np.float16 if cfg.obs_float16 else np.float32, seed=self.seed)
         #: running observation statistics (``obs_norm``), None = networks read raw observations
-        self.obs_normaliser = ObsNormaliser(obs_dim) if cfg.obs_norm else None
+        self.obs_normaliser = obs_norm.ObsNormaliser(obs_dim) if cfg.obs_norm else None
         self.np_rng = np.random.default_rng(self.seed + 1)  # exploration / warm-up actions
         self.gen = torch.Generator(device=self.device)  # target policy smoothing noise
         self.gen.manual_seed(self.seed + 2)
@@ -317,10 +317,8 @@ class TD3Core(Method):
             "last_frame_agents": self.last_frame_agents,
             "np_rng": self.np_rng.bit_generator.state, "torch_gen": self.gen.get_state(),
             "noise_state": {k: v.copy() for k, v in self.noise_state.items()},
-            "config": dataclasses.asdict(self.config),
+            "config": dataclasses.asdict(self.config), **obs_norm.checkpoint_entry(self.obs_normaliser),
         }
-        if self.obs_normaliser is not None:
-            out["obs_norm"] = self.obs_normaliser.state_dict()
         if self.config.checkpoint_replay:
             out["replay"] = self.replay.state_dict()
         return out
@@ -340,10 +338,7 @@ class TD3Core(Method):
         self.noise_state = {k: np.asarray(v) for k, v in state.get("noise_state", {}).items()}
         if "replay" in state:
             self.replay.load_state_dict(state["replay"])
-        if self.obs_normaliser is not None:
-            if "obs_norm" not in state:
-                raise ValueError("this checkpoint has no observation statistics, but the method's obs_norm is on")
-            self.obs_normaliser.load_state_dict(state["obs_norm"])
+        obs_norm.restore(self.obs_normaliser, state)
 
 
 def mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
