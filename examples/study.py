@@ -6,7 +6,8 @@ milestone, then test each kept policy deterministically on the benchmark's test 
     python examples/study.py --method scripted                           # the scripted driver's reference row
 
 Settings are the benchmark's: the ``paper`` profile's ``[method_config]`` keys where the method has them
-(the TD3 family's ``update_schedule``), else the method's defaults; the profile's train and test env
+(the TD3 family's ``update_schedule``, Algorithm 1's ``"per_agent"`` there, and ``checkpoint_replay``; the
+learning study's TD3-family runs pass ``--set update_schedule='"per_env_step"'``), else the method's defaults; the profile's train and test env
 (1000-step horizon); 20 agents; train seed 0; test seeds 0-4 (the quick profile's, the first 5 of the
 paper's), each run on the job's paired env seed, so every method meets the same five scenario instances.
 

@@ -48,7 +48,9 @@ def test_dry_run_prints_per_method_and_total_cost_from_the_calibration(tmp_path,
     assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
     total = method_line(out, "total:").strip()
     wall = 4.0 if (os.cpu_count() or 1) >= 2 else 8.0
-    assert total.startswith(f"total: 8.00 CPU hours; wall time about {wall:.2f} h (local executor, 2 workers")
+    assert total.startswith(f"total: 8.00 CPU hours (8.0 h of one core); wall time about {wall:.1f} h (local "
+                            "executor, 2 workers")
+    assert "longest single job: 2.5 h" in out  # a COIN job: 36,000 / 4 s
     # the test episodes are counted, not estimated: 2 test seeds + 2 sweep counts x 1 seed, 100 steps each
     assert re.search(r"not included: 2,400 env steps of test episodes", out)
 
@@ -65,7 +67,8 @@ def test_dry_run_uses_the_precision_and_widths_the_run_will_use_and_the_ray_assu
     assert "(bf16, narrow widths): 2.50 CPU hours" in method_line(out, "coin")
     assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
     total = method_line(out, "total:").strip()
-    assert total.startswith("total: 4.50 CPU hours; wall time about 1.25 h (ray executor, 64 workers, assumed one core")
+    assert total.startswith("total: 4.50 CPU hours (4.5 h of one core); wall time about 1.2 h (ray executor, 64 "
+                            "workers, assumed one core")
     code, out, err = dry_run(capsys, cal, "--set", "method_config.precision=bf16", "--set",
                              "method_config.widths=paper")
     assert code == 0, err
@@ -119,3 +122,47 @@ def test_perf_writes_a_calibration_that_the_dry_run_reads(tmp_path, capsys):
     out = res.out
     assert code == 0 and cal["cpu"] in out, res.err
     assert f"{7200 / row['env_steps_per_s'] / 3600:,.2f} CPU hours" in method_line(out, "ippo")
+
+
+def test_per_agent_updates_are_costed_from_the_calibrated_update_time(tmp_path, capsys):
+    """Algorithm 1's schedule on the bottleneck (20 agents): 19 critic steps per env step beyond the one the rates
+    include. itd3: 36,000 x (1/10 s + 19 x 0.050 s) = 37,800 s = 10.5 h a job, 21 CPU hours for 2; coin (narrow):
+    36,000 x (1/4 + 19 x 0.200) = 145,800 s = 40.5 h a job, 81; ippo (no schedule) stays 1. Total 103."""
+    cal = write_cal(tmp_path / "cal.json", updates=[
+        {"method": "itd3", "precision": "fp32", "widths": None, "update_cpu_ms": 50.0},
+        {"method": "coin", "precision": "fp32", "widths": "narrow", "update_cpu_ms": 200.0}], updates_cpu="Test CPU 9000")
+    code, out, err = dry_run(capsys, cal, "--set", 'method_config.update_schedule="per_agent"')
+    assert code == 0, err
+    assert "(fp32, up to 20 critic steps per env step): 21.00 CPU hours" in method_line(out, "itd3")
+    assert "(fp32, narrow widths, up to 20 critic steps per env step): 81.00 CPU hours" in method_line(out, "coin")
+    assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
+    assert method_line(out, "total:").strip().startswith("total: 103.00 CPU hours (4.3 days of one core)")
+    assert "longest single job: 40.5 h" in out
+    # two gradient steps per env step (per_env_step): one extra step each; itd3 36,000 x (0.1 + 0.05) = 1.5 h a job
+    code, out, err = dry_run(capsys, cal, "--set", "method_config.gradient_steps=2")
+    assert code == 0, err
+    assert "up to 2 critic steps per env step): 3.00 CPU hours" in method_line(out, "itd3")
+
+
+def test_per_agent_updates_without_a_calibrated_update_time_are_named_not_guessed(tmp_path, capsys):
+    code, out, err = dry_run(capsys, write_cal(tmp_path / "cal.json"), "--set",
+                             'method_config.update_schedule="per_agent"')
+    assert code == 0, err
+    assert "not estimated (no calibrated rate): itd3 on bottleneck (fp32, no update cost calibrated)" in out
+    assert "(fp32): 1.00 CPU hours" in method_line(out, "ippo")
+
+
+def test_the_paper_profile_follows_algorithm_1_and_quick_keeps_the_cheap_schedule():
+    """The paper profile's promise is the paper's protocol: Algorithm 1 updates once per agent transition; the
+    quick profile is the named cheaper schedule; the paper profile keeps the replay in its checkpoints."""
+    from coin_sumo.bench.config import load_profile
+
+    paper, quick = load_profile("paper")["method_config"], load_profile("quick")["method_config"]
+    assert paper["update_schedule"] == "per_agent" and paper["checkpoint_replay"] is True
+    assert quick["update_schedule"] == "per_env_step"
+
+
+@pytest.mark.parametrize("hours,text", [(0.25, "15 min"), (3.21, "3.2 h"), (47.9, "47.9 h"), (72.0, "3.0 days"),
+                                        (24 * 800, "2.2 years")])
+def test_durations_are_printed_in_the_unit_a_person_plans_in(hours, text):
+    assert cost.human_hours(hours) == text

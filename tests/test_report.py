@@ -219,6 +219,9 @@ def test_report_writes_every_output(report):
     assert "Bottleneck environment with 20 initialized agents" in tex
     assert "COIN (paper)$^{\\dagger}$" in tex and "Published numbers" in tex
     assert "Roundabout" not in tex  # the paper's rows of scenarios the run does not have are not typeset
+    # the TD3 family's update ratio is stated, read from the jobs' own configs (the smoke profile: one per env step)
+    assert ("TD3-family updates: ITD3, COIN: one critic step per env step, not Algorithm 1's one per agent "
+            "transition") in " ".join(tex.split())
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary["method"]) == {"itd3", "coin"} and set(summary["source"]) == {"run"}  # reference excluded
     assert {"mean", "std", "iqm", "iqm_ci_low", "iqm_ci_high"} <= set(summary.columns)
@@ -369,3 +372,16 @@ def test_store_says_how_methods_are_shown_and_a_plugin_row_gets_its_display_name
     assert res.returncode == 0 and "warning: no methods.json" in res.stderr
     tex = (copy / "report" / "table1.tex").read_text()
     assert "my-ddpg &" in tex and "itd3 &" in tex and "MyDDPG" not in tex  # names, in the run's order
+
+
+@pytest.mark.parametrize("cfg,words", [
+    ({"update_schedule": "per_agent", "gradient_steps": 1, "update_every": 1},
+     "one critic step per agent transition (Algorithm 1)"),
+    ({"update_schedule": "per_env_step", "gradient_steps": 4, "update_every": 1},
+     "4 critic steps per env step, not Algorithm 1's one per agent transition"),
+    ({"update_schedule": "per_env_step", "gradient_steps": 1, "update_every": 2},
+     "one critic step every 2 env steps, not Algorithm 1's one per agent transition")])
+def test_the_update_schedule_is_said_in_words(cfg, words):
+    from coin_sumo.report.data import schedule_words
+
+    assert schedule_words(cfg) == words

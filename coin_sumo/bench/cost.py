@@ -124,6 +124,34 @@ def _job_device(device: str) -> str:
     return device
 
 
+def _update_ms(cal: dict[str, Any], method: str, precision: str, widths: str | None) -> float | None:
+    """CPU ms of one critic step (its share of the delayed actor step included) from the calibration's
+    ``updates`` rows, measured by :func:`measure_update_costs`; None where the calibration has none."""
+    for r in cal.get("updates", []):
+        if (r.get("method"), r.get("precision"), r.get("widths")) == (method, precision, widths):
+            return float(r["update_cpu_ms"])
+    return None
+
+
+def extra_updates_per_env_step(method_cls: type, method_config: dict[str, Any], agents: int) -> float:
+    """Critic steps per env step beyond the one the calibrated rates include (the TD3 family's defaults:
+    one step per env step); 0 for a method without an update schedule (the PPO family).
+
+    ``per_agent`` (Algorithm 1) takes ``gradient_steps`` per agent of the frame: ``agents`` is the scenario's
+    agent count, an upper estimate (early, crash-heavy episodes have fewer alive)."""
+    fields = {f.name for f in dataclasses.fields(method_cls.Config)}
+    if "update_schedule" not in fields:
+        return 0.0
+    default = method_cls.Config()
+
+    def value(name: str) -> Any:
+        return method_config.get(name, getattr(default, name)) if name in fields else 1
+
+    steps, every = int(value("gradient_steps")), max(int(value("update_every")), 1)
+    per_call = steps * (agents if value("update_schedule") == "per_agent" else 1)
+    return max(per_call / every - 1.0, 0.0)
+
+
 def _rate(cal: dict[str, Any], method: str, scenario: str, precision: str, widths: str | None) -> float | None:
     for r in cal["rates"]:
         if (r["method"], r["scenario"], r["precision"], r.get("widths")) == (method, scenario, precision, widths):
@@ -143,27 +171,43 @@ def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str
     durations: list[float] = []
     missing: list[str] = []
     for j in jobs:
-        m = per.setdefault(j["method"], {"jobs": 0, "env_steps": 0, "cpu_s": 0.0, "missing": []})
+        m = per.setdefault(j["method"], {"jobs": 0, "env_steps": 0, "cpu_s": 0.0, "missing": [],
+                                         "updates_per_env_step": 1.0})
         precision, widths = job_setting(classes[j["method"]], j["method_config"], device)
         m["precision"], m["widths"] = precision, widths
         rate = _rate(cal, j["method"], j["scenario"], precision, widths)
+        extra = extra_updates_per_env_step(classes[j["method"]], j["method_config"], _agents(j))
+        update_ms = _update_ms(cal, j["method"], precision, widths) if extra > 0 else 0.0
         m["jobs"] += 1
         m["env_steps"] += j["train_env_steps"]
-        if rate is None:
-            what = f"{j['method']} on {j['scenario']} ({precision}" + (f", {widths} widths)" if widths else ")")
+        if extra > 0:
+            m["updates_per_env_step"] = max(m["updates_per_env_step"], 1.0 + extra)
+        if rate is None or update_ms is None:
+            what = (f"{j['method']} on {j['scenario']} ({precision}" + (f", {widths} widths" if widths else "")
+                    + (", no update cost calibrated" if rate is not None else "") + ")")
             if what not in m["missing"]:
                 m["missing"].append(what)
                 missing.append(what)
             continue
-        m["cpu_s"] += j["train_env_steps"] / rate
-        durations.append(j["train_env_steps"] / rate)
+        seconds = j["train_env_steps"] * (1.0 / rate + extra * update_ms / 1000.0)
+        m["cpu_s"] += seconds
+        durations.append(seconds)
     cores = os.cpu_count() or 1
     slots = min(workers, cores) if executor == "local" else workers
     return {"methods": per, "cpu_hours": sum(m["cpu_s"] for m in per.values()) / 3600,
             "wall_hours": makespan(durations, slots) / 3600, "slots": slots, "workers": workers,
-            "executor": executor, "missing": missing,
-            "test_env_steps": sum(_test_steps(j) for j in jobs),
-            "per_agent_updates": any(j["method_config"].get("update_schedule") == "per_agent" for j in jobs)}
+            "executor": executor, "missing": missing, "longest_job_hours": max(durations, default=0.0) / 3600,
+            "test_env_steps": sum(_test_steps(j) for j in jobs)}
+
+
+def _agents(job: dict[str, Any]) -> int:
+    """The agents of a job's training frames: the scenario's initial agent count (a built-in or a user's scenario)."""
+    from coin_sumo.scenarios import get_scenario
+
+    try:
+        return int(get_scenario(job["scenario"]).default_agents)
+    except (KeyError, ValueError, AttributeError):
+        return 1
 
 
 def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: str | Path | None = None,
@@ -179,6 +223,17 @@ def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: st
     if _job_device(device).startswith("cuda") and str(cal.get("device", "cpu")) == "cpu":
         text += "\n    note: the jobs will run on CUDA but the calibration was measured on a CPU"
     return text
+
+
+def human_hours(hours: float) -> str:
+    """A duration in the unit a person plans in: minutes, hours, days or years."""
+    if hours < 1:
+        return f"{hours * 60:.0f} min"
+    if hours < 48:
+        return f"{hours:.1f} h"
+    if hours < 24 * 730:
+        return f"{hours / 24:,.1f} days"
+    return f"{hours / (24 * 365):,.1f} years"
 
 
 def makespan(durations: list[float], slots: int) -> float:
@@ -203,6 +258,8 @@ def format_estimate(est: dict[str, Any], cal: dict[str, Any], path: Path) -> str
              f"{cal.get('torch_threads', 1)} thread per job, measured {cal.get('measured', '?')}):"]
     for name, m in est["methods"].items():
         setting = m["precision"] + (f", {m['widths']} widths" if m["widths"] else "")
+        if m.get("updates_per_env_step", 1.0) > 1.0:
+            setting += f", up to {m['updates_per_env_step']:g} critic steps per env step"
         line = (f"    {name:<18} {m['jobs']:>3} jobs, {m['env_steps']:,} env steps ({setting}): "
                 f"{m['cpu_s'] / 3600:,.2f} CPU hours")
         if m["missing"]:
@@ -214,14 +271,58 @@ def format_estimate(est: dict[str, Any], cal: dict[str, Any], path: Path) -> str
     else:
         how = (f"ray executor, {est['workers']} workers, assumed one core each at the calibrated CPU's speed "
                "(the cluster's own CPUs may be faster or slower)")
-    lines.append(f"    total: {est['cpu_hours']:,.2f} CPU hours; wall time about {est['wall_hours']:,.2f} h "
-                 f"({how})" + (" (excluding the settings not estimated)" if est["missing"] else ""))
+    lines.append(f"    total: {est['cpu_hours']:,.2f} CPU hours ({human_hours(est['cpu_hours'])} of one core); wall time "
+                 f"about {human_hours(est['wall_hours'])} ({how})"
+                 + (" (excluding the settings not estimated)" if est["missing"] else ""))
+    if est.get("longest_job_hours"):
+        lines.append(f"    longest single job: {human_hours(est['longest_job_hours'])}: no number of workers makes the "
+                     "run shorter than that")
     lines.append(f"    not included: {est['test_env_steps']:,} env steps of test episodes (no updates), start-up, "
                  "checkpoints")
-    if est.get("per_agent_updates"):
-        lines.append("    note: the rates are for one update per env step; update_schedule = per_agent makes one per "
-                     "live agent, so the TD3 family's estimate is far too low")
+    if any(m.get("updates_per_env_step", 1.0) > 1.0 for m in est["methods"].values()):
+        lines.append("    critic steps beyond one per env step are costed at the calibration's CPU time per update"
+                     + (f" ({cal['updates_cpu']}, measured {cal.get('updates_measured', '?')})" if cal.get("updates_cpu")
+                        else "") + ", at the scenario's full agent count (an upper estimate: early episodes "
+                     "have fewer cars alive)")
     return "\n".join(lines)
+
+
+def measure_update_costs(methods: list[str], agents: int = 20, repeats: int = 25,
+                         coin_widths: tuple[str, ...] = ("paper", "narrow"),
+                         precisions: tuple[str, ...] = ("fp32",)) -> list[dict[str, Any]]:
+    """CPU ms (process time, the jobs' one thread) of one critic step of each TD3-family method at its default
+    batch, on synthetic frames of ``agents`` agents, averaged over whole policy-delay cycles (the delayed actor
+    step's share included): the cost of every critic step the per-agent schedule adds."""
+    import torch
+
+    from coin_sumo.bench.perf.frames import BENCH_FRAMES, synthetic_frames
+    from coin_sumo.bench.perf.td3_updates import make_with
+    from coin_sumo.methods.registry import get_method
+
+    torch.set_num_threads(1)
+    rows = []
+    for name in methods:
+        cls = get_method(name)
+        fields = {f.name for f in dataclasses.fields(cls.Config)}
+        if "update_schedule" not in fields:
+            continue
+        for widths in coin_widths if "widths" in fields else (None,):
+            for precision in precisions:
+                over = {"precision": precision, **({"widths": widths} if widths else {})}
+                m = make_with(name, "cpu", 0, learning_starts=0, warmup_transitions=0, **over)
+                for f in synthetic_frames(100, agents, 0, **BENCH_FRAMES):
+                    m.observe(f)
+                delay = int(getattr(m.config, "policy_delay", 1) or 1)
+                n = delay * max(1, repeats // delay)
+                for _ in range(delay):
+                    m.update()
+                t0 = time.process_time()
+                for _ in range(n):
+                    m.update()
+                ms = (time.process_time() - t0) / n * 1e3
+                rows.append({"method": name, "precision": precision, "widths": widths, "agents": agents,
+                             "update_cpu_ms": round(ms, 2)})
+    return rows
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -243,6 +344,9 @@ def main(argv: list[str] | None = None) -> None:
                          args.scenarios.split(",") if args.scenarios else None, args.train_steps, args.ppo_steps,
                          coin_widths=tuple(args.coin_widths.split(",")))
     cal = calibration_from_perf(res)
+    cal["updates"] = measure_update_costs(sorted({r["method"] for r in cal["rates"]}),
+                                          coin_widths=tuple(args.coin_widths.split(",")))
+    cal["updates_cpu"], cal["updates_measured"] = cal["cpu"], time.strftime("%Y-%m-%d %H:%M")
     write_calibration(cal, Path(args.out))
     print(f"wrote the run-cost calibration ({len(cal['rates'])} rates, {cal['cpu']}) to {args.out}")
 
@@ -255,9 +359,11 @@ __all__ = [
     "cpu_model",
     "estimate",
     "format_estimate",
+    "human_hours",
     "job_setting",
     "load_calibration",
     "makespan",
+    "measure_update_costs",
     "write_calibration",
 ]
 

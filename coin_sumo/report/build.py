@@ -177,8 +177,9 @@ def write_tables(rep: Report, data: StoreData, typeset: pd.DataFrame, ref: pd.Da
     b1 = table_blocks(data, main_methods, ref, reference_label,
                       [m for m in _known_methods() + list(data.methods) if m not in compared])
     mixed = f"; {tex_escape(data.mixed_label)}, not the paper's protocol" if data.mixed_label else ""
+    schedule = f" {tex_escape(data.schedule_label)}." if data.schedule_label else ""
     caption = ("Comparative results of the methods in each traffic environment (coin-bench run "
-               f"{tex_escape(data.root.name)}{mixed}). " + rules_caption("Reference rows are ranked among themselves."
+               f"{tex_escape(data.root.name)}{mixed}).{schedule} " + rules_caption("Reference rows are ranked among themselves."
                                                                   if ref is not None else ""))
     _write(rep, "table1.tex", latex_document(latex_table(typeset, b1, caption, "tab:coin-bench-table1",
                                                          notes=notes), "table1.tex"))

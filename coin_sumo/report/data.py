@@ -110,6 +110,18 @@ def read_method_table(root: Path, warnings: list[str]) -> MethodTable:
     return MethodTable(list(groups), good)
 
 
+def schedule_words(cfg: dict[str, Any]) -> str:
+    """A TD3-family config's update ratio in words: per agent transition is Algorithm 1's, anything less is not."""
+    steps, every = int(cfg.get("gradient_steps", 1) or 1), int(cfg.get("update_every", 1) or 1)
+    if cfg.get("update_schedule") == "per_agent":
+        n = "one critic step" if steps == 1 else f"{steps} critic steps"
+        return (f"{n} per agent transition (Algorithm 1)" if every == 1
+                else f"{n} per agent of every {every}th env step (below Algorithm 1's one per agent transition)")
+    n = "one critic step" if steps == 1 else f"{steps} critic steps"
+    per = "per env step" if every == 1 else f"every {every} env steps"
+    return f"{n} {per}, not Algorithm 1's one per agent transition"
+
+
 @dataclass
 class Job:
     id: str
@@ -152,6 +164,33 @@ class StoreData:
             return ""
         return (f"mixed traffic: {mixed.get('background', '?')} SUMO-driven vehicles "
                 f"({mixed.get('model', 'Krauss')}) among the agents")
+
+    def update_schedules(self) -> dict[str, str]:
+        """method -> how often its critic was updated, for the methods whose job configs have an update schedule
+        (the TD3 family), read from each finished job's ``config.json`` (``method_config_full``)."""
+        out: dict[str, str] = {}
+        for job in self.done():
+            try:
+                cfg = json.loads((job.dir / "config.json").read_text()).get("method_config_full", {})
+            except (OSError, ValueError, AttributeError):
+                continue
+            if not isinstance(cfg, dict) or "update_schedule" not in cfg:
+                continue
+            out.setdefault(job.method, schedule_words(cfg))
+        return out
+
+    @property
+    def schedule_label(self) -> str:
+        """One sentence on the TD3 family's update ratio ("" when the run has no TD3-family method): Algorithm 1
+        of the COIN paper updates once per agent transition; one update per env step is 1/N of that."""
+        by_words: dict[str, list[str]] = {}
+        schedules = self.update_schedules()
+        for method in [m for m in self.methods if m in schedules]:  # the tables' row order
+            by_words.setdefault(schedules[method], []).append(self.display_name(method))
+        if not by_words:
+            return ""
+        parts = [f"{', '.join(names)}: {words}" for words, names in by_words.items()]
+        return "TD3-family updates: " + "; ".join(parts)
 
     @property
     def scenarios(self) -> list[str]:

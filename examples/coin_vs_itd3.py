@@ -1,0 +1,172 @@
+"""COIN against ITD3 on the bottleneck, trained long enough to compare: curves, table and paired test.
+
+The runs are ``examples/study.py`` at the learning study's setting (the bottleneck with 20 agents, the
+paper profile's 1000-step train and test env, test seeds 0-4 on the job's paired env seeds), one update
+per env step (the quick profile's schedule), COIN at the narrow widths, 150,000 env steps, the policy
+kept and tested every 25,000, each run pinned to one core, in pieces that resume with the replay:
+
+    taskset -c 0 python examples/study.py --method coin --seed 0 --env-steps 150000 --every 25000 \\
+        --set checkpoint_replay=true --set update_schedule='"per_env_step"' --set widths='"narrow"' \\
+        --checkpoint-every 10000 --out results/coin-vs-itd3/seed0
+    (the same for --method itd3 without widths, and for --seed 1)
+    python examples/coin_vs_itd3.py        # results/coin-vs-itd3/curves.png, table.md, docs/coin-vs-itd3.md's table
+
+Reads results/coin-vs-itd3/seed*/{coin,itd3}/ (test_episodes.csv, train_log.csv, summary.json, and
+cpu_time.csv, the process CPU time sampled once a minute beside each run). Writes:
+
+- ``curves.png``: test success (mean over test seeds, one line per train seed, the mean of the seeds bold)
+  against env steps, and against the training process's CPU hours;
+- ``table.md``: test success / collision / off-road (%) per method, train seed and kept policy;
+- the paired comparison at the last checkpoint both methods have on every train seed they share: the
+  benchmark's paired t-test (``coin_sumo.stats.paired_ttest``) on episodes paired by (train seed, test
+  seed), i.e. the same scenario instance, with the number of pairs it rests on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = ROOT / "results" / "coin-vs-itd3"
+DOC = ROOT / "docs" / "coin-vs-itd3.md"
+METHODS = ("itd3", "coin")
+COLOURS = {"itd3": "#1f77b4", "coin": "#d62728", "traco": "#2ca02c"}
+BEGIN, END = "<!-- coin-vs-itd3 table: begin -->", "<!-- coin-vs-itd3 table: end -->"
+
+
+def load(study: Path) -> tuple[pd.DataFrame, dict[tuple[str, int], pd.DataFrame], dict[tuple[str, int], dict]]:
+    """(test episodes of every run, each run's CPU-time samples, each run's summary)."""
+    tests, cpu, summaries = [], {}, {}
+    for run in sorted(study.glob("seed*/*/")):
+        method, seed = run.name, int(run.parent.name.removeprefix("seed"))
+        if (run / "test_episodes.csv").exists():
+            df = pd.read_csv(run / "test_episodes.csv")
+            df["method"], df["train_seed"] = method, seed
+            tests.append(df)
+        if (run / "cpu_time.csv").exists():
+            cpu[(method, seed)] = pd.read_csv(run / "cpu_time.csv")
+        if (run / "summary.json").exists():
+            summaries[(method, seed)] = json.loads((run / "summary.json").read_text())
+    return (pd.concat(tests, ignore_index=True) if tests else pd.DataFrame()), cpu, summaries
+
+
+def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
+    """The run's process CPU hours when it had logged ``env_steps`` (interpolated between minute samples;
+    a run resumed in a new process adds that process's time to the ones before)."""
+    if samples is None or samples.empty:
+        return float("nan")
+    s = samples.sort_values("unix_time")
+    total, parts = 0.0, []
+    for _, g in s.groupby("pid", sort=False):  # one process per piece; pieces follow each other
+        parts.append((g["env_steps_logged"].to_numpy(), g["process_cpu_s"].to_numpy() + total))
+        total = float(parts[-1][1][-1])
+    steps = np.concatenate([p[0] for p in parts])
+    secs = np.concatenate([p[1] for p in parts])
+    if env_steps > steps.max():
+        return float("nan")
+    return float(np.interp(env_steps, steps, secs)) / 3600
+
+
+def table(tests: pd.DataFrame) -> str:
+    g = tests.groupby(["method", "train_seed", "checkpoint_env_steps"])
+    agg = g[["success_rate", "collision_rate", "off_road_rate"]].mean().reset_index()
+    n = g.size().reset_index(name="episodes")
+    agg = agg.merge(n, on=["method", "train_seed", "checkpoint_env_steps"])
+    steps = sorted(agg["checkpoint_env_steps"].unique())
+    head = "| method | train seed | " + " | ".join(f"{s // 1000}k" for s in steps) + " |"
+    lines = [head, "|---|---|" + "---|" * len(steps)]
+    for (method, seed), rows in agg.groupby(["method", "train_seed"], sort=False):
+        by = rows.set_index("checkpoint_env_steps")
+        cells = [f"{by.loc[s, 'success_rate']:.1f} / {by.loc[s, 'collision_rate']:.1f} / {by.loc[s, 'off_road_rate']:.1f}"
+                 if s in by.index else "-" for s in steps]
+        lines.append(f"| {method.upper() if method != 'coin' else 'COIN'} | {seed} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def paired(tests: pd.DataFrame) -> str:
+    """The paired t-test of COIN against ITD3 at the last checkpoint present for both on the shared seeds."""
+    from coin_sumo.stats import paired_ttest
+
+    have = {m: tests[tests["method"] == m] for m in METHODS}
+    if any(d.empty for d in have.values()):
+        return "No paired comparison yet: " + ", ".join(m for m, d in have.items() if d.empty) + " has no tests."
+    seeds = sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"]))
+    common = None
+    for m in METHODS:
+        for s in seeds:
+            steps = set(have[m][have[m]["train_seed"] == s]["checkpoint_env_steps"])
+            common = steps if common is None else common & steps
+    if not common:
+        return "No checkpoint is tested for both methods on a shared train seed yet."
+    at = max(common)
+    lines = [f"At {at:,} env steps, train seeds {seeds}, test seeds paired by scenario instance "
+             "(train seed, test seed): COIN minus ITD3, scipy's ttest_rel, two-sided.", "",
+             "| metric | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |", "|---|---|---|---|---|---|---|---|---|"]
+    for metric in ("success_rate", "collision_rate", "off_road_rate", "mean_return"):
+        ref = have["coin"][(have["coin"]["checkpoint_env_steps"] == at) & have["coin"]["train_seed"].isin(seeds)]
+        base = have["itd3"][(have["itd3"]["checkpoint_env_steps"] == at) & have["itd3"]["train_seed"].isin(seeds)]
+        r = paired_ttest(ref, base, metric, reference="coin", baseline="itd3")
+        if np.isnan(r.p):
+            lines.append(f"| {metric} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | "
+                         f"{r.mean_diff:.2f} | - | - | - | - ({r.note}) |")
+            continue
+        lines.append(f"| {metric} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:+.2f} | "
+                     f"[{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f} |")
+    return "\n".join(lines)
+
+
+def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), dpi=150)
+    axes = fig.subplots(1, 2)
+    per = tests.groupby(["method", "train_seed", "checkpoint_env_steps"])["success_rate"].mean().reset_index()
+    for method, g in per.groupby("method"):
+        colour = COLOURS.get(method, "k")
+        for seed, gs in g.groupby("train_seed"):
+            gs = gs.sort_values("checkpoint_env_steps")
+            axes[0].plot(gs["checkpoint_env_steps"] / 1000, gs["success_rate"], "o-", color=colour, alpha=0.45, lw=1)
+            hours = [cpu_hours_at(cpu.get((method, seed)), int(s)) for s in gs["checkpoint_env_steps"]]
+            axes[1].plot(hours, gs["success_rate"], "o-", color=colour, alpha=0.45, lw=1)
+        mean = g.groupby("checkpoint_env_steps")["success_rate"].mean()
+        axes[0].plot(mean.index / 1000, mean.values, "-", color=colour, lw=2.5,
+                     label=f"{'COIN' if method == 'coin' else method.upper()} (mean of {g['train_seed'].nunique()} seeds)")
+    axes[0].set_xlabel("training env steps (thousands)")
+    axes[1].set_xlabel("training process CPU hours (one core)")
+    for ax in axes:
+        ax.set_ylabel("test success (%), 5 test seeds")
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=9)
+    axes[0].legend(fontsize=9)
+    fig.suptitle("Bottleneck, 20 agents, one update per env step: thin lines = train seeds", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--study", default=str(STUDY))
+    args = p.parse_args(argv)
+    study = Path(args.study)
+    tests, cpu, summaries = load(study)
+    if tests.empty:
+        raise SystemExit(f"coin_vs_itd3: no test_episodes.csv under {study}/seed*/*/ yet")
+    figure(tests, cpu, study)
+    cpus = sorted({s.get("cpu", "?") for s in summaries.values()}) or ["?"]
+    text = "\n\n".join([
+        "Test success / collision / off-road rate (%), mean of the 5 test episodes of each kept policy:", table(tests),
+        paired(tests),
+        f"CPU: {', '.join(cpus)}. Written by `python examples/coin_vs_itd3.py` from results/coin-vs-itd3/."])
+    (study / "table.md").write_text(text + "\n")
+    if DOC.exists() and BEGIN in DOC.read_text():
+        head, rest = DOC.read_text().split(BEGIN, 1)
+        DOC.write_text(head + BEGIN + "\n" + text + "\n" + END + rest.split(END, 1)[1])
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
