@@ -34,7 +34,8 @@ ENV_COUNT_KEYS = ("num_finished", "num_success", "num_collision", "num_off_road"
 #: Keys an env reports beyond these follow them, in the order they first appear.
 EPISODE_COLUMNS = ("method", "scenario", "train_seed", "test_seed", "initial_agents", "seed", "steps", "agents_seen",
                    "wall_s", *METRIC_KEYS, *ENV_COUNT_KEYS)
-#: the columns of collisions.csv: one row per collision (the header alone when there is none)
+#: the columns of collisions.csv (one row per collision) and off_roads.csv (one per car that left the road); the
+#: header alone when there is none
 COLLISION_COLUMNS = ("test_seed", "seed", "agent", "step", "x", "y")
 
 
@@ -44,6 +45,7 @@ def run_episode(method: Method, env: Any, seed: int, record_trajectories: bool =
     ep = Rollout(env, method_act(method, deterministic=True), int(seed), max_steps=max_steps)
     traj: dict[str, list[tuple[int, float, float]]] = {}
     collisions: list[dict[str, Any]] = []
+    off_roads: list[dict[str, Any]] = []  # where cars left the road (the report marks them beside the collisions)
     outcomes: dict[str, str] = {}
     seen: set[str] = set(env.agents)
     if record_trajectories:
@@ -63,6 +65,8 @@ def run_episode(method: Method, env: Any, seed: int, record_trajectories: bool =
                 outcomes[a] = oc
                 if oc == "collision" and s is not None:
                     collisions.append({"agent": a, "step": t, "x": float(s[0]), "y": float(s[1])})
+                elif oc == "off_road" and s is not None:
+                    off_roads.append({"agent": a, "step": t, "x": float(s[0]), "y": float(s[1])})
     metrics = ep.metrics()
     row: dict[str, Any] = {"seed": int(seed), "steps": ep.steps, "agents_seen": len(seen),
                            "wall_s": round(time.perf_counter() - t0, 3)}
@@ -71,7 +75,7 @@ def run_episode(method: Method, env: Any, seed: int, record_trajectories: bool =
     for k, v in metrics.items():  # counts and anything else the env reports
         if k not in row:
             row[k] = _py(v)
-    return {"row": row, "trajectories": traj, "collisions": collisions, "outcomes": outcomes}
+    return {"row": row, "trajectories": traj, "collisions": collisions, "off_roads": off_roads, "outcomes": outcomes}
 
 
 def _py(v: Any) -> Any:
@@ -86,7 +90,8 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
     """Run ``method`` deterministically on each env seed in ``test_seeds``; one episode per seed.
 
     :return: ``{"episodes": [row, ...], "trajectories": {seed: {agent: [(step, x, y), ...]}},
-        "collisions": [{"seed", "agent", "step", "x", "y"}, ...], "scenario", "method", "num_agents"}``.
+        "collisions": [{"seed", "agent", "step", "x", "y"}, ...], "off_roads": [the same, where cars left the
+        road], "scenario", "method", "num_agents"}``.
         Each row has method, scenario, seed, initial_agents (the episode's initial agent count),
         agents_seen, steps, the six metrics and the env's counts (num_agents = agents counted, ...).
     """
@@ -99,6 +104,7 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
     rows: list[dict[str, Any]] = []
     trajectories: dict[int, dict[str, list[tuple[int, float, float]]]] = {}
     collisions: list[dict[str, Any]] = []
+    off_roads: list[dict[str, Any]] = []
     try:
         for seed in test_seeds:
             ep = run_episode(method, env, int(seed), record_trajectories)
@@ -108,10 +114,11 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
             if record_trajectories:
                 trajectories[int(seed)] = ep["trajectories"]
             collisions += [{"seed": int(seed), **c} for c in ep["collisions"]]
+            off_roads += [{"seed": int(seed), **c} for c in ep["off_roads"]]
     finally:
         env.close()
     return {"method": method.name, "scenario": scenario, "num_agents": num_agents, "episodes": rows,
-            "trajectories": trajectories, "collisions": collisions}
+            "trajectories": trajectories, "collisions": collisions, "off_roads": off_roads}
 
 
 # ---- the store's test files: one schema, one writer ---------------------------------------------------------
@@ -146,7 +153,8 @@ def write_episodes(path: str | Path, rows: list[dict[str, Any]]) -> None:
 
 def write_evaluation(result: dict[str, Any], out_dir: str | Path, train_seed: int,
                      test_seeds: Sequence[int] | None = None) -> dict[str, str]:
-    """Write ``test_episodes.csv``, ``collisions.csv`` and ``trajectories.json`` of ``evaluate``'s result, atomically.
+    """Write ``test_episodes.csv``, ``collisions.csv``, ``off_roads.csv`` (where cars left the road; the same columns)
+    and ``trajectories.json`` of ``evaluate``'s result, atomically.
 
     :param train_seed: the seed the policy was trained with.
     :param test_seeds: the test seed of each episode (None: the env seeds themselves, as in ``coin-bench train``).
@@ -159,6 +167,9 @@ def write_evaluation(result: dict[str, Any], out_dir: str | Path, train_seed: in
     write_episodes(out / "test_episodes.csv", rows)
     collisions = [{"test_seed": test_of[c["seed"]], **c} for c in result["collisions"]]
     atomic_write_text(out / "collisions.csv", _csv_text(COLLISION_COLUMNS, collisions))
+    off_roads = [{"test_seed": test_of[c["seed"]], **c} for c in result.get("off_roads", [])]
+    atomic_write_text(out / "off_roads.csv", _csv_text(COLLISION_COLUMNS, off_roads))
+    paths["off_roads"] = str(out / "off_roads.csv")
     if result.get("trajectories"):
         atomic_write_json(out / "trajectories.json", {str(test_of[s]): t for s, t in result["trajectories"].items()})
         paths["trajectories"] = str(out / "trajectories.json")

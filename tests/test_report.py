@@ -230,6 +230,13 @@ def test_report_writes_every_output(report):
     assert set(stats["bonferroni_method"]) == {"bonferroni"} and set(stats["holm_method"]) == {"holm"}
     html = (out / "index.html").read_text()
     assert html.count("data:image/png;base64,") >= 5 and "src='figures/" not in html
+    # the page a reader sees: the smoke banner, the units and episodes per cell, the t-tests' reader columns only
+    assert "Smoke profile: these numbers mean nothing" in html
+    assert "(2 per cell: 1 train seeds x 2 test seeds); success rate in %" in html
+    stats_part = html.split("<h2>Paired t-tests</h2>", 1)[1].split("<h2>", 1)[0]
+    assert "mean diff. [95% CI]" in stats_part and "Bonferroni" in stats_part
+    assert "bonferroni_alpha" not in stats_part and "missing_in_baseline" not in stats_part
+    assert "red crosses cars that left the road" in html
 
 
 @needs_pdflatex

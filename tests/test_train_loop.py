@@ -238,6 +238,31 @@ def test_evaluate_trajectories_and_collision_points():
         assert traj[c["agent"]][-1] == (c["step"], c["x"], c["y"])
 
 
+class FullLock(Recorder):
+    """Steers to full lock at full throttle: every car leaves the road within a few seconds."""
+
+    name: ClassVar[str] = "full-lock"
+
+    def act(self, obs, agent_ids, states=None, deterministic=False):
+        return np.tile(np.array([1.0, 1.0], np.float32), (len(obs), 1))
+
+
+def test_evaluate_records_where_cars_left_the_road(tmp_path):
+    """off_roads.csv beside collisions.csv: one point per car the env counted off the road, its last position."""
+    from coin_sumo.evaluate import evaluate, write_evaluation
+
+    ev = evaluate(FullLock(), "bottleneck", [4], env_overrides={"horizon": 1, "max_agent_steps": 80})
+    row, traj = ev["episodes"][0], ev["trajectories"][4]
+    assert row["num_off_road"] > 0 and len(ev["off_roads"]) == row["num_off_road"]
+    for c in ev["off_roads"]:
+        assert traj[c["agent"]][-1] == (c["step"], c["x"], c["y"])
+    write_evaluation(ev, tmp_path, train_seed=0, test_seeds=[7])
+    with open(tmp_path / "off_roads.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert csv_header(tmp_path / "off_roads.csv") == COLLISION_HEADER and len(rows) == row["num_off_road"]
+    assert {r["test_seed"] for r in rows} == {"7"}
+
+
 def test_cli_helpers_list_and_single_job_train(tmp_path, capsys):
     from coin_sumo.cli import build_parser
 

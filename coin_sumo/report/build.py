@@ -340,12 +340,14 @@ def stats_latex(tests: pd.DataFrame, method: str, alpha: float, label: Callable[
 
 
 def stats_html(tests: pd.DataFrame, method: str, alpha: float) -> str:
+    """The columns a reader needs (the decision and why a test was not made); stats.csv has every column."""
     if tests.empty:
         return "<p>No tests.</p>"
-    cols = ["scenario", "metric", "baseline", "n_pairs", "mean_diff", "ci_low", "ci_high", "t", "df", "p",
-            "bonferroni_alpha", "bonferroni_reject", "holm_p_adj", "holm_reject", "missing_in_reference",
-            "missing_in_baseline", "note"]
-    return tests[cols].to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="–", classes="plain")
+    rows = [{"scenario": t.scenario, "metric": t.metric, "baseline": t.baseline, "pairs": int(t.n_pairs),
+             "mean diff. [95% CI]": (f"{fmt_num(t.mean_diff, 2)} [{fmt_num(t.ci_low, 2)}, {fmt_num(t.ci_high, 2)}]"),
+             "p": fmt_num(t.p, 4), "Bonferroni": _decision(t.bonferroni_reject), "Holm": _decision(t.holm_reject),
+             "note": test_note(t)} for _, t in tests.iterrows()]
+    return pd.DataFrame(rows).to_html(index=False, na_rep="–", classes="plain")
 
 
 __all__ = ["COMPARED_WITH", "COMPARISONS", "Report", "build_report", "comparison_members", "parse_against",

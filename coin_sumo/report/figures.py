@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from coin_sumo.report.data import StoreData
 from coin_sumo.report.network import lane_outline, nearest_edges, read_network
 
-DPI = 100
+DPI = 150
 PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
            "#bcbd22", "#17becf", "#393b79", "#637939", "#8c6d31", "#843c39"]
 
@@ -59,7 +59,7 @@ def figure_legend(fig: Figure) -> None:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(lab, h)
     if seen:
-        fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=min(len(seen), 7), fontsize=7,
+        fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=min(len(seen), 7), fontsize=9,
                    frameon=False)
 
 
@@ -157,7 +157,7 @@ def radar(summary: pd.DataFrame, scenarios: list[str], methods: list[str], out: 
         ax.set_xticklabels(["success", "safety", "efficiency"], fontsize=8)
         ax.set_ylim(0, 1.05)
         ax.set_yticks([0.25, 0.5, 0.75, 1.0])
-        ax.set_yticklabels([], fontsize=6)
+        ax.set_yticklabels([], fontsize=8)
         ax.set_title(_scenario_title(s), fontsize=10, pad=14)
     figure_legend(fig)
     fig.subplots_adjust(left=0.1, right=0.9, top=0.82, bottom=0.16, wspace=0.6)
@@ -228,8 +228,17 @@ def pick_episode(data: StoreData, scenario: str) -> tuple[int, int] | None:
     return min(keys) if keys else None
 
 
+def _points(path: Path, test_seed: int) -> pd.DataFrame | None:
+    """The rows of a collisions.csv-like file for one test seed (None when the file is absent or empty)."""
+    if not path.exists() or path.stat().st_size <= 1:
+        return None
+    df = pd.read_csv(path)
+    return df[df["test_seed"] == test_seed] if "test_seed" in df else df
+
+
 def trajectories(data: StoreData, scenario: str, out: Path, net_file: Path | None = None) -> FigureFile | None:
-    """One test episode per method over the scenario's network, coloured by spawn road, collisions black."""
+    """One test episode per method over the scenario's network, coloured by spawn road, collisions black, cars
+    that left the road red crosses (off_roads.csv; a store written without it shows collisions only)."""
     from coin_sumo.scenarios import get_scenario
 
     ep = pick_episode(data, scenario)
@@ -243,10 +252,8 @@ def trajectories(data: StoreData, scenario: str, out: Path, net_file: Path | Non
         if job is None or not (job.dir / "trajectories.json").exists():
             continue
         trajs = json.loads((job.dir / "trajectories.json").read_text()).get(str(j), {})
-        col = pd.read_csv(job.dir / "collisions.csv") if (job.dir / "collisions.csv").stat().st_size > 1 else None
-        if col is not None and "test_seed" in col:
-            col = col[col["test_seed"] == j]
-        panels.append((m, trajs, col))
+        col, off = (_points(job.dir / name, j) for name in ("collisions.csv", "off_roads.csv"))
+        panels.append((m, trajs, col, off))
     if not panels:
         return None
     n = len(panels)
@@ -254,11 +261,11 @@ def trajectories(data: StoreData, scenario: str, out: Path, net_file: Path | Non
     nrow = math.ceil(n / ncol)
     fig = Figure(figsize=(3.6 * ncol, 3.8 * nrow))
     axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
-    starts = {(m, a): tr[0][1:] for m, trajs, _ in panels for a, tr in trajs.items() if tr}
+    starts = {(m, a): tr[0][1:] for m, trajs, _, _ in panels for a, tr in trajs.items() if tr}
     roads = dict(zip(starts, nearest_edges(net_file, list(starts.values())))) if starts else {}
     road_names = sorted(set(roads.values()))
     road_color = {r: PALETTE[i % len(PALETTE)] for i, r in enumerate(road_names)}
-    for ax, (m, trajs, col) in zip(axes, panels):
+    for ax, (m, trajs, col, off) in zip(axes, panels):
         draw_network(ax, net_file)
         for a, tr in trajs.items():
             if not tr:
@@ -267,22 +274,25 @@ def trajectories(data: StoreData, scenario: str, out: Path, net_file: Path | Non
             color = road_color.get(roads.get((m, a)), "k")
             ax.plot(xy[:, 0], xy[:, 1], color=color, lw=0.8, alpha=0.85, zorder=2)
             ax.plot(xy[:1, 0], xy[:1, 1], "o", color=color, ms=1.8, zorder=2)  # start (visible if it never moved)
-        ncoll = 0
-        if col is not None and len(col):
-            ax.scatter(col["x"], col["y"], s=14, c="black", zorder=3)
-            ncoll = len(col)
-        ax.set_title(f"{data.display_name(m)}: {len(trajs)} agents, {ncoll} collisions", fontsize=8)
+        ncoll = len(col) if col is not None else 0
+        if ncoll:
+            ax.scatter(col["x"], col["y"], s=16, c="black", zorder=3)
+        noff = len(off) if off is not None else 0
+        if noff:
+            ax.scatter(off["x"], off["y"], s=22, c="#d62728", marker="x", linewidths=1.2, zorder=3)
+        ax.set_title(f"{data.display_name(m)}: {len(trajs)} agents, {ncoll} collisions, {noff} off road", fontsize=10)
         ax.set_xticks([])
         ax.set_yticks([])
     for ax in axes[n:]:
         ax.set_axis_off()
     handles = [axes[0].plot([], [], color=road_color[r], lw=2)[0] for r in road_names]
-    handles.append(axes[0].scatter([], [], s=14, c="black"))
-    fig.legend(handles, [f"from {r}" for r in road_names] + ["collision"], loc="lower center",
-               ncol=min(len(handles), 6), fontsize=7, frameon=False)
+    handles.append(axes[0].scatter([], [], s=16, c="black"))
+    handles.append(axes[0].scatter([], [], s=22, c="#d62728", marker="x", linewidths=1.2))
+    fig.legend(handles, [f"from {r}" for r in road_names] + ["collision", "left the road"], loc="lower center",
+               ncol=min(len(handles), 6), fontsize=9, frameon=False)
     fig.suptitle(f"{_scenario_title(scenario)}: test episode (train seed {k}, test seed {j})", fontsize=10)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.1, wspace=0.05, hspace=0.15)
     return _save(fig, out, f"trajectories_{scenario}",
                  f"{_scenario_title(scenario)}: trajectories of one test episode (train seed {k}, test seed {j}, "
                  f"the same scenario instance for every method) over the lanes of {net_file.name}, coloured by "
-                 "spawn road; black dots are collisions.")
+                 "spawn road; black dots are collisions, red crosses cars that left the road.")

@@ -34,6 +34,11 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
              f"{', '.join(data.scenarios)}. Profile <code>{html.escape(str(data.config.get('profile', '?')))}</code>, "
              f"{proto.get('train_env_steps', '?')} training env steps per job, train seeds {proto.get('train_seeds')}, "
              f"test seeds {proto.get('test_seeds')}. Jobs finished: {done} of {total}.</p>"]
+    if str(data.config.get("profile", "")) == "smoke":
+        parts.append("<div class='warn'><b>Smoke profile: these numbers mean nothing.</b> The smoke profile checks "
+                     "that the pipeline runs end to end (a few hundred env steps of training, tiny networks); no "
+                     "method has learned anything yet, and methods that start from the same actor (ITD3 and COIN "
+                     "share TD3's) can give identical rows. Use the quick or paper profile for results.</div>")
     if data.mixed_label:  # every table and figure of such a run comes from episodes with SUMO-driven traffic
         parts.append(f"<div class='warn'><b>{html.escape(data.mixed_label[:1].upper() + data.mixed_label[1:])}</b> (the profile's [mixed] "
                      "section): not the paper's protocol; background vehicles' own outcomes are in the "
@@ -41,7 +46,12 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
     if rep.warnings:
         parts.append("<div class='warn'><b>Warnings</b><ul>" +
                      "".join(f"<li>{html.escape(w)}</li>" for w in rep.warnings) + "</ul></div>")
-    parts.append("<h2>Table 1</h2><p>Mean (std) over all test episodes; <b>bold</b> = best, <u>underlined</u> = "
+    per_cell = len(proto.get("train_seeds", [])) * len(proto.get("test_seeds", []))
+    parts.append("<h2>Table 1</h2><p>Mean (std) over all test episodes"
+                 + (f" ({per_cell} per cell: {len(proto.get('train_seeds', []))} train seeds x "
+                    f"{len(proto.get('test_seeds', []))} test seeds)" if per_cell else "")
+                 + "; success rate in % of the agents that finished; safety = &minus;(collisions + off-roads) and efficiency = "
+                 "successes &minus; collisions &minus; off-roads, counts per episode; <b>bold</b> = best, <u>underlined</u> = "
                  "second best by each metric's direction, values compared as shown; rows marked * have unfinished "
                  "jobs." + (f" Rows marked &dagger; are published numbers ({html.escape(ref_label)}), ranked among "
                             "themselves and excluded from the statistics." if has_ref else "") +
