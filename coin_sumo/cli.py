@@ -63,7 +63,7 @@ def _cmd_perf(args: argparse.Namespace) -> int:
 
 def _perf_options(scenarios: list[str] | None, steps: int, seed: int) -> dict:
     """The env options' cost per env step beside the option-off env and raw libsumo's mirror: SUMO's SSM device
-    and 10 SUMO-driven background vehicles (README "Surrogate safety measures", "Mixed traffic")."""
+    and 10 SUMO-driven background vehicles (docs/ssm.md, docs/mixed-traffic.md)."""
     from coin_sumo.bench.perf.mixed import format_mixed_rows, mixed_perf
     from coin_sumo.bench.perf.ssm import format_ssm_rows, ssm_perf
 

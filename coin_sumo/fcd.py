@@ -214,7 +214,7 @@ def replay_job(job_dir: str | Path, test_seed: int | None = None, out: str | Pat
     ckpt = job / CHECKPOINT_NAME
     k = int(spec["train_seed"])
     name = f"{spec['method']}__{spec['scenario']}__seed{k}__test{j}"
-    if spec.get("scenario_file"):  # a user's scenario file (README "Your own network")
+    if spec.get("scenario_file"):  # a user's scenario file (docs/scenarios.md)
         from coin_sumo.scenarios import register_scenario_file
 
         register_scenario_file(spec["scenario_file"], spec["scenario"])

@@ -10,7 +10,7 @@ from __future__ import annotations
 METRIC_KEYS = ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency", "avg_travel_steps")
 
 #: SUMO's surrogate safety measures, added to ``episode_metrics()`` only by ``make_env(..., ssm=True)``
-#: (README "Surrogate safety measures"): the least time-to-collision (s), the conflicts with TTC under
+#: (docs/ssm.md): the least time-to-collision (s), the conflicts with TTC under
 #: :data:`TTC_THRESHOLD` (counted per agent), the greatest deceleration rate to avoid a crash (m/s^2) and the
 #: least post-encroachment time (s); NaN where SUMO logged no such value
 SSM_KEYS = ("min_ttc", "ttc_conflicts", "max_drac", "min_pet")

@@ -103,7 +103,7 @@ class FP32Linear(nn.Linear):
     free). Why the input layers: a first layer adds the action's small contribution to the
     observation's and rounds the sum to bf16, which erases most of what the action changes; with
     only the output layers in fp32, ITD3's learning test failed on 2 of 3 seeds that fp32 passes
-    (README, Precision). Parameters and state-dict keys are nn.Linear's.
+    (docs/precision.md). Parameters and state-dict keys are nn.Linear's.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -2,7 +2,7 @@
 
 The file is read with tomllib and checked key by key against the network (read with sumolib), so a
 typo, a missing file, an edge the network lacks or a route whose edges do not follow one another stops
-here with one line naming the key and the value (README "Your own network"). What it gives back is the
+here with one line naming the key and the value (docs/scenarios.md). What it gives back is the
 keyword arguments of ``coin_sumo.scenarios.ScenarioSpec``; this module imports nothing of coin_sumo
 (the scenario layer builds the spec from them), so the two modules import one way.
 """

@@ -3,7 +3,7 @@
 A route is named by (spawn edge, exit edge) and given as its list of normal edges; the lane-level
 path through junctions is resolved from the network's connections by `coin_sumo.sim.geometry`.
 The scenario layer is the first of the package: it imports nothing of coin_sumo but its own
-`scenario_file` (a user's TOML scenario, README "Your own network"), and the simulator layer
+`scenario_file` (a user's TOML scenario, docs/scenarios.md), and the simulator layer
 (`sim.netgen`, which writes the networks, `sim.geometry`) reads the names it needs from here.
 
 Besides the built-in names, `get_scenario` takes the path of a scenario file (``*.toml``); once read, the

@@ -5,7 +5,7 @@
 
 Writes STUDY/learning_curves.png: success rate and mean return per training episode against env steps
 (a moving average, one line per method), the deterministic tests of the kept policies as markers and the
-scripted driver's test success as a dashed line. Prints (and with ``--table`` writes) the README table:
+scripted driver's test success as a dashed line. Prints (and with ``--table`` writes) the table of docs/learning-study.md:
 test success / collision rate at every kept checkpoint, env steps per second with the load it ran under,
 and the untrained and scripted rows; a method or checkpoint without results is "-".
 """
@@ -128,7 +128,7 @@ def _rate(summary: dict[str, Any]) -> str:
 
 
 def table(runs: dict[str, dict[str, Any]]) -> str:
-    """The README table: test success / collision rate (%) per checkpoint, mean of the test episodes.
+    """The study table (docs/learning-study.md): test success / collision rate (%) per checkpoint, mean of the test episodes.
 
     The columns are the runs' milestones (study.py's ``--every`` up to ``--env-steps``: 10k..50k)."""
     milestones = sorted({int(k) for r in runs.values() for k in r["summary"].get("milestones", [])}) or \

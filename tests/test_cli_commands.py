@@ -1,4 +1,4 @@
-"""The `coin-bench` commands the README quotes, run as commands: perf, networks build, list and train --plugin.
+"""The `coin-bench` commands the README and docs/ quote, run as commands: perf, networks build, list and train --plugin.
 
 (`coin-bench run` and `report` are in test_run.py and test_report.py.)
 """

@@ -1,4 +1,4 @@
-"""A SUMO network the suite did not design, as a scenario file: a netgenerate grid (README "Your own network").
+"""A SUMO network the suite did not design, as a scenario file: a netgenerate grid (docs/scenarios.md).
 
 The grid (3 x 3 junctions, 100 m streets, 2 lanes each way, `priority` junctions, no U-turns) is built by
 the netgenerate of the pinned eclipse-sumo wheel into a temporary folder. Its 24 edges and 9 junctions
@@ -314,14 +314,14 @@ OSM = """<?xml version="1.0" encoding="UTF-8"?>
   <way id="30"><nd ref="5"/><nd ref="7"/><tag k="highway" v="footway"/></way>
 </osm>
 """
-#: the README's netconvert import of an OSM file (section "Your own network")
+#: the netconvert import of an OSM file in docs/scenarios.md ("Building a network")
 OSM_IMPORT = ["--geometry.remove", "--ramps.guess", "--junctions.join", "--tls.guess-signals", "--tls.discard-simple",
               "--tls.join", "--no-turnarounds", "--keep-edges.by-vclass", "passenger", "--remove-edges.isolated",
               "--default.lanewidth", "3.5"]
 
 
 def test_an_osm_import_by_the_readme_recipe_is_a_scenario(make, tmp_path):
-    """netconvert --osm-files with the README's options: the ways become edges 10#0 ... (the way id, '-' for
+    """netconvert --osm-files with the options of docs/scenarios.md: the ways become edges 10#0 ... (the way id, '-' for
     the opposite direction, '#k' the piece), the footway is gone, and a right turn from the 2-lane road
     into the 1-lane street is drivable (with SUMO's default 3.2 m lanes the scripted car grazes the edge)."""
     import sumolib

@@ -1,4 +1,4 @@
-"""The example scripts the README quotes run as documented (short budgets)."""
+"""The example scripts the README and docs/ quote run as documented (short budgets)."""
 from __future__ import annotations
 
 import json

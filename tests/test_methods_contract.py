@@ -93,17 +93,17 @@ def test_joint_frame_check():
 
 
 # ---- plugins from files ------------------------------------------------------------------------
-def test_readme_template_is_the_example_file():
-    md = (ROOT / "README.md").read_text()
+def test_docs_template_is_the_example_file():
+    md = (ROOT / "docs" / "methods.md").read_text()
     blocks = [b for b in re.findall(r"```python\n(.*?)```", md, re.S) if "class MyDDPG(Method)" in b]
     assert len(blocks) == 1 and blocks[0] == TEMPLATE.read_text()
 
 
-def test_plugin_from_the_readme_template_loads_and_trains(tmp_path):
-    """The README's template, as printed, trains on the real intersection with respawning agents."""
+def test_plugin_from_the_docs_template_loads_and_trains(tmp_path):
+    """The template of docs/methods.md, as printed, trains on the real intersection with respawning agents."""
     from coin_sumo.train import read_log, train
 
-    md = (ROOT / "README.md").read_text()
+    md = (ROOT / "docs" / "methods.md").read_text()
     src = [b for b in re.findall(r"```python\n(.*?)```", md, re.S) if "class MyDDPG(Method)" in b][0]
     path = tmp_path / "my_method.py"
     path.write_text(src)

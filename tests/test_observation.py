@@ -1,5 +1,5 @@
 """Each observation feature and the state's 10 floats on constructed poses, against values worked out by hand
-from the road's geometry (MetaDrive's LidarStateObservation layout, as the README describes it).
+from the road's geometry (MetaDrive's LidarStateObservation layout, as docs/env.md describes it).
 
 The straight road: one way along +x from x = 0 to 100 m, two 3.5 m lanes; lane 0 (the right one) has its
 centre at y = -5.25, lane 1 at y = -1.75; the road's left edge is y = 0, its right edge y = -7.

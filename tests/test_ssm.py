@@ -202,7 +202,7 @@ def test_ssm_profile_key_reaches_the_test_episodes_and_the_report(tmp_path):
 
 
 def test_ssm_perf_rows_have_both_figures_and_their_ratio():
-    """The benchmark's structure (its figures live in the README, never asserted as times here)."""
+    """The benchmark's structure (its figures live in docs/ssm.md, never asserted as times here)."""
     from coin_sumo.bench.perf.ssm import format_ssm_rows, ssm_perf
 
     rows = ssm_perf(("straight",), steps=20, rounds=1)

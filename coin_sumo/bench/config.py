@@ -22,10 +22,10 @@ MAX_SEED = 2**31 - 1  #: seeds are 0..MAX_SEED (SUMO takes 31-bit seeds)
 SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     "protocol": {"train_env_steps": int, "train_seeds": list, "test_seeds": list, "checkpoint_every": int},
     "train_env": {"horizon": int, "max_agent_steps": int},
-    # ssm: SUMO's surrogate safety measures in the test episodes (README "Surrogate safety measures"; off by default)
+    # ssm: SUMO's surrogate safety measures in the test episodes (docs/ssm.md; off by default)
     "test_env": {"horizon": int, "max_agent_steps": int, "ssm": bool},
     "sweep": {"enabled": bool, "test_seeds": list, "intersection": list, "roundabout": list, "bottleneck": list},
-    #: mixed traffic (README "Mixed traffic"): SUMO-driven vehicles among the agents in training and test
+    #: mixed traffic (docs/mixed-traffic.md): SUMO-driven vehicles among the agents in training and test
     #: episodes; absent or enabled = false (every built-in profile) is the paper's protocol
     "mixed": {"enabled": bool, "background": int, "model": str},
     "method_config": {},

@@ -252,7 +252,7 @@ class GATAttention(torch.autograd.Function):
 
     Eager torch runs this as five [B, n, n] passes forward (add, LeakyReLU, masked fill, softmax, ...)
     and as many backward, each slow on rows of only n = 40; the numba kernels make one pass each way.
-    The measured gain against the eager form is in the README (Method costs). CPU float32 only:
+    The measured gain against the eager form is in docs/performance.md ("Method costs"). CPU float32 only:
     :func:`gat_attention` casts bf16 scores to float32 at the boundary, and uses the eager form
     elsewhere (CUDA, float64).
     """
@@ -292,7 +292,7 @@ class EgoReadout(torch.autograd.Function):
     Why hand-written: autograd would materialise three [B*n, F] gradients of h1 (from the scores, from
     the aggregation, and their sum); here one batched rank-2 product gives it, then the ReLU mask. On
     CPU float32 two numba kernels make each [B*n, F] pass once (measured faster than the eager form:
-    README, Method costs); elsewhere the eager form.
+    docs/performance.md, "Method costs"); elsewhere the eager form.
     Precision: under bf16 autocast the two large products (h1 = agg W^T and, backward, its input and
     weight gradients) run in bf16; the scores, the softmax and everything between them in float32, so
     the numba kernels always see float32 (h1 and g_out are upcast at their boundary).

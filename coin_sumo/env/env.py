@@ -77,8 +77,8 @@ class EnvConfig:
     #: trainers that act for every agent they hold a last observation of; off: such actions raise
     ignore_ended_actions: bool = False
     #: SUMO's SSM device on every agent: episode_metrics() then adds min_ttc, ttc_conflicts, max_drac and
-    #: min_pet (coin_sumo.metrics.SSM_KEYS), read from SUMO's SSM file when the episode ends (README
-    #: "Surrogate safety measures"); off: no device, no file, the metric keys as before
+    #: min_pet (coin_sumo.metrics.SSM_KEYS), read from SUMO's SSM file when the episode ends (docs/ssm.md);
+    #: off: no device, no file, no SSM metric keys
     ssm: bool = False
     #: SUMO-driven vehicles kept in the scene among the agents (mixed traffic; 0: none, the benchmark's setting)
     background: int = 0
@@ -127,7 +127,7 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
     for key in overrides:
         if key not in valid:
             raise TypeError(f"unknown env override {key!r}{nearest(key, valid)}; valid: {', '.join(valid)}")
-    # a scenario file may set the horizon (README "Your own network"); an explicit override still wins
+    # a scenario file may set the horizon (docs/scenarios.md); an explicit override still wins
     defaults = EnvConfig() if spec.horizon is None else EnvConfig(horizon=spec.horizon)
     for key, v in overrides.items():
         default = getattr(defaults, key)

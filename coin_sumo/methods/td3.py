@@ -125,7 +125,7 @@ class TD3Core(Method):
         self.actor_target = freeze(copy.deepcopy(self.actor))
         self.critic_target = freeze(copy.deepcopy(self.critic))
         # fused Adam (one kernel over all parameters): COIN's critic has 68 tensors, and the fused step was
-        # measured faster than the multi-tensor (foreach) one (README, Method costs)
+        # measured faster than the multi-tensor (foreach) one (docs/performance.md, "Method costs")
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.replay = JointReplay(cfg.buffer_size, obs_dim, state_dim, act_dim,

@@ -21,7 +21,7 @@ VEHICLE_TYPE = "coin_agent"
 KEEP_ROUTE_EXACT = 2  # bit1: exact position; bit0 clear: any lane, off-network allowed
 #: bit0 set as well: lanes of the vehicle's own route only, so SUMO keeps its route; with mixed traffic SUMO's
 #: drivers then yield to an agent approaching a junction (with 2 its route shrinks to the edge it is on, and
-#: they see it only once it is inside the junction: README "Mixed traffic")
+#: they see it only once it is inside the junction: docs/mixed-traffic.md)
 KEEP_ROUTE_ON_ROUTE = 3
 # the SWIG functions themselves: the env and the raw baseline both skip libsumo's Python wrappers
 _MOVE_TO_XY = getattr(libsumo, "_libsumo").vehicle_moveToXY

@@ -1,4 +1,4 @@
-"""An RLlib `MultiAgentEnv` over the env's dynamic agents (needs `ray[rllib]`, see the README).
+"""An RLlib `MultiAgentEnv` over the env's dynamic agents (needs `ray[rllib]`; see docs/env.md).
 
 RLlib's own `ParallelPettingZooEnv` takes its spaces from the first reset's agents and ends the
 episode when every agent of one step is done, which drops the agents that spawn in that step. This

@@ -10,7 +10,7 @@ Where a method has a ``precision`` setting, its costs are measured in fp32 and i
 run, alternately (fp32, bf16, fp32, bf16, ...; each figure the least of its rounds' medians, so the
 figure least disturbed by other load is compared), with the bf16/fp32 ratios. The training rates
 also go into a calibration file, from which ``coin-bench run --dry-run`` estimates a run's cost
-(:mod:`coin_sumo.bench.cost`). Benchmarks, never timed tests; the figures live in the README.
+(:mod:`coin_sumo.bench.cost`). Benchmarks, never timed tests; the figures live in docs/performance.md.
 """
 from __future__ import annotations
 
