@@ -167,18 +167,18 @@ def test_readme_command_not_run_here(command, why):
 
 def test_runs_that_write_a_store_name_stores_of_their_own():
     """Two `coin-bench run` commands of the README that would write one store with different plans: the second
-    would be refused (a store holds one config). The default store is results/<profile>."""
-    stores: dict[str, list[str]] = {}
+    would be refused (a store holds one config). A run without --out writes results/<profile>."""
+    from coin_sumo.cli import build_parser
+
+    stores: dict[str, dict] = {}
     for step in STEPS:
-        argv = step.get("argv", [])
-        if step["kind"] != "cli" or argv[0] != "run" or "--dry-run" in step["text"].split():
+        if step["kind"] != "cli" or step["argv"][0] != "run" or "--dry-run" in step["text"].split():
             continue
-        args = argv[:-len(RULES["run"])]
-        out = args[args.index("--out") + 1] if "--out" in args else None
-        profile = args[args.index("--profile") + 1] if "--profile" in args else "paper"
-        out = out or f"results/{profile}"
-        rest = [a for i, a in enumerate(args) if a != "--out" and (i == 0 or args[i - 1] != "--out")]
-        assert stores.setdefault(out, rest) == rest, f"two different runs write {out}: {stores[out]} and {rest}"
+        ns = vars(build_parser().parse_args(step["argv"][:-len(RULES["run"])]))
+        out = ns.pop("out") or f"results/{Path(str(ns['profile'])).stem}"
+        plan_args = {k: v for k, v in ns.items() if k not in ("func", "dry_run")}
+        assert stores.setdefault(out, plan_args) == plan_args, f"two different runs write {out}: {stores[out]}, {plan_args}"
+    assert stores
 
 
 def test_the_readme_commands_run(tmp_path):
