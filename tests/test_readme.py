@@ -144,7 +144,10 @@ def drive(steps: list[dict], reference: Path) -> list[dict]:
     return results
 
 
-STEPS, SKIPPED = plan(README.read_text())
+try:
+    STEPS, SKIPPED = plan(README.read_text())
+except ValueError:  # test_every_readme_command_has_a_rule names the command
+    STEPS, SKIPPED = [], []
 
 
 def test_every_readme_command_has_a_rule():
@@ -188,6 +191,7 @@ def test_the_readme_commands_run(tmp_path):
     plan_file.write_text(json.dumps(STEPS))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    assert STEPS, "README.md has a command without a rule (test_every_readme_command_has_a_rule)"
     res = subprocess.run([sys.executable, __file__, str(plan_file), str(ROOT / "results" / "reference-smoke")],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
