@@ -37,6 +37,7 @@ class Report:
     warnings: list[str] = field(default_factory=list)
     figures: list[figs.FigureFile] = field(default_factory=list)
     tables: dict[str, str] = field(default_factory=dict)  #: name -> HTML of the table
+    schedule_note: str = ""  #: Table 1's TD3-family update schedule in words (data.schedule_label)
     stats: pd.DataFrame | None = None
     summary: pd.DataFrame | None = None
 
@@ -177,7 +178,9 @@ def write_tables(rep: Report, data: StoreData, typeset: pd.DataFrame, ref: pd.Da
     b1 = table_blocks(data, main_methods, ref, reference_label,
                       [m for m in _known_methods() + list(data.methods) if m not in compared])
     mixed = f"; {tex_escape(data.mixed_label)}, not the paper's protocol" if data.mixed_label else ""
-    schedule = f" {tex_escape(data.schedule_label)}." if data.schedule_label else ""
+    label = data.schedule_label(main_methods)
+    schedule = f" {tex_escape(label)}." if label else ""
+    rep.schedule_note = label
     caption = ("Comparative results of the methods in each traffic environment (coin-bench run "
                f"{tex_escape(data.root.name)}{mixed}).{schedule} " + rules_caption("Reference rows are ranked among themselves."
                                                                   if ref is not None else ""))
@@ -189,7 +192,9 @@ def write_tables(rep: Report, data: StoreData, typeset: pd.DataFrame, ref: pd.Da
         if len(present) < 2 or not any(m != COMPARED_WITH for m in present):
             continue
         bl = table_blocks(data, present, ref, reference_label, members)
-        _write(rep, f"{name}.tex", latex_document(latex_table(typeset, bl, f"{title}. " + rules_caption(),
+        label = data.schedule_label(present)
+        _write(rep, f"{name}.tex", latex_document(latex_table(typeset, bl, f"{title}. " + (f"{tex_escape(label)}. "
+                                                              if label else "") + rules_caption(),
                                                               f"tab:coin-bench-{name}", notes=notes), f"{name}.tex"))
         rep.tables[name] = html_table(typeset, bl)
     return main_methods

@@ -179,13 +179,14 @@ class StoreData:
             out.setdefault(job.method, schedule_words(cfg))
         return out
 
-    @property
-    def schedule_label(self) -> str:
-        """One sentence on the TD3 family's update ratio ("" when the run has no TD3-family method): Algorithm 1
-        of the COIN paper updates once per agent transition; one update per env step is 1/N of that."""
+    def schedule_label(self, methods: list[str] | None = None) -> str:
+        """One sentence on the TD3 family's update ratio among ``methods`` (default: the run's; "" when none of
+        them has an update schedule): Algorithm 1 of the COIN paper updates once per agent transition; one
+        update per env step is 1/N of that."""
         by_words: dict[str, list[str]] = {}
         schedules = self.update_schedules()
-        for method in [m for m in self.methods if m in schedules]:  # the tables' row order
+        shown = self.methods if methods is None else self.table.order(list(methods))
+        for method in [m for m in shown if m in schedules]:  # the tables' row order
             by_words.setdefault(schedules[method], []).append(self.display_name(method))
         if not by_words:
             return ""

@@ -55,7 +55,7 @@ def write_index(rep: Any, data: Any, method: str, baselines: list[str], alpha: f
                  "second best by each metric's direction, values compared as shown; rows marked * have unfinished "
                  "jobs." + (f" Rows marked &dagger; are published numbers ({html.escape(ref_label)}), ranked among "
                             "themselves and excluded from the statistics." if has_ref else "") +
-                 (f" {html.escape(data.schedule_label)}." if data.schedule_label else "") +
+                 (f" {html.escape(rep.schedule_note)}." if getattr(rep, "schedule_note", "") else "") +
                  " LaTeX: <a href='table1.tex'>table1.tex</a>.</p>")
     parts.append(rep.tables.get("table1", ""))
     if "ssm" in rep.tables:
