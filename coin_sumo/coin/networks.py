@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from numba import njit, prange
 from torch import nn
 
+from coin_sumo.coin.reference_heads import reference_head
 from coin_sumo.methods.neighbours import within_radius
 from coin_sumo.methods.nets import diag_gaussian_kl
 from coin_sumo.precision import f32
@@ -467,9 +468,6 @@ class GraphHeads(nn.Module):
         allowed = (allowed | torch.eye(n, dtype=torch.bool, device=x.device)).expand(b, n, n)
         vals, atts = [], []
         if self.impl == "reference":
-            # imported here: the readable heads are needed only with critic_impl = "reference"
-            from coin_sumo.coin.reference_heads import reference_head
-
             for h in hs:
                 v, a = reference_head(h, obs, x2.reshape(b, n, d), mask, allowed)
                 vals.append(v)

@@ -14,15 +14,34 @@ weights [B, n]) where the graph has such weights.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from coin_sumo.precision import f32
 
-if TYPE_CHECKING:  # for the hints only: networks.py imports this module (critic_impl = "reference")
-    from coin_sumo.coin.networks import GraphHead
+
+class GraphHead(Protocol):
+    """The parameters these formulas read: those of ``networks.GraphHead`` (which imports this module, so
+    it is named here by its shape, not imported). ``g1``/``g2``/``att1``/``att2`` exist for "gat" and
+    "gcn" (no attention for "gcn"), ``s1_*``/``s2_*`` for "sage"."""
+
+    graph: str  #: "gat", "gcn", "sage" or "mean"
+    slope: float  #: LeakyReLU's negative slope
+    w1: nn.Linear  #: node MLP, first layer
+    w2: nn.Linear  #: node MLP, second layer (to h^(0))
+    g1: nn.Linear  #: graph layer 1's W
+    g2: nn.Linear  #: graph layer 2's W
+    att1: torch.Tensor  #: [D, 2] layer 1's a = (a_src, a_dst)
+    att2: torch.Tensor  #: [D, 2] layer 2's a
+    s1_self: nn.Linear  #: GraphSAGE layer 1, self weight
+    s1_nei: nn.Linear  #: GraphSAGE layer 1, neighbour weight
+    s2_self: nn.Linear  #: GraphSAGE layer 2, self weight
+    s2_nei: nn.Linear  #: GraphSAGE layer 2, neighbour weight
+    obs_mlp: nn.Module  #: MLP(o_i)
+    out: nn.Linear  #: value = out([h_i, MLP(o_i)])
 
 
 def node_mlp(head: GraphHead, x: torch.Tensor) -> torch.Tensor:
