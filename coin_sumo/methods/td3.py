@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -174,8 +175,11 @@ class TD3Core(Method):
 
     def sample_batch(self) -> ReplayBatch:
         """One replay batch of ``batch_size``, its observation fields read through ``norm_obs``."""
-        batch = self.replay.sample(self.config.batch_size, self.device, others=self.sample_others,
-                                   others_next_obs=self.sample_others_next_obs)
+        return self.normalise_batch(self.replay.sample(self.config.batch_size, self.device, others=self.sample_others,
+                                                       others_next_obs=self.sample_others_next_obs))
+
+    def normalise_batch(self, batch: ReplayBatch) -> ReplayBatch:
+        """The batch's observations (o, o', o'_-i) normalised (option ``obs_norm``; the replay keeps raw ones)."""
         if self.obs_normaliser is None:
             return batch
         return dataclasses.replace(
@@ -244,6 +248,46 @@ class TD3Core(Method):
             return cfg.gradient_steps * max(self.last_frame_agents, 1)
         return cfg.gradient_steps
 
+    # ---- the update: TD3's loop, then one small piece per option -------------------------------
+    def update(self) -> dict[str, float]:
+        """TD3's update, ``gradient_steps_due()`` times: sample a batch, one critic step on ``critic_loss``
+        and, every ``policy_delay``-th critic step, one actor step on ``actor_loss`` and Polyak averaging of
+        both targets. The options each live in one piece below (docs/td3-core.md): the schedule in
+        ``gradient_steps_due``, observation normalisation in ``sample_batch``, bf16 in ``under_precision``, the
+        actor's pre-activation penalty in ``regularised_actor_loss``. Returns the last step's stats."""
+        cfg = self.config
+        stats: dict[str, float] = {}
+        steps = self.gradient_steps_due()
+        for _ in range(steps):
+            batch = self.sample_batch()
+            self.n_updates += 1
+            critic_loss, critic_stats = self.under_precision(self.critic_loss, batch)
+            self.gradient_step(self.critic_opt, critic_loss)
+            stats.update(critic_stats)
+            if self.n_updates % cfg.policy_delay == 0:
+                with self.critic_weights_frozen():
+                    actor_loss, actor_stats = self.under_precision(self.regularised_actor_loss, batch)
+                    self.gradient_step(self.actor_opt, actor_loss)
+                soft_update(self.critic_target, self.critic, cfg.tau)
+                soft_update(self.actor_target, self.actor, cfg.tau)
+                self.last_actor_stats = actor_stats
+        stats.update(self.last_actor_stats)  # the latest actor step's stats, also between delayed steps
+        stats["n_updates"] = float(self.n_updates)
+        stats["gradient_steps"] = float(steps)
+        return stats
+
+    @staticmethod
+    def gradient_step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+        """One optimiser step on ``loss`` (backward outside any autocast, as autocast wants)."""
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    def under_precision(self, loss_fn, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
+        """``loss_fn(batch)``'s forward passes in the update's precision (option ``precision``)."""
+        with self.precision_context():
+            return loss_fn(batch)
+
     def precision_context(self):
         """The context the losses' forward passes run in: bf16 autocast where ``self.precision`` is "bf16".
 
@@ -253,41 +297,18 @@ class TD3Core(Method):
         as autocast wants; losses, targets and reductions are float32 (``mse``, ``td_target``)."""
         return autocast(self.precision, self.device)
 
-    def update(self) -> dict[str, float]:
-        """``gradient_steps_due()`` critic steps, each with the delayed actor and target step every
-        ``policy_delay``-th critic step; the stats of the last step, and ``gradient_steps`` taken."""
-        cfg = self.config
-        stats: dict[str, float] = {}
-        steps = self.gradient_steps_due()
-        for _ in range(steps):
-            batch = self.sample_batch()
-            self.n_updates += 1
-            with self.precision_context():
-                loss, cst = self.critic_loss(batch)
-            self.critic_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            self.critic_opt.step()
-            stats.update(cst)
-            if self.n_updates % cfg.policy_delay == 0:
-                critic_params = [p for p in self.critic.parameters() if p.requires_grad]
-                for p in critic_params:  # the actor step needs no critic weight gradients: skip computing them
-                    p.requires_grad_(False)
-                try:
-                    with self.precision_context():
-                        aloss, ast = self.regularised_actor_loss(batch)
-                    self.actor_opt.zero_grad(set_to_none=True)
-                    aloss.backward()
-                    self.actor_opt.step()
-                finally:
-                    for p in critic_params:
-                        p.requires_grad_(True)
-                soft_update(self.critic_target, self.critic, cfg.tau)
-                soft_update(self.actor_target, self.actor, cfg.tau)
-                self.last_actor_stats = ast
-        stats.update(self.last_actor_stats)  # the latest actor step's stats, also between delayed steps
-        stats["n_updates"] = float(self.n_updates)
-        stats["gradient_steps"] = float(steps)
-        return stats
+    @contextmanager
+    def critic_weights_frozen(self):
+        """The actor step needs dQ/da only: no gradients for the critic's weights while it runs (saves
+        their backward; the flags are restored after)."""
+        critic_params = [p for p in self.critic.parameters() if p.requires_grad]
+        for p in critic_params:
+            p.requires_grad_(False)
+        try:
+            yield
+        finally:
+            for p in critic_params:
+                p.requires_grad_(True)
 
     def regularised_actor_loss(self, batch: ReplayBatch) -> tuple[torch.Tensor, dict[str, float]]:
         """``actor_loss(batch)`` plus ``actor_preact_l2`` x the mean square of every pre-activation that entered the
