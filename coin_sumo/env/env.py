@@ -38,6 +38,8 @@ LIDAR_RANGE = 40.0
 NAVI_DIST = 50.0
 EDGE_NORM = 18.0  # (3 + 1) lanes x 4.5 m, MetaDrive's normaliser for road-edge distances
 BEND_NORM = 60.0 + 2 * 3.5
+#: the observation kernel's scales and lidar settings
+OBS_CONSTANTS = kernels.ObsConstants(MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM, N_BEAMS, LIDAR_RANGE)
 RESPAWN_BOX = (8.0, 3.0)  # m, the free box needed at a respawn place
 OUTCOMES = ("success", "collision", "off_road", "timeout")
 NONE, SUCCESS, COLLISION, OFF_ROAD, TIMEOUT = 0, 1, 2, 3, 4  # outcome codes: OUTCOMES[code - 1]
@@ -186,6 +188,7 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         self.config = check_env_args(scenario, num_agents, overrides, net_file)
         check_seed(seed)
         self.geo = load_geometry(self.spec_, net_file)
+        self.kernel_geo = kernels.route_geometry(self.geo)  #: the kernels' view of ``geo``, built once
         self.n_init = self.spec_.default_agents if num_agents is None else int(num_agents)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -445,11 +448,9 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
 
     def _outcomes_and_rewards(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Progress, collisions, off-road and success of the acting agents: their outcome codes and rewards."""
-        cfg, geo = self.config, self.geo
-        s, vidx, hit, off, succ = kernels.assess(
-            idx, self.x, self.y, self.h, self.hl, self.hw, self.kind != FREE, self.route, self.hint, geo.pts,
-            geo.cum, geo.route_start, geo.route_end, geo.route_length, geo.seg_of_vertex, geo.seg_bits, geo.nseg,
-            geo.raster, geo.origin[0], geo.origin[1], geo.cell, cfg.success_distance)
+        cfg = self.config
+        s, vidx, hit, off, succ = kernels.assess(idx, self._vehicles(present=self.kind != FREE),
+                                                 self.kernel_geo, cfg.success_distance)
         progress = s - self.s[idx]
         self.s[idx] = s
         self.hint[idx] = vidx
@@ -574,13 +575,13 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
     # -- observation ---------------------------------------------------------------------------
     def _observe(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[n, 91] observations and [n, 10] world-frame states of the vehicles in slots idx."""
-        g = self.geo
-        return kernels.observe(
-            idx, self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route, self.hint,
-            (self.kind == AGENT) | (self.kind == WRECK) | (self.kind == BACKGROUND), self.hl, self.hw, g.pts, g.cum,
-            g.route_start, g.route_end, g.d_left, g.d_right,
-            g.seg_of_vertex, g.nseg, g.seg_end_xy, g.seg_bend, MAX_SPEED, DT, EDGE_NORM, NAVI_DIST, BEND_NORM,
-            N_BEAMS, LIDAR_RANGE, g.lane_width)
+        seen = (self.kind == AGENT) | (self.kind == WRECK) | (self.kind == BACKGROUND)
+        return kernels.observe(idx, self._vehicles(present=seen), self.kernel_geo, OBS_CONSTANTS)
+
+    def _vehicles(self, present: np.ndarray) -> kernels.Vehicles:
+        """The kernels' view of the vehicle slots, with ``present`` the boxes that count for this call."""
+        return kernels.Vehicles(self.x, self.y, self.h, self.v, self.prev_h, self.steer, self.last_action, self.route,
+                                self.hint, present, self.hl, self.hw)
 
     # -- queries -------------------------------------------------------------------------------
     def route_points_ahead(self, agents: list[str], distances: np.ndarray) -> np.ndarray:

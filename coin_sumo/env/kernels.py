@@ -2,8 +2,13 @@
 observations with the lidar, free-box tests for respawn places, and route points ahead of an agent.
 
 These are the env's hot spots (docs/design.md section 9). Each kernel loops over agents inside
-numba, so the Python side calls each once a step with flat arrays (`assess` after the move,
-`observe` for the returned observations and states). The lidar tests each nearby box only against
+numba, so the Python side calls each once a step (`assess` after the move, `observe` for the returned
+observations and states), with the flat arrays grouped into named tuples:
+:class:`Vehicles` (every slot's pose and controls), :class:`RouteGeometry` (the scenario's routes and
+raster) and :class:`ObsConstants` (the observation's scales), so a call reads
+``observe(idx, vehicles, geometry, constants)``. The compiled bodies (``_observe``, ``_assess``) take the
+arrays flat: numba dispatches plain array arguments faster than named tuples of them (measured: a
+named tuple cost about 8 us more per call, over a quarter of ``observe``'s time). The lidar tests each nearby box only against
 the beams inside its bounding circle's angular span before the exact ray-vs-box (slab) test, so a
 pair costs a handful of beams rather than 72.
 """
@@ -55,6 +60,64 @@ O_LEFT_EDGE, O_RIGHT_EDGE, O_HEADING, O_SPEED = (OBS_INDEX[k] for k in ("left_ed
 O_STEERING, O_LAST_STEER, O_LAST_THROTTLE, O_YAW_RATE, O_LATERAL = (
     OBS_INDEX[k] for k in ("steering", "last_steer", "last_throttle", "yaw_rate", "lateral"))
 O_CHECKPOINT1, O_CHECKPOINT2, O_LIDAR = (OBS_INDEX[k] for k in ("checkpoint1", "checkpoint2", "lidar"))
+
+
+class Vehicles(NamedTuple):
+    """Every vehicle slot of the scene as flat arrays indexed by slot (the env's own arrays, not copies)."""
+
+    x: np.ndarray  #: [V] centre x (m)
+    y: np.ndarray  #: [V] centre y (m)
+    h: np.ndarray  #: [V] heading (rad)
+    v: np.ndarray  #: [V] speed (m/s)
+    prev_h: np.ndarray  #: [V] heading before this step's move
+    steer: np.ndarray  #: [V] current steering, fraction of full lock
+    last_action: np.ndarray  #: [V, 2] the action just applied
+    route: np.ndarray  #: [V] route index
+    hint: np.ndarray  #: [V] the route vertex the last projection found (where the next one starts)
+    present: np.ndarray  #: [V] bool: a box the lidar sees / a collision counts with
+    hl: np.ndarray  #: [V] half length (m)
+    hw: np.ndarray  #: [V] half width (m)
+
+
+class RouteGeometry(NamedTuple):
+    """The scenario's packed route polylines, segments and drivable raster (``sim.geometry.Geometry``'s arrays)."""
+
+    pts: np.ndarray  #: [P, 2] route vertices
+    cum: np.ndarray  #: [P] arc length from the route's start
+    route_start: np.ndarray  #: [R] first vertex of each route
+    route_end: np.ndarray  #: [R] last vertex (inclusive)
+    route_length: np.ndarray  #: [R] length (m)
+    d_left: np.ndarray  #: [P] reference line to the left road edge (m)
+    d_right: np.ndarray  #: [P] reference line to the right road edge (m)
+    seg_of_vertex: np.ndarray  #: [P] segment (within its route) of the piece starting at the vertex
+    nseg: np.ndarray  #: [R] segments per route
+    seg_bits: np.ndarray  #: [R, S] region bits of each segment
+    seg_end_xy: np.ndarray  #: [R, S, 2] segment ends (the checkpoints)
+    seg_bend: np.ndarray  #: [R, S, 3] radius, direction, angle of each segment
+    raster: np.ndarray  #: [H, W] region bits of the drivable raster
+    ox: float  #: world x of raster cell (0, 0)'s lower-left corner
+    oy: float  #: world y of it
+    cell: float  #: raster cell size (m)
+    lane_width: float  #: lane width (m)
+
+
+def route_geometry(geo) -> RouteGeometry:
+    """The kernels' view of a ``sim.geometry.Geometry``."""
+    return RouteGeometry(geo.pts, geo.cum, geo.route_start, geo.route_end, geo.route_length, geo.d_left, geo.d_right,
+                         geo.seg_of_vertex, geo.nseg, geo.seg_bits, geo.seg_end_xy, geo.seg_bend, geo.raster,
+                         geo.origin[0], geo.origin[1], geo.cell, geo.lane_width)
+
+
+class ObsConstants(NamedTuple):
+    """The observation's scales and the lidar's settings (docs/design.md section 4.3)."""
+
+    max_speed: float  #: m/s, the speed feature's full scale
+    dt: float  #: step length (s), for the yaw rate
+    edge_norm: float  #: m, the road-edge distances' scale
+    navi_dist: float  #: m, the checkpoint vectors' cap and scale
+    bend_norm: float  #: m, the bend radius' scale
+    n_beams: int  #: lidar beams
+    lidar_range: float  #: m
 
 
 @njit(cache=True)
@@ -279,10 +342,10 @@ def off_road(x, y, h, hl, hw, route, vidx, seg_of_vertex, seg_bits, nseg, raster
 
 
 @njit(cache=True)
-def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, hl, hw,
+def _observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, hl, hw,
             pts, cum, route_start, route_end, d_left, d_right, seg_of_vertex, nseg, seg_end_xy, seg_bend,
             max_speed, dt, edge_norm, navi_dist, bend_norm, n_beams, lidar_range, lane_width):
-    """[n, 91] observations and [n, 10] world-frame states (docs/design.md sections 4.3-4.4) in one pass.
+    """:func:`observe`'s compiled body, on the flat arrays (numba dispatches plain array arguments fastest).
 
     Feature 8 is the lateral offset from the centre of the lane the car is in (MetaDrive's ``ego.lane``):
     the lanes beside the route's lane are counted from the edge distances (``lane_width`` each), and the
@@ -347,6 +410,21 @@ def observe(idx, x, y, h, v, prev_h, steer, last_action, route, hint, present, h
     return obs, state
 
 
+def observe(idx: np.ndarray, vehicles: Vehicles, geometry: RouteGeometry, constants: ObsConstants
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """[n, 91] observations and [n, 10] world-frame states of the vehicles in slots ``idx`` (docs/design.md
+    sections 4.3-4.4) in one pass.
+
+    Feature 8 is the lateral offset from the centre of the lane the car is in (MetaDrive's ``ego.lane``):
+    the lanes beside the route's lane are counted from the edge distances (``lane_width`` each), and the
+    car's lane is the nearest of them."""
+    v, g, c = vehicles, geometry, constants
+    return _observe(idx, v.x, v.y, v.h, v.v, v.prev_h, v.steer, v.last_action, v.route, v.hint, v.present, v.hl, v.hw,
+                    g.pts, g.cum, g.route_start, g.route_end, g.d_left, g.d_right, g.seg_of_vertex, g.nseg,
+                    g.seg_end_xy, g.seg_bend, c.max_speed, c.dt, c.edge_norm, c.navi_dist, c.bend_norm, c.n_beams,
+                    c.lidar_range, g.lane_width)
+
+
 @njit(cache=True)
 def boxes_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
     """For each box (centre, heading, half sizes): is it clear of every present vehicle?"""
@@ -357,12 +435,9 @@ def boxes_free(bx, by, bh, bhl, bhw, x, y, h, hl, hw, present):
 
 
 @njit(cache=True)
-def assess(idx, x, y, h, hl, hw, present, route, hint, pts, cum, route_start, route_end, route_length,
+def _assess(idx, x, y, h, hl, hw, present, route, hint, pts, cum, route_start, route_end, route_length,
            seg_of_vertex, seg_bits, nseg, raster, ox, oy, cell, success_distance):
-    """After the move: progress along the route, box collisions, off-road and arrival of the agents idx.
-
-    Returns (s, vidx, hit, off, success); success requires being on the road.
-    """
+    """:func:`assess`'s compiled body, on the flat arrays."""
     s, lat, vidx, tx, ty = project_on_routes(x[idx], y[idx], route[idx], hint[idx], pts, cum, route_start,
                                              route_end, 3, 30)
     hit = box_collisions(x, y, h, hl, hw, present)[idx]
@@ -372,6 +447,18 @@ def assess(idx, x, y, h, hl, hw, present, route, hint, pts, cum, route_start, ro
     for row in range(idx.shape[0]):
         succ[row] = (s[row] >= route_length[route[idx[row]]] - success_distance) and not off[row]
     return s, vidx, hit, off, succ
+
+
+def assess(idx: np.ndarray, vehicles: Vehicles, geometry: RouteGeometry, success_distance: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """After the move: progress along the route, box collisions, off-road and arrival of the agents idx.
+
+    Returns (s, vidx, hit, off, success); success requires being on the road.
+    """
+    v, g = vehicles, geometry
+    return _assess(idx, v.x, v.y, v.h, v.hl, v.hw, v.present, v.route, v.hint, g.pts, g.cum, g.route_start,
+                   g.route_end, g.route_length, g.seg_of_vertex, g.seg_bits, g.nseg, g.raster, g.ox, g.oy, g.cell,
+                   success_distance)
 
 
 @njit(cache=True)
