@@ -8,9 +8,10 @@ observations and states), with the flat arrays grouped into named tuples:
 raster) and :class:`ObsConstants` (the observation's scales), so a call reads
 ``observe(idx, vehicles, geometry, constants)``. The compiled bodies (``_observe``, ``_assess``) take the
 arrays flat: numba dispatches plain array arguments faster than named tuples of them (measured: a
-named tuple cost about 8 us more per call, over a quarter of ``observe``'s time). The lidar tests each nearby box only against
-the beams inside its bounding circle's angular span before the exact ray-vs-box (slab) test, so a
-pair costs a handful of beams rather than 72.
+named tuple cost about 8 us more per call, over a quarter of ``observe``'s time).
+
+The lidar tests each nearby box only against the beams inside its bounding circle's angular span
+before the exact ray-vs-box (slab) test, so a pair costs a handful of beams rather than 72.
 """
 from __future__ import annotations
 
