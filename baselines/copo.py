@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -35,18 +36,19 @@ from torch import nn
 from baselines.ppo_common import (GaussianPolicy, PPOBatch, PPOConfig, PPOCore, clipped_surrogate,
                                   neighbour_mask, neighbour_mean, standardise)
 from coin_sumo.methods.base import JointFrame
+from coin_sumo.methods.ranges import Range
 
 
 @dataclass
 class CoPOConfig(PPOConfig):
     """CoPO's PPO settings plus the LCF distribution and its meta-gradient (reference section 5.4)."""
 
-    radius: float = 40.0  #: neighbour-reward radius in metres (CoPO: neighbours_distance = 40)
-    initial_lcf_mean: float = 0.0  #: initial LCF mean mu in (-1, 1) (CoPO: 0, i.e. 0 degrees)
-    initial_lcf_std: float = 0.1  #: initial LCF std sigma (CoPO's scripts: 0.1)
-    lcf_lr: float = 1e-4  #: Adam learning rate of (mu, sigma)'s parameters (CoPO: 1e-4)
-    lcf_num_iters: int = 5  #: meta-gradient passes over the rollout per update (CoPO: 5)
-    lcf_minibatch_size: int = 0  #: agent transitions per meta-gradient step, 0 = minibatch_size (CoPO: 512)
+    radius: Annotated[float, Range(0, None, open_lo=True)] = 40.0  #: neighbour-reward radius in metres (CoPO: neighbours_distance = 40)
+    initial_lcf_mean: Annotated[float, Range(-1, 1, open_lo=True, open_hi=True)] = 0.0  #: initial LCF mean mu in (-1, 1) (CoPO: 0, i.e. 0 degrees)
+    initial_lcf_std: Annotated[float, Range(0, None, open_lo=True)] = 0.1  #: initial LCF std sigma (CoPO's scripts: 0.1)
+    lcf_lr: Annotated[float, Range(0, 1)] = 1e-4  #: Adam learning rate of (mu, sigma)'s parameters (CoPO: 1e-4)
+    lcf_num_iters: Annotated[int, Range(0, 1000)] = 5  #: meta-gradient passes over the rollout per update (CoPO: 5)
+    lcf_minibatch_size: Annotated[int, Range(0, 1_000_000)] = 0  #: agent transitions per meta-gradient step, 0 = minibatch_size (CoPO: 512)
 
     def validate(self) -> None:
         super().validate()

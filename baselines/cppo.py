@@ -14,19 +14,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import ClassVar
+from typing import Annotated
 
 import numpy as np
 
 from baselines.ppo_common import PPOConfig, PPOCore, nearest_neighbours
 from coin_sumo.methods.base import JointFrame
+from coin_sumo.methods.ranges import Range
 
 
 @dataclass
 class CPPOConfig(PPOConfig):
     """CoPO's PPO settings plus the centralised critic's neighbourhood."""
 
-    num_neighbours: int = 4  #: neighbour slots in the critic input (CoPO: 4)
-    radius: float = 40.0  #: neighbourhood radius in metres (CoPO: neighbours_distance = 40)
+    num_neighbours: Annotated[int, Range(0, 256)] = 4  #: neighbour slots in the critic input (CoPO: 4)
+    radius: Annotated[float, Range(0, None, open_lo=True)] = 40.0  #: neighbourhood radius in metres (CoPO: neighbours_distance = 40)
 
     def validate(self) -> None:
         super().validate()

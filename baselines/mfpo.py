@@ -10,18 +10,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import ClassVar
+from typing import Annotated
 
 import numpy as np
 
 from baselines.ppo_common import PPOConfig, PPOCore, neighbour_mask, neighbour_mean
 from coin_sumo.methods.base import JointFrame
+from coin_sumo.methods.ranges import Range
 
 
 @dataclass
 class MFPOConfig(PPOConfig):
     """CoPO's PPO settings plus the mean-field neighbourhood."""
 
-    radius: float = 10.0  #: mean-field neighbourhood radius in metres (CoPO: mf_nei_distance = 10)
+    radius: Annotated[float, Range(0, None, open_lo=True)] = 10.0  #: mean-field neighbourhood radius in metres (CoPO: mf_nei_distance = 10)
 
     def validate(self) -> None:
         super().validate()

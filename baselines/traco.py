@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import ClassVar
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -43,6 +44,7 @@ from coin_sumo.methods.neighbours import within_radius
 from coin_sumo.methods.nets import TwinQ, ego_frame, mlp, neighbour_matrix, normalise_state
 from coin_sumo.methods.replay import ReplayBatch
 from coin_sumo.methods.td3 import TD3Config, TD3Core, mse, td_target
+from coin_sumo.methods.ranges import OneOf, Range
 
 #: scale of the relative neighbour features: position (m), heading cos/sin, velocity (m/s, 80 km/h)
 _REL_SCALE = (40.0, 40.0, 1.0, 1.0, 22.2, 22.2)
@@ -52,12 +54,12 @@ _REL_SCALE = (40.0, 40.0, 1.0, 1.0, 22.2, 22.2)
 class TraCoConfig(TD3Config):
     """TD3-family defaults (COIN's paper) plus the coordinator's and the counterfactual's settings."""
 
-    radius: float = 40.0  #: domain radius in metres (TraCo section 8.2 and COIN's paper: 40 m)
-    d_model: int = 64  #: width of the coordinator's and the domain critic's attention (ours; not in either paper)
-    heads: int = 4  #: attention heads of the coordinator and the domain critic's encoder (ours)
-    d_z: int = 32  #: size of the order z_i (TraCo's d_z; its value is not stated: ours)
-    alpha: float = 1.0  #: weight of A^D in A = A^s + alpha A^D (TraCo Eq. 6; its value is not stated: ours)
-    domain_reward: str = "sum"  #: r^tot over ego + neighbours: "sum" (TraCo Eq. 3) or "mean" (ours, for scale)
+    radius: Annotated[float, Range(0, None, open_lo=True)] = 40.0  #: domain radius in metres (TraCo section 8.2 and COIN's paper: 40 m)
+    d_model: Annotated[int, Range(1, 4096)] = 64  #: width of the coordinator's and the domain critic's attention (ours; not in either paper)
+    heads: Annotated[int, Range(1, 64)] = 4  #: attention heads of the coordinator and the domain critic's encoder (ours)
+    d_z: Annotated[int, Range(1, 4096)] = 32  #: size of the order z_i (TraCo's d_z; its value is not stated: ours)
+    alpha: Annotated[float, Range(0, None)] = 1.0  #: weight of A^D in A = A^s + alpha A^D (TraCo Eq. 6; its value is not stated: ours)
+    domain_reward: Annotated[str, OneOf("sum", "mean")] = "sum"  #: r^tot over ego + neighbours: "sum" (TraCo Eq. 3) or "mean" (ours, for scale)
     counterfactual_gradient: bool = False  #: also differentiate Q^tot(s, mu(o, z^-)) through the actor (not TraCo)
 
 

@@ -38,15 +38,18 @@ from __future__ import annotations
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, ClassVar
+from typing import Annotated
 
 import numpy as np
 import torch
 from torch import nn
 
 from coin_sumo.coin.networks import CentralCritic, radius_adjacency
+from coin_sumo.coin.networks import GRAPHS, IMPLS, LOCALS
 from coin_sumo.methods.base import JointFrame
 from coin_sumo.methods.nets import Actor, TwinQ, normalise_state
 from coin_sumo.methods.replay import ReplayBatch
+from coin_sumo.methods.ranges import OneOf, Range
 from coin_sumo.methods.td3 import TD3Config, TD3Core, mse, td_target
 
 
@@ -54,20 +57,20 @@ from coin_sumo.methods.td3 import TD3Config, TD3Core, mse, td_target
 class COINConfig(TD3Config):
     """COIN hyperparameters: the TD3-family paper defaults plus the centralised critic's structure."""
 
-    local: str = "cvae"  #: pairwise module: "cvae" (paper), "attn" (attention fusion), "none" (no latents)
-    graph: str = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
-    graph_radius: float = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
-    latent_dim: int = 20  #: size of z_ij (paper: 20)
-    widths: str = "paper"  #: width preset of the centralised critic: "paper" (CVAE, node-MLP hidden and GAT layers 256) or "narrow" (32 / 32 / 64: this repository's cheap setting for smoke runs and tests); a width field set to a value > 0 overrides its preset
-    local_hidden: int = 0  #: hidden width of the CVAE encoder/decoder layers (0 = from ``widths``: paper 256, narrow 32)
-    node_feat_dim: int = 128  #: width of h^(0) = MLP(x_j), the GAT's node features (paper: 128)
-    gat_dim: int = 0  #: width of W h in both GAT layers (0 = from ``widths``: paper 256, narrow 64)
-    gat_mlp_hidden: int = 0  #: hidden width of the node MLP x_j -> hidden -> 128, LeakyReLU after both layers (0 = from ``widths``: paper 256, narrow 32)
-    vae_pairs: int = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
-    kl_weight: float = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
-    vae_weight: float = 1.0  #: weight of the negative ELBO in the centralised critic's loss
-    others_next_actions: str = "target_policy"  #: a'_-i in y^G: "target_policy" = clip(mu_targ(o'_j) + clip(eps, -c, c)) at update time (Eq. 11's text); "stored" = mu(o'_j) + exploration noise computed when the frame is observed and kept per replay row (Algorithm 1, lines 13-15; cheaper, but from the behaviour policy of that moment)
-    critic_impl: str = "fused"  #: form of the graph heads: "fused" (the fast path in networks.py) or "reference" (coin/reference_heads.py: the paper's formulas one by one, same parameters and values, slower; for reading and checking)
+    local: Annotated[str, OneOf(*LOCALS)] = "cvae"  #: pairwise module: "cvae" (paper), "attn" (attention fusion), "none" (no latents)
+    graph: Annotated[str, OneOf(*GRAPHS)] = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
+    graph_radius: Annotated[float, Range(0, None)] = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
+    latent_dim: Annotated[int, Range(1, 4096)] = 20  #: size of z_ij (paper: 20)
+    widths: Annotated[str, OneOf(*WIDTHS)] = "paper"  #: width preset of the centralised critic: "paper" (CVAE, node-MLP hidden and GAT layers 256) or "narrow" (32 / 32 / 64: this repository's cheap setting for smoke runs and tests); a width field set to a value > 0 overrides its preset
+    local_hidden: Annotated[int, Range(0, 4096)] = 0  #: hidden width of the CVAE encoder/decoder layers (0 = from ``widths``: paper 256, narrow 32)
+    node_feat_dim: Annotated[int, Range(1, 4096)] = 128  #: width of h^(0) = MLP(x_j), the GAT's node features (paper: 128)
+    gat_dim: Annotated[int, Range(0, 4096)] = 0  #: width of W h in both GAT layers (0 = from ``widths``: paper 256, narrow 64)
+    gat_mlp_hidden: Annotated[int, Range(0, 4096)] = 0  #: hidden width of the node MLP x_j -> hidden -> 128, LeakyReLU after both layers (0 = from ``widths``: paper 256, narrow 32)
+    vae_pairs: Annotated[int, Range(1, 1000)] = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
+    kl_weight: Annotated[float, Range(0, None)] = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
+    vae_weight: Annotated[float, Range(0, None)] = 1.0  #: weight of the negative ELBO in the centralised critic's loss
+    others_next_actions: Annotated[str, OneOf("target_policy", "stored")] = "target_policy"  #: a'_-i in y^G: "target_policy" = clip(mu_targ(o'_j) + clip(eps, -c, c)) at update time (Eq. 11's text); "stored" = mu(o'_j) + exploration noise computed when the frame is observed and kept per replay row (Algorithm 1, lines 13-15; cheaper, but from the behaviour policy of that moment)
+    critic_impl: Annotated[str, OneOf(*IMPLS)] = "fused"  #: form of the graph heads: "fused" (the fast path in networks.py) or "reference" (coin/reference_heads.py: the paper's formulas one by one, same parameters and values, slower; for reading and checking)
     baseline: bool = True  #: subtract the counterfactual baseline V^b in the actor loss (Eq. 12); False = Eq. 12 without V^b (V^b is still trained, Eq. 10)
 
 

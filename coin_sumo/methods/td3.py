@@ -17,6 +17,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -28,35 +29,37 @@ from coin_sumo.methods.nets import freeze, soft_update
 from coin_sumo.methods import obs_norm
 from coin_sumo.methods.replay import JointReplay, ReplayBatch
 from coin_sumo.precision import autocast, input_and_output_layers, keep_fp32, resolve_precision
+from coin_sumo.precision import PRECISIONS
+from coin_sumo.methods.ranges import OneOf, Range
 
 
 @dataclass
 class TD3Config:
     """TD3-family hyperparameters; defaults are the COIN paper's (docs/background.md section 7) unless noted."""
 
-    hidden: int = 256  #: hidden units of every MLP layer (paper: 256)
-    actor_lr: float = 2e-4  #: actor Adam learning rate (paper: 2e-4)
-    critic_lr: float = 3e-4  #: critic Adam learning rate (paper: 3e-4)
-    gamma: float = 0.99  #: discount factor (paper: 0.99)
-    tau: float = 0.005  #: Polyak rate of the target networks (paper: 0.005)
-    batch_size: int = 256  #: agent transitions per gradient step (paper: 256)
-    exploration_noise: float = 0.05  #: std of the Gaussian exploration noise on actions (paper: 0.05)
-    exploration_noise_rho: float = 0.0  #: step-to-step AR(1) correlation of each agent's exploration noise, its std kept at ``exploration_noise``: 0 = independent per step (TD3's, the paper's); 0.9 = a time constant of about 1 s at 0.1 s steps, which drifts a car as DDPG's Ornstein-Uhlenbeck noise does instead of jittering it
-    target_noise: float = 0.1  #: std of the target policy smoothing noise (paper: 0.1)
-    target_noise_clip: float = 0.5  #: the smoothing noise is clipped to +-this (paper: 0.5)
-    policy_delay: int = 5  #: one actor + target update every this many critic updates (paper: 5)
-    buffer_size: int = 1_000_000  #: replay capacity in agent transitions
-    warmup_transitions: int = 5_000  #: act uniformly at random for the first this many agent transitions
-    learning_starts: int = 5_000  #: agent transitions in replay before the first update
-    update_every: int = 1  #: env steps between two update calls
-    gradient_steps: int = 1  #: gradient steps per update call and per agent unit of ``update_schedule``
-    update_schedule: str = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
+    hidden: Annotated[int, Range(1, 4096)] = 256  #: hidden units of every MLP layer (paper: 256)
+    actor_lr: Annotated[float, Range(0, 1, open_lo=True)] = 2e-4  #: actor Adam learning rate (paper: 2e-4)
+    critic_lr: Annotated[float, Range(0, 1, open_lo=True)] = 3e-4  #: critic Adam learning rate (paper: 3e-4)
+    gamma: Annotated[float, Range(0, 1)] = 0.99  #: discount factor (paper: 0.99)
+    tau: Annotated[float, Range(0, 1, open_lo=True)] = 0.005  #: Polyak rate of the target networks (paper: 0.005)
+    batch_size: Annotated[int, Range(1, 100_000)] = 256  #: agent transitions per gradient step (paper: 256)
+    exploration_noise: Annotated[float, Range(0, 10)] = 0.05  #: std of the Gaussian exploration noise on actions (paper: 0.05)
+    exploration_noise_rho: Annotated[float, Range(0, 1, open_hi=True)] = 0.0  #: step-to-step AR(1) correlation of each agent's exploration noise, its std kept at ``exploration_noise``: 0 = independent per step (TD3's, the paper's); 0.9 = a time constant of about 1 s at 0.1 s steps, which drifts a car as DDPG's Ornstein-Uhlenbeck noise does instead of jittering it
+    target_noise: Annotated[float, Range(0, 10)] = 0.1  #: std of the target policy smoothing noise (paper: 0.1)
+    target_noise_clip: Annotated[float, Range(0, 10)] = 0.5  #: the smoothing noise is clipped to +-this (paper: 0.5)
+    policy_delay: Annotated[int, Range(1, 1000)] = 5  #: one actor + target update every this many critic updates (paper: 5)
+    buffer_size: Annotated[int, Range(1, 10_000_000, why="about 0.8 kB of memory per agent transition")] = 1_000_000  #: replay capacity in agent transitions
+    warmup_transitions: Annotated[int, Range(0, 1_000_000_000)] = 5_000  #: act uniformly at random for the first this many agent transitions
+    learning_starts: Annotated[int, Range(0, 1_000_000_000)] = 5_000  #: agent transitions in replay before the first update
+    update_every: Annotated[int, Range(1, 1_000_000)] = 1  #: env steps between two update calls
+    gradient_steps: Annotated[int, Range(1, 10_000)] = 1  #: gradient steps per update call and per agent unit of ``update_schedule``
+    update_schedule: Annotated[str, OneOf(*UPDATE_SCHEDULES)] = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
-    actor_preact_l2: float = 0.0  #: > 0: adds this times the mean square of the actor's tanh pre-activations to the actor loss (rlkit's DDPG ``policy_pre_activation_weight``), so the actor cannot sit deep in tanh's saturation, where the critic's gradient no longer reaches it and the exploration noise cannot leave the bound (a car parked at full brake stays parked); 0 = TD3's plain loss (the paper's)
+    actor_preact_l2: Annotated[float, Range(0, None)] = 0.0  #: > 0: adds this times the mean square of the actor's tanh pre-activations to the actor loss (rlkit's DDPG ``policy_pre_activation_weight``), so the actor cannot sit deep in tanh's saturation, where the critic's gradient no longer reaches it and the exploration noise cannot leave the bound (a car parked at full brake stays parked); 0 = TD3's plain loss (the paper's)
     obs_norm: bool = False  #: True: every network reads observations divided by their running std (after the running mean is taken off; clipped to +-10), as gymnasium's NormalizeObservation / SB3's VecNormalize; the replay keeps raw observations (coin_sumo/methods/obs_norm.py); False = raw observations (the paper's)
-    actor_init_scale: float = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
-    precision: str = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
+    actor_init_scale: Annotated[float, Range(0, None)] = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
+    precision: Annotated[str, OneOf(*PRECISIONS)] = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
 
 
 #: the update schedules of :class:`TD3Config` (see ``update_schedule``)
