@@ -123,7 +123,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
     import json
 
-    from coin_sumo.bench.config import MAX_SEED, check_device, parse_kv
+    from coin_sumo.bench.config import MAX_SEED, check_config_values, check_device, parse_kv, type_ok
     from coin_sumo.bench.run import _int_list
     from coin_sumo.env.env import check_env_args
     from coin_sumo.evaluate import evaluate, write_evaluation
@@ -141,7 +141,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed {args.seed} is out of range (accepted: 0..{MAX_SEED})")
     get_scenario(args.scenario)
     check_device(args.device)
-    seeds = _int_list(args.test_seeds, "--test-seeds") if args.test_seeds.strip() else []
+    from coin_sumo.bench.config import UPPER
+
+    seeds = _int_list(args.test_seeds, "--test-seeds", UPPER["protocol", "test_seeds"]) if args.test_seeds.strip() else []
     env_over = parse_kv(args.env, "--env")
     check_env_args(args.scenario, args.num_agents, env_over)
     if args.torch_threads and args.torch_threads > 0:
@@ -151,10 +153,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for path in args.plugin:
         load_plugin(path)
     method_set = parse_kv(args.set, "--set")
-    fields = [f.name for f in dataclasses.fields(get_method(args.method).Config)]
-    for key in method_set:
+    config_cls = get_method(args.method).Config
+    fields = [f.name for f in dataclasses.fields(config_cls)]
+    defaults = config_cls()
+    for key, value in method_set.items():  # the key, its type, then every field's range: before anything is built
         if key not in fields:
             raise ValueError(f"--set {key}: {args.method}'s config has no such field{nearest(key, fields)}")
+        default = getattr(defaults, key)
+        if not type_ok(value, default):
+            raise ValueError(f"--set {key}={value!r}: {args.method}'s {key} must be {type(default).__name__}"
+                             f" (its default is {default!r})")
+    check_config_values(config_cls, method_set, args.method, "--set ")
     method = make_method(args.method, device=args.device, seed=args.seed, **method_set)
 
     def show(row: dict[str, Any]) -> None:

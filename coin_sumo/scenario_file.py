@@ -8,6 +8,7 @@ keyword arguments of ``coin_sumo.scenarios.ScenarioSpec``; this module imports n
 """
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 import xml.etree.ElementTree as ET
@@ -28,6 +29,17 @@ MIN_LANE_WIDTH = 2.5
 MIN_FIRST_SLOT = 2.5
 MIN_SLOT_GAP = 8.0
 SLOT_TAIL = 3.0
+# The sizes of an episode, bounded here (the lowest layer that reads one: a scenario file's horizon) for the
+# env's arguments and the run profiles too; each bound's reason is part of its refusal (docs/limits.md).
+MAX_HORIZON = 100_000  #: env steps of respawning in an episode
+HORIZON_WHY = ("the env names one agent per possible spawn, horizon x spawn places; 100000 steps are 2.8 h "
+               "of simulated traffic, 100 times the paper's episode")
+MAX_AGENT_STEPS = 100_000  #: steps before an agent is truncated
+AGENT_STEPS_WHY = "an agent that stands still keeps its episode going this long: 100000 steps are 2.8 h of driving"
+MAX_BACKGROUND = 1000  #: SUMO-driven vehicles of mixed traffic
+BACKGROUND_WHY = ("SUMO keeps every one in its books, running or waiting for room; the benchmark's roads hold "
+                  "about 160 cars nose to tail, so more only queue for insertion at a cost every step")
+MAX_SLOTS = 1000  #: spawn slots per spawn lane (each 8 m from the next: 8 km of lane)
 
 
 class UnknownScenarioError(ValueError):
@@ -66,6 +78,8 @@ def read_scenario_file(path: str | Path, reserved: tuple[str, ...] = ()) -> dict
     net = _read_net(net_path, where)
     agents = _int_key(data, "agents", where, required=True)
     horizon = _int_key(data, "horizon", where, required=False)
+    if horizon is not None and horizon > MAX_HORIZON:
+        raise ScenarioFileError(f"{where}: horizon = {horizon} is more than {MAX_HORIZON} ({HORIZON_WHY})")
     slots = _slots(data, where)
     routes = _routes(data, path, net, where)
     spawn_lanes = _spawn_lanes(data, routes, net, where)
@@ -123,7 +137,13 @@ def _slots(data: dict[str, Any], where: str) -> tuple[float, ...]:
     ok = isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
     if not ok:
         raise ScenarioFileError(f"{where}: slots must be a non-empty list of distances in m, got {v!r}")
+    if len(v) > MAX_SLOTS:
+        raise ScenarioFileError(f"{where}: slots holds {len(v)} distances, more than {MAX_SLOTS} (each 8 m from "
+                                "the next: no spawn lane is that long)")
     slots = tuple(float(x) for x in v)
+    bad = next((x for x in slots if not math.isfinite(x)), None)
+    if bad is not None:
+        raise ScenarioFileError(f"{where}: slots = {v!r} holds {bad!r}: each slot is a finite distance in m")
     if slots[0] < MIN_FIRST_SLOT:
         raise ScenarioFileError(f"{where}: slots = {v!r}: the first slot must be at least {MIN_FIRST_SLOT} m "
                                 "from the lane's start")

@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from coin_sumo.names import nearest
+from coin_sumo.scenario_file import (AGENT_STEPS_WHY, BACKGROUND_WHY, HORIZON_WHY, MAX_AGENT_STEPS, MAX_BACKGROUND,
+                                     MAX_HORIZON)
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 PROFILES = ("smoke", "quick", "paper")
@@ -35,6 +37,20 @@ POSITIVE = {("protocol", "train_env_steps"), ("protocol", "checkpoint_every"), (
             ("train_env", "max_agent_steps"), ("test_env", "horizon"), ("test_env", "max_agent_steps")}
 #: seed lists: non-empty (the sweep's only when it is enabled), no duplicates, each in 0..MAX_SEED
 SEED_LISTS = {("protocol", "train_seeds"), ("protocol", "test_seeds"), ("sweep", "test_seeds")}
+MAX_TRAIN_SEEDS = 1000  #: train seeds of a run (each is one job per method and scenario)
+MAX_TEST_SEEDS = 10_000  #: test seeds of a run (each is one test episode per job)
+MAX_TRAIN_ENV_STEPS = 10**9  #: a job's training env steps (1000 times the paper's 1M; years of CPU time)
+#: upper bounds of integer keys, with the reason the refusal gives (docs/limits.md)
+UPPER: dict[tuple[str, str], tuple[int, str]] = {
+    ("protocol", "train_env_steps"): (MAX_TRAIN_ENV_STEPS, "1000 times the paper's 1M steps a job"),
+    ("protocol", "checkpoint_every"): (MAX_TRAIN_ENV_STEPS, "no more than a job's training"),
+    ("protocol", "train_seeds"): (MAX_TRAIN_SEEDS, "each train seed is one job per method and scenario"),
+    ("protocol", "test_seeds"): (MAX_TEST_SEEDS, "each test seed is one test episode per job"),
+    ("sweep", "test_seeds"): (MAX_TEST_SEEDS, "each is one episode per job and sweep count"),
+    ("mixed", "background"): (MAX_BACKGROUND, BACKGROUND_WHY),
+    **{(s, "horizon"): (MAX_HORIZON, HORIZON_WHY) for s in ("train_env", "test_env")},
+    **{(s, "max_agent_steps"): (MAX_AGENT_STEPS, AGENT_STEPS_WHY) for s in ("train_env", "test_env")},
+}
 SWEEP_SCENARIOS = ("intersection", "roundabout", "bottleneck")
 
 
@@ -66,18 +82,31 @@ def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def check_int_list(values: list[Any], name: str, lo: int, hi: int, allow_empty: bool = False) -> None:
-    """A list of distinct integers in lo..hi (duplicates would run or count the same episode twice)."""
+def check_int_list(values: list[Any], name: str, lo: int, hi: int, allow_empty: bool = False,
+                   max_len: tuple[int, str] | None = None) -> None:
+    """A list of distinct integers in lo..hi (duplicates would run or count the same episode twice), at most
+    ``max_len[0]`` long (``max_len[1]``: why); one pass over the list, so a long one is refused at once."""
     if not values and not allow_empty:
         raise ConfigError(f"{name} is empty: give at least one value")
+    if max_len is not None and len(values) > max_len[0]:
+        raise ConfigError(f"{name} holds {len(values)} values, more than {max_len[0]} ({max_len[1]})")
+    seen: set[int] = set()
+    dup = None
     for x in values:
         if not _is_int(x):
-            raise ConfigError(f"{name} must be a list of integers, got {values!r}")
+            raise ConfigError(f"{name} must be a list of integers, got {_short(values)}")
         if not lo <= x <= hi:
             raise ConfigError(f"{name}: {x} is out of range (accepted: {lo}..{hi})")
-    dup = sorted({x for x in values if values.count(x) > 1})
-    if dup:
-        raise ConfigError(f"{name} holds {dup[0]} more than once ({values!r}): give each value once")
+        if x in seen and (dup is None or x < dup):
+            dup = x
+        seen.add(x)
+    if dup is not None:
+        raise ConfigError(f"{name} holds {dup} more than once ({_short(values)}): give each value once")
+
+
+def _short(values: list[Any], n: int = 12) -> str:
+    """A list's repr, cut after ``n`` items (a message stays one readable line)."""
+    return repr(values) if len(values) <= n else repr(values[:n])[:-1] + f", ... ({len(values)} values)]"
 
 
 def validate(data: dict[str, Any], where: str) -> None:
@@ -99,9 +128,13 @@ def validate(data: dict[str, Any], where: str) -> None:
                 raise ConfigError(f"{where}: {section}.{key} must be {typ.__name__}, got {v!r}")
             if (section, key) in POSITIVE and v < 1:
                 raise ConfigError(f"{where}: {section}.{key} must be at least 1, got {v!r}")
+            if typ is int and (section, key) in UPPER and v > UPPER[section, key][0]:
+                hi, why = UPPER[section, key]
+                raise ConfigError(f"{where}: {section}.{key} = {v!r} is more than {hi} ({why})")
             if (section, key) in SEED_LISTS:
                 enabled = section != "sweep" or data["sweep"].get("enabled", False)
-                check_int_list(v, f"{where}: {section}.{key}", 0, MAX_SEED, allow_empty=not enabled)
+                check_int_list(v, f"{where}: {section}.{key}", 0, MAX_SEED, allow_empty=not enabled,
+                               max_len=UPPER[section, key])
             elif typ is list:  # the sweep's agent counts; their upper bound is checked per scenario at plan time
                 check_int_list(v, f"{where}: {section}.{key}", 1, 10**6, allow_empty=True)
     for key in ("train_env_steps", "train_seeds", "test_seeds"):
@@ -159,7 +192,7 @@ def check_sweep_capacity(resolved: dict[str, Any]) -> None:
                                   f"(accepted: 1..{cap}, the scenario's spawn slots)")
 
 
-def _type_ok(value: Any, default: Any) -> bool:
+def type_ok(value: Any, default: Any) -> bool:
     """Whether `value` may replace a config field whose default is `default` (int for float is fine)."""
     if default is None:
         return True
@@ -202,14 +235,29 @@ def check_method_config(values: dict[str, Any], classes: dict[str, type], regist
             raise ConfigError(f"--set method_config.{key}: no chosen method ({', '.join(classes)}) has it"
                               + nearest(key, chosen))
         for name, default in chosen.get(key, []):
-            if not _type_ok(value, default):
+            if not type_ok(value, default):
                 raise ConfigError(f"method_config.{key} must be {type(default).__name__} (as in {name}), got {value!r}")
-    for name, cls in classes.items():  # the Config's own checks (__post_init__), on the fields it has
+    for name, cls in classes.items():  # the Config's own checks (__post_init__), then its declared ranges
         own = {k: v for k, v in values.items() if any(n == name for n, _ in chosen.get(k, []))}
-        try:
-            cls.Config(**own)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"method_config is not valid for {name}: {str(exc).strip().splitlines()[0]}") from None
+        check_config_values(cls.Config, own, name, "method_config.")
+
+
+def check_config_values(config_cls: type, values: dict[str, Any], owner: str, prefix: str) -> Any:
+    """``config_cls(**values)`` whose every field is in its declared range (coin_sumo/methods/ranges.py);
+    ConfigError naming the field, the value and the range (a default out of range is named as one)."""
+    from coin_sumo.methods.ranges import RangeError, check_config
+
+    try:
+        cfg = config_cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{prefix.rstrip('.')} is not valid for {owner}: {str(exc).strip().splitlines()[0]}") from None
+    try:
+        check_config(cfg)
+    except RangeError as exc:
+        if exc.field in values:
+            raise ConfigError(exc.line(prefix, owner)) from None
+        raise ConfigError(exc.line(f"{config_cls.__qualname__}.", owner) + " (its default)") from None
+    return cfg
 
 
 def check_device(device: str) -> None:

@@ -51,10 +51,11 @@ def plan_jobs(resolved: dict[str, Any], root: Path) -> list[dict[str, Any]]:
                 })
                 if scenario in resolved.get("scenario_files", {}):  # a user's scenario: the job reads it again
                     jobs[-1]["scenario_file"] = resolved["scenario_files"][scenario]
-    ids = [j["id"] for j in jobs]
-    if len(set(ids)) != len(ids):  # two workers in one job folder would write every row twice
-        dup = next(i for i in ids if ids.count(i) > 1)
-        raise ValueError(f"job {dup} is planned twice: every method, scenario and train seed must be given once")
+    seen: set[str] = set()
+    for j in jobs:  # two workers in one job folder would write every row twice (one pass: linear)
+        if j["id"] in seen:
+            raise ValueError(f"job {j['id']} is planned twice: every method, scenario and train seed must be given once")
+        seen.add(j["id"])
     return jobs
 
 

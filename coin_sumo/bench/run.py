@@ -56,9 +56,11 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         cfgmod.check_device(args.device)
     profile = cfgmod.load_profile(args.profile)
     if args.train_seeds is not None:
-        profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds")
+        profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds",
+                                                       cfgmod.UPPER["protocol", "train_seeds"])
     if args.test_seeds is not None:
-        profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds")
+        profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds",
+                                                      cfgmod.UPPER["protocol", "test_seeds"])
     profile = cfgmod.apply_overrides(profile, args.set or [])
     resolved = {"profile": args.profile, "methods": methods, "scenarios": scenarios, "device": args.device,
                 "plugins": plugins}
@@ -148,14 +150,17 @@ def _name_list(text: str, flag: str) -> list[str]:
         raise RunError(f"{flag} is empty: give at least one name")
     if "" in names:
         raise RunError(f"{flag} {text!r} has an empty entry")
-    dup = [n for i, n in enumerate(names) if n in names[:i]]
-    if dup:
-        raise RunError(f"{flag} names {dup[0]} twice ({text!r}): give each once")
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise RunError(f"{flag} names {n} twice ({text!r}): give each once")
+        seen.add(n)
     return names
 
 
-def _int_list(text: str, flag: str) -> list[int]:
-    """0,1,2 or a range 0-7; empty lists, empty ranges (3-1), repeats and negative seeds are refused."""
+def _int_list(text: str, flag: str, max_len: tuple[int, str] | None = None) -> list[int]:
+    """0,1,2 or a range 0-7; empty lists, empty ranges (3-1), repeats and negative seeds are refused, and so
+    are more than ``max_len[0]`` values (``max_len[1]``: why), before a long range is built."""
     t = text.strip()
     try:
         if "-" in t and "," not in t and not t.startswith("-"):
@@ -163,6 +168,8 @@ def _int_list(text: str, flag: str) -> list[int]:
             lo, hi = int(a), int(b)
             if hi < lo:
                 raise RunError(f"{flag} {text!r} is an empty range: write low-high with low <= high")
+            if max_len is not None and hi - lo + 1 > max_len[0]:
+                raise RunError(f"{flag} {text!r} holds {hi - lo + 1} seeds, more than {max_len[0]} ({max_len[1]})")
             values = list(range(lo, hi + 1))
         else:
             parts = [x.strip() for x in t.split(",")]
@@ -173,7 +180,7 @@ def _int_list(text: str, flag: str) -> list[int]:
             values = [int(x) for x in parts]
     except ValueError:
         raise RunError(f"{flag} takes integers like 0,1,2 or 0-7, got {text!r}") from None
-    cfgmod.check_int_list(values, flag, 0, cfgmod.MAX_SEED)
+    cfgmod.check_int_list(values, flag, 0, cfgmod.MAX_SEED, max_len=max_len)
     return values
 
 

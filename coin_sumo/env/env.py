@@ -26,6 +26,8 @@ from coin_sumo.env import kernels
 from coin_sumo.env.background import BACKGROUND, BackgroundTraffic
 from coin_sumo.env.vehicle import DT, LENGTH, MAX_SPEED, WIDTH, step_vehicles
 from coin_sumo.names import nearest
+from coin_sumo.scenario_file import (AGENT_STEPS_WHY, BACKGROUND_WHY, HORIZON_WHY, MAX_AGENT_STEPS, MAX_BACKGROUND,
+                                     MAX_HORIZON)
 from coin_sumo.scenarios import get_scenario
 from coin_sumo.sim.geometry import load_geometry
 from coin_sumo.sim.ssm import ssm_metrics, unknown_ssm_metrics
@@ -96,8 +98,11 @@ class EnvUsageError(RuntimeError):
 
 #: accepted ranges of the numeric EnvConfig fields, (low, high) with None = unbounded; others: any finite number
 _FIELD_RANGES: dict[str, tuple[float | None, float | None]] = {
-    "horizon": (1, None), "max_agent_steps": (1, None), "wreck_steps": (0, None), "success_distance": (1e-9, None),
-    "jitter_long": (0, None), "jitter_lat": (0, None), "background": (0, None)}
+    "horizon": (1, MAX_HORIZON), "max_agent_steps": (1, MAX_AGENT_STEPS), "wreck_steps": (0, None),
+    "success_distance": (1e-9, None), "jitter_long": (0, None), "jitter_lat": (0, None),
+    "background": (0, MAX_BACKGROUND)}
+#: why an upper bound above is there (said in the refusal)
+_BOUND_WHY = {"horizon": HORIZON_WHY, "max_agent_steps": AGENT_STEPS_WHY, "background": BACKGROUND_WHY}
 
 
 
@@ -147,7 +152,8 @@ def check_env_args(scenario: str, num_agents: Any = None, overrides: dict[str, A
         lo, hi = _FIELD_RANGES.get(key, (None, None))
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             rng = "> 0" if key == "success_distance" else f">= {lo}" if hi is None else f"{lo}..{hi}"
-            raise ValueError(f"env override {key} = {v!r} is out of range (accepted: {rng})")
+            why = f"; {_BOUND_WHY[key]}" if hi is not None and v > hi and key in _BOUND_WHY else ""
+            raise ValueError(f"env override {key} = {v!r} is out of range (accepted: {rng}{why})")
     if num_agents is not None:
         if not _is_int(num_agents):
             raise TypeError(f"num_agents must be an integer or None, got {num_agents!r}")
@@ -375,15 +381,20 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
             out = None
             if raw.dtype.kind not in "iuf":  # strings, complex numbers, objects: refused, not cast
                 self._check_action_dtypes(actions)
-            out = raw.astype(np.float64).reshape(len(self.agents), -1)
-        except (ValueError, TypeError) as exc:
+            if raw.shape == (len(self.agents), 2):  # exactly (2,) each: (1, 2) and (2, 1) are not reshaped
+                out = raw.astype(np.float64)
+        except (ValueError, TypeError) as exc:  # ragged: numpy cannot stack them
             if isinstance(exc, ActionError):
                 raise
             out = None
-        if out is None or out.shape[1] != 2:
+        if out is None:
             self._check_action_dtypes(actions)
             for a in self.agents:
-                shape = np.shape(actions[a])
+                try:
+                    shape = np.shape(actions[a])
+                except (ValueError, TypeError):  # ragged within one action, e.g. [0.1, [0.2, 0.3]]
+                    raise ActionError(f"action for {a} must have shape (2,), got a ragged sequence "
+                                      f"{actions[a]!r}") from None
                 if shape != (2,):
                     raise ActionError(f"action for {a} must have shape (2,), got {shape}")
             raise ActionError("actions must be arrays of shape (2,)")

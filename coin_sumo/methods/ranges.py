@@ -26,9 +26,15 @@ __all__ = ["OneOf", "Range", "RangeError", "check_config", "check_value", "const
 class RangeError(ValueError):
     """A config value outside its declared range or set (the message names the field, value and range)."""
 
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(message)
-        self.field = field
+    def __init__(self, field: str, value: Any, problem: str, accepted: str) -> None:
+        self.field, self.value, self.problem, self.accepted = field, value, problem, accepted
+        super().__init__(self.line())
+
+    def line(self, prefix: str = "", owner: str = "") -> str:
+        """'PREFIXfield = value problem[ for OWNER] (accepted: ...)': one line."""
+        where = f" for {owner}" if owner else ""
+        accepted = f" (accepted: {self.accepted})" if self.accepted else ""
+        return f"{prefix}{self.field} = {self.value!r} {self.problem}{where}{accepted}"
 
 
 @dataclass(frozen=True)
@@ -126,16 +132,15 @@ def check_value(name: str, value: Any, rule: Range | OneOf | None, typ: type | N
     """RangeError unless ``value`` is in ``rule``; a float is refused when not finite even without a rule."""
     if isinstance(rule, OneOf):
         if value not in rule.values:
-            raise RangeError(name, f"{name} = {value!r} is not accepted (accepted: {rule.text()})")
+            raise RangeError(name, value, "is not accepted", rule.text())
         return
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if not number:
         return  # types are the caller's check; ranges are for numbers
     if isinstance(value, float) and not math.isfinite(value) and (rule is None or rule.finite):
-        accepted = f" (accepted: {describe(rule, typ)})" if rule is not None else ""
-        raise RangeError(name, f"{name} = {value!r} is not a finite number{accepted}")
+        raise RangeError(name, value, "is not a finite number", describe(rule, typ))
     if isinstance(rule, Range) and not (rule._within(value) if isinstance(value, int) else rule.accepts(value)):
-        raise RangeError(name, f"{name} = {value!r} is out of range (accepted: {describe(rule, typ)})")
+        raise RangeError(name, value, "is out of range", describe(rule, typ))
 
 
 def check_config(config: Any) -> None:
