@@ -225,6 +225,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     t0 = time.time()
     manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
+    stopped = manifest.pop("stopped", None)
     failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
     done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")
     print(f"{done}/{len(manifest['jobs'])} jobs done in {time.time() - t0:.0f} s; results in {out}")
@@ -232,8 +233,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"{len(failed)} jobs failed:", file=sys.stderr)
         for jid, e in failed.items():
             print(f"  {jid}: {e.get('error')}", file=sys.stderr)
-        return 1
-    return 0
+    if stopped:
+        print(f"coin-bench: {stopped}", file=sys.stderr)
+    return 1 if failed or stopped else 0
 
 
 # ---- coin-bench report -------------------------------------------------------------------------------------

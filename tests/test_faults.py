@@ -448,18 +448,39 @@ def small_disk(tmp_path):
 
 def test_full_disk_fails_the_job_with_one_line_and_the_store_resumes(small_disk):
     out = small_disk / "store"
-    args = ["run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--train-seeds", "0", "--out", str(out),
+    args = ["run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--train-seeds", "0,1", "--out", str(out),
             "--workers", "1"]
     res = cli(*args)
     assert res.returncode == 1, res.stderr
     assert "Traceback" not in res.stderr
     line = next(ln for ln in res.stderr.splitlines() if ln.startswith(f"  {JOB0}:"))
     assert "No space left on device" in line and str(out) in line, res.stderr
+    assert "(not retried: the disk is still full)" in line
+    # the run ends with the line that says why, and the job not started yet is not trained to fail the same way
+    assert res.stderr.strip().splitlines()[-1].startswith("coin-bench: the disk is full ("), res.stderr
+    assert "stopped with 1 jobs not run" in res.stderr and "the same command resumes" in res.stderr
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["jobs"][JOB0]["state"] == "failed" and manifest["jobs"][JOB0]["attempts"] == 2
+    assert manifest["jobs"][JOB0]["state"] == "failed" and manifest["jobs"][JOB0]["attempts"] == 1  # no retry
+    assert manifest["jobs"][JOB1]["state"] == "pending" and manifest["jobs"][JOB1]["attempts"] == 0
+    assert "stopped" not in manifest and not (out / "jobs" / JOB1).exists()
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # no temporary file left behind
     subprocess.run(["mount", "-o", "remount,size=64M", str(small_disk)], check=True)
     res = cli(*args)
     assert res.returncode == 0, res.stderr
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["jobs"][JOB0]["state"] == "done"
+    assert manifest["jobs"][JOB0]["state"] == "done" and manifest["jobs"][JOB1]["state"] == "done"
+
+
+def test_a_full_disk_failure_is_retried_once_there_is_room(tmp_path):
+    """The retry rule on its own: ENOSPC with room now free (the disk was cleared meanwhile) is retried once;
+    with the disk still full it is not, and any other failure keeps its one retry."""
+    from coin_sumo.bench import run as runmod
+
+    spec = {"job_dir": str(tmp_path / "job")}
+    (tmp_path / "job").mkdir()
+    (tmp_path / "job" / "checkpoint.pt").write_bytes(b"x" * 1000)
+    assert runmod._room_for(spec, tmp_path)  # a real disk with more than 64 MB free
+    # a sparse file as large as the free space: its job would need twice that to be written again
+    os.truncate(tmp_path / "job" / "checkpoint.pt", shutil.disk_usage(tmp_path).free)
+    assert not runmod._room_for(spec, tmp_path)
+    assert errno.ENOSPC in runmod.FULL_DISK and errno.EIO not in runmod.FULL_DISK

@@ -175,4 +175,7 @@ def run_job_captured(spec: dict[str, Any]) -> dict[str, Any]:
             atomic_write_text(out / "error.txt", traceback.format_exc())
         except OSError:
             pass
-        return {"state": "failed", "error": line}
+        out = {"state": "failed", "error": line}
+        if isinstance(exc, OSError) and exc.errno is not None:
+            out["errno"] = exc.errno  # the caller's retry rule: a full disk is not cured by retrying
+        return out

@@ -9,7 +9,9 @@ arguments and handler are in ``coin_sumo/cli.py``.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,9 @@ from coin_sumo.bench.jobs import plan_jobs
 from coin_sumo.bench.store import ResultsStore, StoreError, oserror_line
 
 MAX_ATTEMPTS = 2  # a failed job is retried once
+#: errors a retry on the same machine cannot cure: a full disk or quota (retried only once there is room)
+FULL_DISK = (errno.ENOSPC, errno.EDQUOT)
+MIN_FREE = 64 * 2**20  #: bytes free that count as room for a retry (or twice the job folder's size if more)
 
 
 class RunError(RuntimeError):
@@ -262,10 +267,35 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
         store.close()
 
 
+def _free_bytes(root: Path) -> int:
+    try:
+        return shutil.disk_usage(root).free
+    except OSError:
+        return 0
+
+
+def _free_text(root: Path) -> str:
+    free = _free_bytes(root)
+    return f"{free / 2**20:.1f} MB" if free < 2**30 else f"{free / 2**30:.1f} GB"
+
+
+def _room_for(spec: dict[str, Any], root: Path) -> bool:
+    """Whether the store's disk has room to retry a job that failed on a full disk: MIN_FREE, or twice
+    what the job folder already holds (its checkpoint and logs are written again) if that is more."""
+    used = 0
+    try:
+        used = sum(p.stat().st_size for p in Path(spec["job_dir"]).rglob("*") if p.is_file())
+    except OSError:
+        pass
+    return _free_bytes(root) >= max(MIN_FREE, 2 * used)
+
+
 def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
              quiet: bool) -> dict[str, Any]:
-    """The job loop of execute: manifest states, retries, progress."""
+    """The job loop of execute: manifest states, retries, progress. A job that failed on a full disk stops
+    the run (manifest["stopped"] says why; it is not written to the store)."""
     manifest = store.read_manifest()
+    manifest.pop("stopped", None)
     states = manifest.setdefault("jobs", {})
     todo = []
     for spec in jobs:
@@ -305,6 +335,21 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                     entry.update(state="done", error=None, wall_s=result.get("wall_s"),
                                  finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
                     done += 1
+                elif result.get("errno") in FULL_DISK and not _room_for(spec, root):
+                    # retrying on the same full disk would train the job again to fail the same way, and so
+                    # would every job not started yet: stop here, the store resumable once there is space
+                    entry.update(state="failed", error=result.get("error") + " (not retried: the disk is still full)")
+                    failed += 1
+                    executor.stop()
+                    for jid in running:
+                        states[jid]["state"] = "interrupted"
+                    running.clear()
+                    store.write_manifest(manifest)
+                    left = sum(1 for e in states.values() if e["state"] in ("pending", "interrupted"))
+                    manifest["stopped"] = (f"the disk is full ({_free_text(root)} free at {root}): stopped with "
+                                           f"{left} jobs not run; finished jobs are kept, and the same command "
+                                           "resumes once there is space")
+                    break
                 elif entry["attempts"] < MAX_ATTEMPTS:
                     entry.update(state="pending", error=result.get("error"))
                     retry.append(spec)
@@ -314,7 +359,7 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                 store.write_manifest(manifest)
                 if not quiet:
                     progress.show(done, failed, running, force=True)
-            queue = retry
+            queue = [] if "stopped" in manifest else retry
             if not quiet:
                 progress.show(done, failed, running, force=True)
     except (KeyboardInterrupt, OSError) as exc:  # Ctrl-C, or the parent's own write failed (a full disk)
