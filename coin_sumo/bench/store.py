@@ -32,6 +32,8 @@ SHARED_SPEC_KEYS = ("train_env_steps", "checkpoint_every", "test_seeds", "train_
                     "sweep_test_seeds", "method_config", "plugins", "device")
 #: job spec fields that identify one job, compared too when the plan holds the folder
 JOB_SPEC_KEYS = ("method", "scenario", "train_seed", "sweep_counts")
+#: what a job writes after its config.json (a folder holding one of these without config.json is refused)
+JOB_WORK_FILES = ("result.json", "checkpoint.pt", "train_log.csv", "test_episodes.csv")
 
 
 class StoreError(RuntimeError):
@@ -92,6 +94,9 @@ class ResultsStore:
                 atomic_write_text(self.root / RUN_TOML,
                                   "# the resolved config of this run (coin-bench run)\n" + dump_toml(resolved))
                 atomic_write_json(self.root / RESOLVED, resolved)
+            elif self._toml_differs(resolved):  # run.json is the record; an edited run.toml copy is put right
+                atomic_write_text(self.root / RUN_TOML,
+                                  "# the resolved config of this run (coin-bench run)\n" + dump_toml(resolved))
         except OSError as exc:
             self.close()
             raise StoreError(oserror_line(exc)) from None
@@ -117,6 +122,21 @@ class ResultsStore:
                           "checking the job folders instead")
         return None, ""
 
+    def _toml_differs(self, resolved: dict[str, Any]) -> bool:
+        """Whether run.toml is missing or says something else than run.json (the run's own record); warns."""
+        path = self.root / RUN_TOML
+        try:
+            changes = diff(tomllib.loads(path.read_text()), resolved)
+        except FileNotFoundError:
+            self.warn(f"{path} is missing; written again from {RESOLVED}")
+            return True
+        except (OSError, ValueError, UnicodeDecodeError) as exc:
+            changes = [type(exc).__name__]
+        if changes:
+            self.warn(f"{path} differs from {RESOLVED} ({'; '.join(changes[:3])}); written again from {RESOLVED}, "
+                      "the config the jobs ran with")
+        return bool(changes)
+
     def _check_job_folders(self, jobs: list[dict[str, Any]]) -> bool:
         """Compare each job folder's config.json with the planned spec; True when any folder exists."""
         planned = {spec["id"]: spec for spec in jobs}
@@ -128,7 +148,13 @@ class ResultsStore:
         for d in sorted(p for p in jobs_dir.iterdir() if p.is_dir()):
             found = True
             cfg = d / "config.json"
-            if not cfg.exists() or shared is None:
+            if not cfg.exists():
+                made = [n for n in JOB_WORK_FILES if (d / n).exists()]
+                if made:  # work of a config nobody knows: resuming or skipping it could mix two configs
+                    raise StoreError(f"{cfg} is missing, so the config that job's {made[0]} came from is unknown; "
+                                     "move that job folder away to rerun it")
+                continue
+            if shared is None:
                 continue
             try:
                 old = json.loads(cfg.read_text())
