@@ -327,6 +327,76 @@ def test_corrupt_checkpoint_is_moved_aside_and_the_job_restarts(store, tmp_path)
     assert csv_rows(job / "test_episodes.csv") == csv_rows(store / "jobs" / JOB1 / "test_episodes.csv")
 
 
+def _job_files(job: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(job.iterdir()) if p.is_file() and p.name != ".job.lock"}
+
+
+def _edit_json(path: Path, **changes) -> None:
+    data = json.loads(path.read_text())
+    for key, value in changes.items():
+        section, _, sub = key.partition("__")
+        if sub:
+            data[section][sub] = value
+        else:
+            data[key] = value
+    path.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("edit, message", [
+    # run.json edited to another config: the same command is refused, naming run.json and the change
+    (lambda c: _edit_json(c / "run.json", protocol__train_env_steps=150),
+     "protocol.train_env_steps: 150 -> 120, from run.json"),
+    # a finished job's config.json edited: refused, naming the job and the change
+    (lambda c: _edit_json(c / "jobs" / JOB0 / "config.json", test_seeds=[0, 2]),
+     f"job {JOB0} in"),
+    # a finished job's config.json deleted: the config its results came from is unknown, so it is named
+    (lambda c: (c / "jobs" / JOB1 / "config.json").unlink(),
+     f"jobs/{JOB1}/config.json is missing, so the config that job's result.json came from is unknown"),
+])
+def test_resume_after_a_store_file_was_edited_names_the_file(store, tmp_path, edit, message):
+    copy = copy_store(store, tmp_path / "s")
+    edit(copy)
+    before = {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)}
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)} == before  # nothing rewritten
+
+
+def test_resume_after_an_edited_run_toml_or_a_deleted_manifest_recovers(store, tmp_path):
+    """run.json is the record: an edited run.toml is written again from it; a deleted manifest is rebuilt
+    from the job folders; nothing is trained again and no finished file changes."""
+    copy = copy_store(store, tmp_path / "s")
+    toml = (copy / "run.toml").read_text()
+    (copy / "run.toml").write_text(toml.replace("train_env_steps = 120", "train_env_steps = 999"))
+    (copy / "manifest.json").unlink()
+    before = {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)}
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 0, res.stderr
+    assert "run.toml differs from run.json (protocol.train_env_steps: 999 -> 120)" in res.stderr
+    assert "0 jobs to run, 2 finished jobs skipped" in res.stderr
+    assert (copy / "run.toml").read_text() == toml
+    assert {k: v["state"] for k, v in json.loads((copy / "manifest.json").read_text())["jobs"].items()} == {
+        JOB0: "done", JOB1: "done"}
+    assert {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)} == before
+
+
+def test_a_truncated_result_is_not_a_finished_job_and_its_rerun_gives_the_same_episodes(store, tmp_path):
+    """A cut result.json no longer marks the job finished: it is resumed from its final checkpoint (no more
+    training), tested again, and gives the recorded test episodes exactly; the other job is not touched."""
+    copy = copy_store(store, tmp_path / "s")
+    result = copy / "jobs" / JOB0 / "result.json"
+    result.write_text(result.read_text()[:20])
+    other = _job_files(copy / "jobs" / JOB1)
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 0, res.stderr
+    assert "1 jobs to run, 1 finished jobs skipped" in res.stderr
+    assert json.loads(result.read_text())["resumed_from_env_steps"] == 120  # nothing trained twice
+    assert csv_rows(copy / "jobs" / JOB0 / "train_log.csv") == csv_rows(store / "jobs" / JOB0 / "train_log.csv")
+    assert csv_rows(copy / "jobs" / JOB0 / "test_episodes.csv") == csv_rows(store / "jobs" / JOB0 / "test_episodes.csv")
+    assert _job_files(copy / "jobs" / JOB1) == other
+
+
 def test_loading_random_bytes_names_the_file_and_never_advises_unsafe_loading(tmp_path):
     from coin_sumo.train import CheckpointLoadError, load_checkpoint, load_trained
 

@@ -283,7 +283,7 @@ def test_an_action_of_another_shape_raises_action_error_naming_the_agent(first, 
 
 # ---- the real CLI: Ctrl-C, and a second run on the same store ----------------------------------------------
 SMALL = ["run", "--methods", "itd3", "--scenarios", "bottleneck", "--profile", "smoke", "--train-seeds", "0,1",
-         "--workers", "1", "--set", "protocol.train_env_steps=600", "--set", "protocol.checkpoint_every=60",
+         "--workers", "1", "--set", "protocol.train_env_steps=400", "--set", "protocol.checkpoint_every=50",
          "--set", "protocol.test_seeds=[0]", "--set", "train_env.horizon=30", "--set", "test_env.horizon=30",
          "--set", "sweep.enabled=false", "--set", "method_config.learning_starts=64",
          "--set", "method_config.warmup_transitions=64", "--set", "method_config.buffer_size=5000"]
@@ -303,6 +303,19 @@ def _wait(proc: subprocess.Popen, cond, what: str, limit: float = 600) -> None:
         assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()[1]}"
         assert time.monotonic() - t0 < limit, f"no {what} after {limit} s"
         time.sleep(0.2)
+
+
+def _alive_in_group(pgid: int) -> list[str]:
+    """The processes of process group ``pgid`` that still run (a zombie awaiting its reaper has exited)."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
+            alive.append(f"{stat.parent.name} ({fields[0]})")
+    return alive
 
 
 def _files(job: Path) -> dict[str, bytes]:
@@ -333,9 +346,7 @@ def test_ctrl_c_stops_the_workers_keeps_finished_jobs_and_the_same_command_resum
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and err.strip().splitlines()[-1] == "coin-bench: interrupted", err
     assert "Traceback" not in err
-    time.sleep(0.5)
-    with pytest.raises(ProcessLookupError):  # no worker of the group outlived the run
-        os.killpg(proc.pid, 0)
+    assert _alive_in_group(proc.pid) == []  # no worker of the group outlived the run
     assert _states(out) == {JOB0: "done", JOB1: "interrupted"}
     assert _files(out / "jobs" / JOB0) == finished
     assert not (out / "jobs" / JOB1 / "result.json").exists()
