@@ -108,6 +108,14 @@ def test_a_method_setting_out_of_range_is_refused_when_the_run_is_planned(capsys
     assert not out.exists()
 
 
+def test_a_real_run_with_a_setting_out_of_range_creates_no_store(capsys, tmp_path):
+    """Without --dry-run too: refused when planned, so no store, no job folder and no worker exist."""
+    out = tmp_path / "s"
+    code, err = run_cli(capsys, *RUN[:-1], "--set", "method_config.hidden=-64", "--out", str(out))
+    assert code == 2 and "method_config.hidden = -64 is out of range for itd3" in err, err
+    assert not out.exists()
+
+
 def test_every_chosen_method_checks_the_fields_it_has(capsys, tmp_path):
     """A COIN-only field is checked for COIN; a PPO field for the PPO family, against the PPO range."""
     out = tmp_path / "s"
@@ -330,7 +338,7 @@ def test_ctrl_c_stops_the_workers_keeps_finished_jobs_and_the_same_command_resum
     args = [sys.executable, "-m", "coin_sumo.cli", *SMALL, "--out", str(out)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        _wait(proc, lambda: _states(out).get(JOB0) == "running", "the first job")
+        _wait(proc, lambda: _states(out).get(JOB0) in ("running", "done"), "the first job")
         second = subprocess.run(args, capture_output=True, text=True, timeout=300)
         assert proc.poll() is None, "the first run ended before the second was refused: make its jobs longer"
         assert second.returncode == 2 and f"coin-bench: error: another coin-bench run is using {out}" in second.stderr

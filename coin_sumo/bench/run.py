@@ -290,6 +290,23 @@ def _room_for(spec: dict[str, Any], root: Path) -> bool:
     return _free_bytes(root) >= max(MIN_FREE, 2 * used)
 
 
+def _stop_on_full_disk(entry: dict[str, Any], result: dict[str, Any], running: dict[str, Any], executor: Any,
+                       store: ResultsStore, manifest: dict[str, Any], root: Path) -> str:
+    """A job failed on a disk that is still full: retrying it would train it again to fail the same way, and
+    so would every job not started yet. Stop the run (running jobs interrupted, the rest left pending) and
+    return the line that says why; the store resumes once there is space."""
+    entry.update(state="failed", error=result.get("error") + " (not retried: the disk is still full)")
+    executor.stop()
+    states = manifest["jobs"]
+    for jid in running:
+        states[jid]["state"] = "interrupted"
+    running.clear()
+    store.write_manifest(manifest)
+    left = sum(1 for e in states.values() if e["state"] in ("pending", "interrupted"))
+    return (f"the disk is full ({_free_text(root)} free at {root}): stopped with {left} jobs not run; "
+            "finished jobs are kept, and the same command resumes once there is space")
+
+
 def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
              quiet: bool) -> dict[str, Any]:
     """The job loop of execute: manifest states, retries, progress. A job that failed on a full disk stops
@@ -336,19 +353,8 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                                  finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
                     done += 1
                 elif result.get("errno") in FULL_DISK and not _room_for(spec, root):
-                    # retrying on the same full disk would train the job again to fail the same way, and so
-                    # would every job not started yet: stop here, the store resumable once there is space
-                    entry.update(state="failed", error=result.get("error") + " (not retried: the disk is still full)")
                     failed += 1
-                    executor.stop()
-                    for jid in running:
-                        states[jid]["state"] = "interrupted"
-                    running.clear()
-                    store.write_manifest(manifest)
-                    left = sum(1 for e in states.values() if e["state"] in ("pending", "interrupted"))
-                    manifest["stopped"] = (f"the disk is full ({_free_text(root)} free at {root}): stopped with "
-                                           f"{left} jobs not run; finished jobs are kept, and the same command "
-                                           "resumes once there is space")
+                    manifest["stopped"] = _stop_on_full_disk(entry, result, running, executor, store, manifest, root)
                     break
                 elif entry["attempts"] < MAX_ATTEMPTS:
                     entry.update(state="pending", error=result.get("error"))
