@@ -31,11 +31,11 @@ MIN_SLOT_GAP = 8.0
 SLOT_TAIL = 3.0
 # The sizes of an episode, bounded here (the lowest layer that reads one: a scenario file's horizon) for the
 # env's arguments and the run profiles too; each bound's reason is part of its refusal (docs/limits.md).
-MAX_HORIZON = 100_000  #: env steps of respawning in an episode
-HORIZON_WHY = ("the env names one agent per possible spawn, horizon x spawn places; 100000 steps are 2.8 h "
-               "of simulated traffic, 100 times the paper's episode")
-MAX_AGENT_STEPS = 100_000  #: steps before an agent is truncated
-AGENT_STEPS_WHY = "an agent that stands still keeps its episode going this long: 100000 steps are 2.8 h of driving"
+MAX_HORIZON = 1_000_000  #: env steps of respawning in an episode (the perf tool's dense-traffic setting)
+HORIZON_WHY = ("the env names one agent per possible spawn, horizon x spawn places: at 1000000 steps, 28 h of "
+               "simulated traffic and 1000 times the paper's episode, that is already seconds and hundreds of MB")
+MAX_AGENT_STEPS = 1_000_000  #: steps before an agent is truncated
+AGENT_STEPS_WHY = "an agent that stands still keeps its episode going this long: 1000000 steps are 28 h of driving"
 MAX_BACKGROUND = 1000  #: SUMO-driven vehicles of mixed traffic
 BACKGROUND_WHY = ("SUMO keeps every one in its books, running or waiting for room; the benchmark's roads hold "
                   "about 160 cars nose to tail, so more only queue for insertion at a cost every step")

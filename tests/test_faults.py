@@ -175,7 +175,7 @@ def test_unavailable_device_is_refused_before_the_run(capsys, tmp_path):
     (["--checkpoint-every", "0"], "--checkpoint-every must be at least 1"),
     (["--seed", "-3"], "--seed -3 is out of range"),
     (["--num-agents", "99"], "num_agents = 99 is out of range for bottleneck (accepted: 1..48)"),
-    (["--env", "horizon=-5"], "env override horizon = -5 is out of range (accepted: 1..100000)"),
+    (["--env", "horizon=-5"], "env override horizon = -5 is out of range (accepted: 1..1000000)"),
     (["--env", "hoizon=5"], "unknown env override 'hoizon' (did you mean horizon?)"),
     (["--test-seeds", "3-1"], "--test-seeds '3-1' is an empty range"),
     (["--set", "hiden=5"], "--set hiden: itd3's config has no such field (did you mean hidden?)"),
@@ -191,7 +191,7 @@ def test_bad_train_input_is_refused_before_any_work(capsys, tmp_path, args, mess
 
 # ---- the env's own checks -----------------------------------------------------------------------------
 @pytest.mark.parametrize("kwargs, exc, message", [
-    ({"horizon": -5}, ValueError, "env override horizon = -5 is out of range (accepted: 1..100000)"),
+    ({"horizon": -5}, ValueError, "env override horizon = -5 is out of range (accepted: 1..1000000)"),
     ({"horizon": 2.5}, TypeError, "env override horizon must be an integer, got 2.5"),
     ({"max_agent_steps": 0}, ValueError, "max_agent_steps = 0 is out of range"),
     ({"allow_respawn": 1}, TypeError, "allow_respawn must be True or False"),

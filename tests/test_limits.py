@@ -191,9 +191,9 @@ def test_train_names_the_key_and_the_flag(capsys, tmp_path, setting, message):
 
 # ---- sizes: bounded, with the reason -----------------------------------------------------------------------
 @pytest.mark.parametrize("args, message", [
-    (["--set", "train_env.horizon=100000000"], "train_env.horizon = 100000000 is more than 100000 (the env names "
+    (["--set", "train_env.horizon=100000000"], "train_env.horizon = 100000000 is more than 1000000 (the env names "
                                                "one agent per possible spawn"),
-    (["--set", "test_env.max_agent_steps=1000000"], "test_env.max_agent_steps = 1000000 is more than 100000"),
+    (["--set", "test_env.max_agent_steps=1000001"], "test_env.max_agent_steps = 1000001 is more than 1000000"),
     (["--set", "mixed.enabled=true", "--set", "mixed.background=10000"],
      "mixed.background = 10000 is more than 1000 (SUMO keeps every one in its books"),
     (["--train-seeds", "0-100000"], "--train-seeds '0-100000' holds 100001 seeds, more than 1000 (each train seed "
@@ -224,13 +224,13 @@ def test_long_seed_lists_at_the_bound_are_planned_and_a_late_repeat_is_named(cap
 def test_make_env_refuses_sizes_that_would_hang_it():
     import coin_sumo
 
-    with pytest.raises(ValueError, match=r"horizon = 100000000 is out of range \(accepted: 1\.\.100000; the env "
+    with pytest.raises(ValueError, match=r"horizon = 100000000 is out of range \(accepted: 1\.\.1000000; the env "
                                          "names one agent per possible spawn"):
         coin_sumo.make_env("bottleneck", horizon=100_000_000)
     with pytest.raises(ValueError, match=r"background = 10000 is out of range \(accepted: 0\.\.1000; SUMO keeps"):
         coin_sumo.make_env("bottleneck", background=10_000)
-    with pytest.raises(ValueError, match="max_agent_steps = 100001 is out of range"):
-        coin_sumo.make_env("bottleneck", max_agent_steps=100_001)
+    with pytest.raises(ValueError, match="max_agent_steps = 1000001 is out of range"):
+        coin_sumo.make_env("bottleneck", max_agent_steps=1_000_001)
 
 
 @pytest.fixture
@@ -247,7 +247,7 @@ def scenario_text() -> str:
     ("slots = [nan]", "slots = [nan] holds nan: each slot is a finite distance in m"),
     ("slots = [4.0, inf]", "holds inf: each slot is a finite distance in m"),
     ("slots = [4.0, nan, 20.0]", "holds nan"),
-    ("horizon = 100000000", "horizon = 100000000 is more than 100000 (the env names one agent per possible spawn"),
+    ("horizon = 100000000", "horizon = 100000000 is more than 1000000 (the env names one agent per possible spawn"),
 ])
 def test_a_scenario_file_with_a_non_finite_slot_or_a_huge_horizon_is_refused(tmp_path, scenario_text, line, message):
     from coin_sumo.scenario_file import ScenarioFileError
