@@ -175,7 +175,7 @@ def test_unavailable_device_is_refused_before_the_run(capsys, tmp_path):
     (["--checkpoint-every", "0"], "--checkpoint-every must be at least 1"),
     (["--seed", "-3"], "--seed -3 is out of range"),
     (["--num-agents", "99"], "num_agents = 99 is out of range for bottleneck (accepted: 1..48)"),
-    (["--env", "horizon=-5"], "env override horizon = -5 is out of range (accepted: >= 1)"),
+    (["--env", "horizon=-5"], "env override horizon = -5 is out of range (accepted: 1..1000000)"),
     (["--env", "hoizon=5"], "unknown env override 'hoizon' (did you mean horizon?)"),
     (["--test-seeds", "3-1"], "--test-seeds '3-1' is an empty range"),
     (["--set", "hiden=5"], "--set hiden: itd3's config has no such field (did you mean hidden?)"),
@@ -191,7 +191,7 @@ def test_bad_train_input_is_refused_before_any_work(capsys, tmp_path, args, mess
 
 # ---- the env's own checks -----------------------------------------------------------------------------
 @pytest.mark.parametrize("kwargs, exc, message", [
-    ({"horizon": -5}, ValueError, "env override horizon = -5 is out of range (accepted: >= 1)"),
+    ({"horizon": -5}, ValueError, "env override horizon = -5 is out of range (accepted: 1..1000000)"),
     ({"horizon": 2.5}, TypeError, "env override horizon must be an integer, got 2.5"),
     ({"max_agent_steps": 0}, ValueError, "max_agent_steps = 0 is out of range"),
     ({"allow_respawn": 1}, TypeError, "allow_respawn must be True or False"),
@@ -327,6 +327,76 @@ def test_corrupt_checkpoint_is_moved_aside_and_the_job_restarts(store, tmp_path)
     assert csv_rows(job / "test_episodes.csv") == csv_rows(store / "jobs" / JOB1 / "test_episodes.csv")
 
 
+def _job_files(job: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(job.iterdir()) if p.is_file() and p.name != ".job.lock"}
+
+
+def _edit_json(path: Path, **changes) -> None:
+    data = json.loads(path.read_text())
+    for key, value in changes.items():
+        section, _, sub = key.partition("__")
+        if sub:
+            data[section][sub] = value
+        else:
+            data[key] = value
+    path.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("edit, message", [
+    # run.json edited to another config: the same command is refused, naming run.json and the change
+    (lambda c: _edit_json(c / "run.json", protocol__train_env_steps=150),
+     "protocol.train_env_steps: 150 -> 120, from run.json"),
+    # a finished job's config.json edited: refused, naming the job and the change
+    (lambda c: _edit_json(c / "jobs" / JOB0 / "config.json", test_seeds=[0, 2]),
+     f"job {JOB0} in"),
+    # a finished job's config.json deleted: the config its results came from is unknown, so it is named
+    (lambda c: (c / "jobs" / JOB1 / "config.json").unlink(),
+     f"jobs/{JOB1}/config.json is missing, so the config that job's result.json came from is unknown"),
+])
+def test_resume_after_a_store_file_was_edited_names_the_file(store, tmp_path, edit, message):
+    copy = copy_store(store, tmp_path / "s")
+    edit(copy)
+    before = {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)}
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)} == before  # nothing rewritten
+
+
+def test_resume_after_an_edited_run_toml_or_a_deleted_manifest_recovers(store, tmp_path):
+    """run.json is the record: an edited run.toml is written again from it; a deleted manifest is rebuilt
+    from the job folders; nothing is trained again and no finished file changes."""
+    copy = copy_store(store, tmp_path / "s")
+    toml = (copy / "run.toml").read_text()
+    (copy / "run.toml").write_text(toml.replace("train_env_steps = 120", "train_env_steps = 999"))
+    (copy / "manifest.json").unlink()
+    before = {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)}
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 0, res.stderr
+    assert "run.toml differs from run.json (protocol.train_env_steps: 999 -> 120)" in res.stderr
+    assert "0 jobs to run, 2 finished jobs skipped" in res.stderr
+    assert (copy / "run.toml").read_text() == toml
+    assert {k: v["state"] for k, v in json.loads((copy / "manifest.json").read_text())["jobs"].items()} == {
+        JOB0: "done", JOB1: "done"}
+    assert {job: _job_files(copy / "jobs" / job) for job in (JOB0, JOB1)} == before
+
+
+def test_a_truncated_result_is_not_a_finished_job_and_its_rerun_gives_the_same_episodes(store, tmp_path):
+    """A cut result.json no longer marks the job finished: it is resumed from its final checkpoint (no more
+    training), tested again, and gives the recorded test episodes exactly; the other job is not touched."""
+    copy = copy_store(store, tmp_path / "s")
+    result = copy / "jobs" / JOB0 / "result.json"
+    result.write_text(result.read_text()[:20])
+    other = _job_files(copy / "jobs" / JOB1)
+    res = cli(*tiny_args(copy))
+    assert res.returncode == 0, res.stderr
+    assert "1 jobs to run, 1 finished jobs skipped" in res.stderr
+    assert json.loads(result.read_text())["resumed_from_env_steps"] == 120  # nothing trained twice
+    assert csv_rows(copy / "jobs" / JOB0 / "train_log.csv") == csv_rows(store / "jobs" / JOB0 / "train_log.csv")
+    assert csv_rows(copy / "jobs" / JOB0 / "test_episodes.csv") == csv_rows(store / "jobs" / JOB0 / "test_episodes.csv")
+    assert _job_files(copy / "jobs" / JOB1) == other
+
+
 def test_loading_random_bytes_names_the_file_and_never_advises_unsafe_loading(tmp_path):
     from coin_sumo.train import CheckpointLoadError, load_checkpoint, load_trained
 
@@ -448,18 +518,39 @@ def small_disk(tmp_path):
 
 def test_full_disk_fails_the_job_with_one_line_and_the_store_resumes(small_disk):
     out = small_disk / "store"
-    args = ["run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--train-seeds", "0", "--out", str(out),
+    args = ["run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--train-seeds", "0,1", "--out", str(out),
             "--workers", "1"]
     res = cli(*args)
     assert res.returncode == 1, res.stderr
     assert "Traceback" not in res.stderr
     line = next(ln for ln in res.stderr.splitlines() if ln.startswith(f"  {JOB0}:"))
     assert "No space left on device" in line and str(out) in line, res.stderr
+    assert "(not retried: the disk is still full)" in line
+    # the run ends with the line that says why, and the job not started yet is not trained to fail the same way
+    assert res.stderr.strip().splitlines()[-1].startswith("coin-bench: the disk is full ("), res.stderr
+    assert "stopped with 1 jobs not run" in res.stderr and "the same command resumes" in res.stderr
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["jobs"][JOB0]["state"] == "failed" and manifest["jobs"][JOB0]["attempts"] == 2
+    assert manifest["jobs"][JOB0]["state"] == "failed" and manifest["jobs"][JOB0]["attempts"] == 1  # no retry
+    assert manifest["jobs"][JOB1]["state"] == "pending" and manifest["jobs"][JOB1]["attempts"] == 0
+    assert "stopped" not in manifest and not (out / "jobs" / JOB1).exists()
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # no temporary file left behind
     subprocess.run(["mount", "-o", "remount,size=64M", str(small_disk)], check=True)
     res = cli(*args)
     assert res.returncode == 0, res.stderr
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["jobs"][JOB0]["state"] == "done"
+    assert manifest["jobs"][JOB0]["state"] == "done" and manifest["jobs"][JOB1]["state"] == "done"
+
+
+def test_a_full_disk_failure_is_retried_once_there_is_room(tmp_path):
+    """The retry rule on its own: ENOSPC with room now free (the disk was cleared meanwhile) is retried once;
+    with the disk still full it is not, and any other failure keeps its one retry."""
+    from coin_sumo.bench import run as runmod
+
+    spec = {"job_dir": str(tmp_path / "job")}
+    (tmp_path / "job").mkdir()
+    (tmp_path / "job" / "checkpoint.pt").write_bytes(b"x" * 1000)
+    assert runmod._room_for(spec, tmp_path)  # a real disk with more than 64 MB free
+    # a sparse file as large as the free space: its job would need twice that to be written again
+    os.truncate(tmp_path / "job" / "checkpoint.pt", shutil.disk_usage(tmp_path).free)
+    assert not runmod._room_for(spec, tmp_path)
+    assert errno.ENOSPC in runmod.FULL_DISK and errno.EIO not in runmod.FULL_DISK

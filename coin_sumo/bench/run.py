@@ -9,7 +9,9 @@ arguments and handler are in ``coin_sumo/cli.py``.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,9 @@ from coin_sumo.bench.jobs import plan_jobs
 from coin_sumo.bench.store import ResultsStore, StoreError, oserror_line
 
 MAX_ATTEMPTS = 2  # a failed job is retried once
+#: errors a retry on the same machine cannot cure: a full disk or quota (retried only once there is room)
+FULL_DISK = (errno.ENOSPC, errno.EDQUOT)
+MIN_FREE = 64 * 2**20  #: bytes free that count as room for a retry (or twice the job folder's size if more)
 
 
 class RunError(RuntimeError):
@@ -56,9 +61,11 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         cfgmod.check_device(args.device)
     profile = cfgmod.load_profile(args.profile)
     if args.train_seeds is not None:
-        profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds")
+        profile["protocol"]["train_seeds"] = _int_list(args.train_seeds, "--train-seeds",
+                                                       cfgmod.UPPER["protocol", "train_seeds"])
     if args.test_seeds is not None:
-        profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds")
+        profile["protocol"]["test_seeds"] = _int_list(args.test_seeds, "--test-seeds",
+                                                      cfgmod.UPPER["protocol", "test_seeds"])
     profile = cfgmod.apply_overrides(profile, args.set or [])
     resolved = {"profile": args.profile, "methods": methods, "scenarios": scenarios, "device": args.device,
                 "plugins": plugins}
@@ -148,14 +155,17 @@ def _name_list(text: str, flag: str) -> list[str]:
         raise RunError(f"{flag} is empty: give at least one name")
     if "" in names:
         raise RunError(f"{flag} {text!r} has an empty entry")
-    dup = [n for i, n in enumerate(names) if n in names[:i]]
-    if dup:
-        raise RunError(f"{flag} names {dup[0]} twice ({text!r}): give each once")
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise RunError(f"{flag} names {n} twice ({text!r}): give each once")
+        seen.add(n)
     return names
 
 
-def _int_list(text: str, flag: str) -> list[int]:
-    """0,1,2 or a range 0-7; empty lists, empty ranges (3-1), repeats and negative seeds are refused."""
+def _int_list(text: str, flag: str, max_len: tuple[int, str] | None = None) -> list[int]:
+    """0,1,2 or a range 0-7; empty lists, empty ranges (3-1), repeats and negative seeds are refused, and so
+    are more than ``max_len[0]`` values (``max_len[1]``: why), before a long range is built."""
     t = text.strip()
     try:
         if "-" in t and "," not in t and not t.startswith("-"):
@@ -163,6 +173,8 @@ def _int_list(text: str, flag: str) -> list[int]:
             lo, hi = int(a), int(b)
             if hi < lo:
                 raise RunError(f"{flag} {text!r} is an empty range: write low-high with low <= high")
+            if max_len is not None and hi - lo + 1 > max_len[0]:
+                raise RunError(f"{flag} {text!r} holds {hi - lo + 1} seeds, more than {max_len[0]} ({max_len[1]})")
             values = list(range(lo, hi + 1))
         else:
             parts = [x.strip() for x in t.split(",")]
@@ -173,7 +185,7 @@ def _int_list(text: str, flag: str) -> list[int]:
             values = [int(x) for x in parts]
     except ValueError:
         raise RunError(f"{flag} takes integers like 0,1,2 or 0-7, got {text!r}") from None
-    cfgmod.check_int_list(values, flag, 0, cfgmod.MAX_SEED)
+    cfgmod.check_int_list(values, flag, 0, cfgmod.MAX_SEED, max_len=max_len)
     return values
 
 
@@ -255,10 +267,52 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
         store.close()
 
 
+def _free_bytes(root: Path) -> int:
+    try:
+        return shutil.disk_usage(root).free
+    except OSError:
+        return 0
+
+
+def _free_text(root: Path) -> str:
+    free = _free_bytes(root)
+    return f"{free / 2**20:.1f} MB" if free < 2**30 else f"{free / 2**30:.1f} GB"
+
+
+def _room_for(spec: dict[str, Any], root: Path) -> bool:
+    """Whether the store's disk has room to retry a job that failed on a full disk: MIN_FREE, or twice
+    what the job folder already holds (its checkpoint and logs are written again) if that is more."""
+    used = 0
+    try:
+        used = sum(p.stat().st_size for p in Path(spec["job_dir"]).rglob("*") if p.is_file())
+    except OSError:
+        pass
+    return _free_bytes(root) >= max(MIN_FREE, 2 * used)
+
+
+def _stop_on_full_disk(entry: dict[str, Any], result: dict[str, Any], running: dict[str, Any], executor: Any,
+                       store: ResultsStore, manifest: dict[str, Any], root: Path) -> str:
+    """A job failed on a disk that is still full: retrying it would train it again to fail the same way, and
+    so would every job not started yet. Stop the run (running jobs interrupted, the rest left pending) and
+    return the line that says why; the store resumes once there is space."""
+    entry.update(state="failed", error=result.get("error") + " (not retried: the disk is still full)")
+    executor.stop()
+    states = manifest["jobs"]
+    for jid in running:
+        states[jid]["state"] = "interrupted"
+    running.clear()
+    store.write_manifest(manifest)
+    left = sum(1 for e in states.values() if e["state"] in ("pending", "interrupted"))
+    return (f"the disk is full ({_free_text(root)} free at {root}): stopped with {left} jobs not run; "
+            "finished jobs are kept, and the same command resumes once there is space")
+
+
 def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
              quiet: bool) -> dict[str, Any]:
-    """The job loop of execute: manifest states, retries, progress."""
+    """The job loop of execute: manifest states, retries, progress. A job that failed on a full disk stops
+    the run (manifest["stopped"] says why; it is not written to the store)."""
     manifest = store.read_manifest()
+    manifest.pop("stopped", None)
     states = manifest.setdefault("jobs", {})
     todo = []
     for spec in jobs:
@@ -298,6 +352,10 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                     entry.update(state="done", error=None, wall_s=result.get("wall_s"),
                                  finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
                     done += 1
+                elif result.get("errno") in FULL_DISK and not _room_for(spec, root):
+                    failed += 1
+                    manifest["stopped"] = _stop_on_full_disk(entry, result, running, executor, store, manifest, root)
+                    break
                 elif entry["attempts"] < MAX_ATTEMPTS:
                     entry.update(state="pending", error=result.get("error"))
                     retry.append(spec)
@@ -307,7 +365,7 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                 store.write_manifest(manifest)
                 if not quiet:
                     progress.show(done, failed, running, force=True)
-            queue = retry
+            queue = [] if "stopped" in manifest else retry
             if not quiet:
                 progress.show(done, failed, running, force=True)
     except (KeyboardInterrupt, OSError) as exc:  # Ctrl-C, or the parent's own write failed (a full disk)
