@@ -4,14 +4,24 @@ Most MARL libraries assume the agents of `reset` are the agents of every step un
 (TorchRL's PettingZooWrapper builds its specs once, SuperSuit's vector env refuses agent death,
 AgileRL stacks a fixed agent list). Here vehicles come and go, so the wrapper maps each vehicle to a
 slot for its life: `possible_agents == agents == [slot_0 .. slot_{K-1}]` from reset to the episode's
-end, K = num_agents + min(spawn places, num_agents), the most vehicles one step can report (those that
-acted, some of them ending, plus those that spawned into the room the ended ones left). An empty slot
-reports a zero observation, reward 0 and `active = 0`; its action is ignored.
+end, K = num_agents + min(spawn places, num_agents). An empty slot reports a zero observation, reward 0
+and `active = 0`; its action is ignored.
 
-A slot's trajectory is a sequence of vehicles: `infos[slot]["ended"] == 1` marks the step its vehicle
-ended (with its final observation and terminal reward) and `spawned == 1` the first step of the next
-one. Slot terminations are all False until the wrapped episode ends, then all True; a learner that
-bootstraps values must cut a slot's trajectory where `ended` is 1 (or mask by `active`).
+A slot's trajectory is a sequence of vehicles, and (with ``autoreset=True``, the default) each vehicle's
+end is a done, in the autoreset convention of vector envs (SB3, SuperSuit, gymnasium's vector envs):
+the step a slot's vehicle ends reports ``terminated`` (success, collision, off-road) or ``truncated``
+(timeout) for that slot, the vehicle's last observation is in ``infos[slot]["final_observation"]`` (and
+``"terminal_observation"``, SB3's name; ``"TimeLimit.truncated"`` marks a timeout, so SB3 bootstraps it
+from that observation), and the slot's observation is the first one of the vehicle that spawned into
+it that step, or the ended vehicle's last one when none did (the slot is then empty from the next step
+on). So GAE (SB3's, TorchRL's, AgileRL's) stops at each vehicle's end. K exceeds num_agents, so one
+slot at least is never done before the episode's end, and the episode's end (the wrapped env has no
+agent left) is the only step where every slot is done: the slots without a vehicle ending then report
+terminated.
+
+PettingZoo's own parallel API forbids an agent that acts again after its done; ``autoreset=False`` keeps
+that contract (all slots are done together, at the episode's end, and a learner must cut trajectories
+where ``infos[slot]["ended"]`` is 1 itself).
 """
 from __future__ import annotations
 
@@ -34,13 +44,18 @@ def _vehicle_number(agent: str) -> int:
 class FixedSlots(ParallelEnv):
     """A ParallelEnv of K fixed slots over a CoinDrivingEnv (see the module docstring).
 
-    infos[slot] always holds the same numeric keys: active, alive (acts next step), spawned, ended,
-    outcome (OUTCOME_CODES), vehicle (the N of agent_N, -1 when empty), global_reward, state (10 floats,
-    zeros when empty).
+    infos[slot] always holds the same keys (TorchRL builds its info specs from the first reset):
+    active (the observation is a vehicle's), alive (that vehicle acts next step), spawned (it is the
+    vehicle's first observation), vehicle (the N of its agent_N, -1 when empty), state (its 10 floats,
+    zeros when empty); and of the vehicle that acted in the slot this step: ended, outcome
+    (OUTCOME_CODES), global_reward, final_observation and terminal_observation (its last observation
+    when it ended, zeros otherwise) and TimeLimit.truncated (it timed out).
     """
 
-    def __init__(self, env: Any):
+    def __init__(self, env: Any, autoreset: bool = True):
         self.env = env
+        #: a vehicle's end is its slot's done, and a vehicle spawning that step takes the freed slot
+        self.autoreset = bool(autoreset)
         n_init = int(env.num_agents_initial)
         self.capacity = n_init + min(len(env.geo.spawn_lanes), n_init)
         self.possible_agents = [f"slot_{k}" for k in range(self.capacity)]
@@ -49,11 +64,13 @@ class FixedSlots(ParallelEnv):
         self._obs_space = env.observation_space(env.possible_agents[0])
         self._act_space = env.action_space(env.possible_agents[0])
         self._obs_dim = int(np.prod(self._obs_space.shape))
-        #: state(): [alive, state (10)] per slot, flattened
-        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.capacity * (1 + STATE_DIM),), np.float32)
+        self._n_background = int(getattr(getattr(env, "config", None), "background", 0) or 0)
+        #: state(): [alive, state (10)] per slot, then the bare env's background rows, flattened
+        self.state_space = gymnasium.spaces.Box(
+            -np.inf, np.inf, ((self.capacity + self._n_background) * (1 + STATE_DIM),), np.float32)
         self._holder: list[str | None] = [None] * self.capacity  # slot -> vehicle that acts next
         self._slot_of: dict[str, int] = {}
-        self._state = np.zeros((self.capacity, 1 + STATE_DIM), np.float32)
+        self._state = np.zeros((self.capacity + self._n_background, 1 + STATE_DIM), np.float32)
 
     @property
     def render_mode(self) -> str | None:
@@ -80,15 +97,15 @@ class FixedSlots(ParallelEnv):
         self._slot_of = {}
         self.agents = list(self.possible_agents)
         for a in obs:
-            self._assign(a, busy=set())
-        out_obs, _, out_infos = self._pack(obs, {}, infos, ended=set(), spawned=set(obs))
+            self._assign(a, free=range(self.capacity))
+        out_obs, _, _, _, out_infos = self._pack(obs, {}, {}, {}, infos, acted_in={}, spawned=set(obs))
         if not self.env.agents:
             self.agents = []
         return out_obs, out_infos
 
-    def _assign(self, vehicle: str, busy: set[int]) -> None:
-        for k in range(self.capacity):
-            if self._holder[k] is None and k not in busy:
+    def _assign(self, vehicle: str, free: Any) -> None:
+        for k in free:
+            if self._holder[k] is None:
                 self._holder[k] = vehicle
                 self._slot_of[vehicle] = k
                 return
@@ -108,50 +125,65 @@ class FixedSlots(ParallelEnv):
                 raise ActionError(f"no action given for {slot}, which holds the alive vehicle {veh}")
             acts[veh] = np.asarray(actions[slot], dtype=np.float64).reshape(-1)
         obs, rew, term, trunc, infos = self.env.step(acts)
-        ended = {a for a in rew if term.get(a) or trunc.get(a)}
-        acted = set(acts)
-        busy = {self._slot_of[a] for a in acted}  # an ended vehicle reports in its slot this step
-        spawned = [a for a in obs if a not in acted]
+        acted_in = {self._slot_of[a]: a for a in acts}  # slot -> the vehicle whose transition this step is
+        ended = {a for a in acts if term.get(a) or trunc.get(a)}
+        spawned = [a for a in obs if a not in acts]
+        freed = sorted(self._slot_of[a] for a in ended)
         for a in ended:
-            self._holder[self._slot_of[a]] = None
+            self._holder[self._slot_of.pop(a)] = None
+        # autoreset: a new vehicle takes a slot freed this step first (the slot's next observation is its
+        # first); without it, a freed slot still reports its ended vehicle this step and is taken later
+        taken_now = set() if self.autoreset else set(freed)
+        order = (freed + [k for k in range(self.capacity) if k not in freed]) if self.autoreset else range(self.capacity)
         for a in spawned:
-            self._assign(a, busy)
-        out_obs, out_rew, out_infos = self._pack(obs, rew, infos, ended=ended, spawned=set(spawned))
-        for a in ended:
-            del self._slot_of[a]
-        over = not self.env.agents
-        out_term = {s: over for s in self.possible_agents}
-        out_trunc = {s: False for s in self.possible_agents}
+            self._assign(a, free=[k for k in order if k not in taken_now])
+        return self._pack(obs, rew, term, trunc, infos, acted_in=acted_in, spawned=set(spawned))
+
+    def _pack(self, obs: dict, rew: dict, term: dict, trunc: dict, infos: dict, acted_in: dict[int, str],
+              spawned: set[str]):
+        """Per-slot observations, rewards, dones and infos of the step the bare env reported."""
+        out_obs, out_rew, out_term, out_trunc, out_infos = {}, {}, {}, {}, {}
+        alive = set(self.env.agents)
+        over = not alive
+        zeros = np.zeros(self._obs_dim, np.float32)
+        self._state[:] = 0.0
+        for k, slot in enumerate(self.possible_agents):
+            actor = acted_in.get(k)  # acted this step (its reward and done are the slot's)
+            a = self._holder[k]  # the vehicle the slot's observation shows: the one acting next ...
+            if a is None and actor is not None:  # ... or the vehicle that ended with no successor
+                a = actor
+            info = infos.get(a, {}) if a is not None else {}
+            st = np.zeros(STATE_DIM, np.float32) if a is None else np.asarray(info["state"], np.float32)
+            done_now = actor is not None and bool(term.get(actor) or trunc.get(actor))
+            oc = infos[actor].get("outcome") if done_now else None
+            out_obs[slot] = zeros.copy() if a is None else np.asarray(obs[a], np.float32)
+            out_rew[slot] = float(rew[actor]) if actor is not None else 0.0
+            if self.autoreset:
+                out_term[slot] = bool(term.get(actor)) if done_now else over
+                out_trunc[slot] = bool(trunc.get(actor)) if done_now else False
+            else:
+                out_term[slot], out_trunc[slot] = over, False
+            final = np.asarray(obs[actor], np.float32) if done_now else zeros
+            out_infos[slot] = {
+                "active": np.float32(a is not None), "alive": np.float32(a in alive),
+                "spawned": np.float32(a in spawned), "ended": np.float32(done_now),
+                "outcome": np.int64(OUTCOME_CODES[oc] if oc else 0),
+                "vehicle": np.int64(_vehicle_number(a) if a is not None else -1),
+                "global_reward": np.float32(infos[actor].get("global_reward", 0.0) if actor is not None else 0.0),
+                "state": st, "final_observation": final, "terminal_observation": final.copy(),
+                "TimeLimit.truncated": np.bool_(done_now and bool(trunc.get(actor)))}
+            if a in alive:
+                self._state[k, 0] = 1.0
+                self._state[k, 1:] = st
+        if self._n_background:  # the bare env's background rows, as its own state() has them
+            self._state[self.capacity:] = self.env.state().reshape(-1, 1 + STATE_DIM)[-self._n_background:]
         if over:
             self.agents = []
         return out_obs, out_rew, out_term, out_trunc, out_infos
 
-    def _pack(self, obs: dict, rew: dict, infos: dict, ended: set[str], spawned: set[str]):
-        """Per-slot observations, rewards and numeric infos of the vehicles this step reported."""
-        out_obs, out_rew, out_infos = {}, {}, {}
-        reported = {self._slot_of[a]: a for a in obs}
-        alive = set(self.env.agents)
-        self._state[:] = 0.0
-        for k, slot in enumerate(self.possible_agents):
-            a = reported.get(k)
-            info = infos.get(a, {}) if a is not None else {}
-            st = np.zeros(STATE_DIM, np.float32) if a is None else np.asarray(info["state"], np.float32)
-            oc = info.get("outcome")
-            out_obs[slot] = np.zeros(self._obs_dim, np.float32) if a is None else np.asarray(obs[a], np.float32)
-            out_rew[slot] = float(rew.get(a, 0.0)) if a is not None else 0.0
-            out_infos[slot] = {
-                "active": np.float32(a is not None), "alive": np.float32(a in alive),
-                "spawned": np.float32(a in spawned), "ended": np.float32(a in ended),
-                "outcome": np.int64(OUTCOME_CODES[oc] if oc else 0),
-                "vehicle": np.int64(_vehicle_number(a) if a is not None else -1),
-                "global_reward": np.float32(info.get("global_reward", 0.0)), "state": st}
-            if a in alive:
-                self._state[k, 0] = 1.0
-                self._state[k, 1:] = st
-        return out_obs, out_rew, out_infos
-
     def state(self) -> np.ndarray:
-        """[alive, state (10)] per slot (alive: its vehicle acts next), flattened; zeros for empty slots."""
+        """[alive, state (10)] per slot (alive: its vehicle acts next; zeros for empty slots), then the bare
+        env's background rows ([1, state] of a running SUMO-driven vehicle), flattened (state_space)."""
         return self._state.reshape(-1).copy()
 
     def render(self, mode: str | None = None):
