@@ -68,18 +68,19 @@ def test_supersuit_vector_env_of_fixed_slots_in_two_processes():
         assert vec.num_envs == 2 * k and vec.observation_space.shape == (91,)
         obs, _ = vec.reset(seed=0)
         assert obs.shape == (2 * k, 91)
-        totals, ended = np.zeros(2), np.zeros(2, bool)
+        totals, ended, vehicle_ends = np.zeros(2), np.zeros(2, bool), 0
         for _ in range(200):
             obs, rew, term, trunc, infos = vec.step(np.tile(CONST, (vec.num_envs, 1)))
             totals += np.where(ended, 0.0, rew.reshape(2, k).sum(axis=1))
-            done = term.reshape(2, k).all(axis=1)
-            assert (term.reshape(2, k).any(axis=1) == done).all()  # slots end together, with their env
+            slot_done = (term | trunc).reshape(2, k)
+            done = slot_done.all(axis=1)  # every slot is done only at its env's end
+            vehicle_ends += int((slot_done.any(axis=1) & ~done & ~ended).sum())  # a vehicle's end: its slot's done
             ended |= done
             if ended.all():
                 break
     finally:
         vec.close()
-    assert ended.all()
+    assert ended.all() and vehicle_ends > 0
     np.testing.assert_allclose(sorted(totals), refs, rtol=1e-5)
 
 
@@ -200,3 +201,132 @@ def test_rllib_env_keeps_agents_that_spawn_as_all_known_agents_end():
         env.close()
     assert handover is not None and handover[1] == ["agent_0"] and handover[2] == ["agent_1"], handover
     assert term["__all__"] and ended == started == {"agent_0", "agent_1"}
+
+
+# -- GAE across a vehicle's end -------------------------------------------------------------------------
+GAE_KW = dict(num_agents=6, horizon=40, max_agent_steps=12)  # bottleneck: collisions, off-road and timeouts
+
+
+def _runs(actor: np.ndarray) -> list[tuple[int, list[int]]]:
+    """(slot, steps) of each vehicle's stay in a slot, from actor[t, slot] = the vehicle acting (-1: none)."""
+    out = []
+    for j in range(actor.shape[1]):
+        t = 0
+        while t < actor.shape[0]:
+            if actor[t, j] < 0:
+                t += 1
+                continue
+            ts = [t]
+            while ts[-1] + 1 < actor.shape[0] and actor[ts[-1] + 1, j] == actor[t, j]:
+                ts.append(ts[-1] + 1)
+            out.append((j, ts))
+            t = ts[-1] + 1
+    return out
+
+
+def _own_advantages(rew, val, boot, gamma) -> np.ndarray:
+    """lambda = 1: a vehicle's own rewards discounted to its end plus gamma x the bootstrap there, minus V."""
+    g, out = boot, np.zeros(len(rew))
+    for i in reversed(range(len(rew))):
+        g = rew[i] + gamma * g
+        out[i] = g - val[i]
+    return out
+
+
+def test_sb3_ppo_gae_stops_at_each_vehicles_end():
+    """SB3's own rollout collection (PPO, SuperSuit's vector env over the slots): each advantage equals the acting
+    vehicle's own discounted rewards (a timeout bootstrapped from its terminal_observation), computed apart."""
+    ss = pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[ecosystem]')")
+    pytest.importorskip("stable_baselines3", reason="Stable-Baselines3 is not installed (pip install -e '.[ecosystem]')")
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            self.steps.append((self.locals["rewards"].copy(), self.locals["dones"].copy(), self.locals["infos"]))
+            return True
+
+    gamma, n_steps = 0.9, 45
+    slots = FixedSlots(coin_sumo.make_env("bottleneck", seed=4, **GAE_KW))  # SuperSuit's vector env has no seed()
+    vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(slots), 1, num_cpus=0, base_class="stable_baselines3")
+    try:
+        torch.manual_seed(0)
+        model = PPO("MlpPolicy", vec, n_steps=n_steps, batch_size=60, gamma=gamma, gae_lambda=1.0,
+                    device="cpu")
+        rec = Record()
+        rec.steps = []
+        _, callback = model._setup_learn(n_steps * vec.num_envs, rec)
+        first_infos = [dict(i) for i in vec.reset_infos]
+        assert model.collect_rollouts(model.env, callback, model.rollout_buffer, n_steps)
+    finally:
+        vec.close()
+    buf = model.rollout_buffer
+    infos = [first_infos] + [r[2] for r in rec.steps]
+    actor = np.array([[int(i["vehicle"]) if i["alive"] else -1 for i in row] for row in infos[:-1]])
+    checked = ends = timeouts = 0
+    for j, ts in _runs(actor):
+        last = rec.steps[ts[-1]]
+        if not last[1][j]:
+            continue  # still driving when the buffer ends
+        info = last[2][j]
+        boot = 0.0
+        if info["TimeLimit.truncated"]:
+            timeouts += 1
+            with torch.no_grad():
+                boot = float(model.policy.predict_values(model.policy.obs_to_tensor(info["terminal_observation"])[0]))
+        want = _own_advantages([rec.steps[t][0][j] for t in ts], buf.values[ts, j], boot, gamma)
+        np.testing.assert_allclose(buf.advantages[ts, j], want, rtol=1e-4, atol=1e-4)
+        checked += len(ts)
+        ends += 1
+    reused = max(len([r for r in _runs(actor) if r[0] == j]) for j in range(actor.shape[1]))
+    assert ends > 3 and timeouts > 0 and reused > 1, (ends, timeouts, reused)
+
+
+def test_torchrl_gae_stops_at_each_vehicles_end():
+    """TorchRL's generalized_advantage_estimate over a PettingZooWrapper rollout of the slots, per slot, with a
+    value that depends on the observation: each vehicle's advantages are its own (a timeout bootstrapped from
+    infos' final_observation, where TorchRL's next observation is already the next vehicle's first)."""
+    pytest.importorskip("torchrl", reason="TorchRL is not installed (pip install -e '.[ecosystem]')")
+    import torch
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.objectives.value.functional import generalized_advantage_estimate
+
+    gamma = 0.9
+    env = PettingZooWrapper(env=FixedSlots(coin_sumo.make_env("bottleneck", **GAE_KW)), use_mask=True,
+                            done_on_any=False)
+    try:
+        env.set_seed(4)
+        gen = torch.Generator().manual_seed(0)
+
+        def policy(td):
+            shape = (*td["slot", "observation"].shape[:-1], 2)
+            td["slot", "action"] = torch.rand(shape, generator=gen) * 2 - 1
+            return td
+
+        td = env.rollout(max_steps=500, policy=policy, break_when_any_done=True)
+    finally:
+        env.close()
+
+    def value(obs):
+        return 3.0 + obs.sum(-1, keepdim=True)
+
+    nxt = td["next", "slot"]
+    trunc, term, done = nxt["truncated"], nxt["terminated"], nxt["done"]
+    next_obs = torch.where(trunc, nxt["info", "final_observation"], nxt["observation"])  # a timeout's own last
+    v, nv = value(td["slot", "observation"]), value(next_obs)
+    # time on dim -2: [slot, T, 1]
+    adv, _ = generalized_advantage_estimate(gamma, 1.0, v.transpose(0, 1), nv.transpose(0, 1),
+                                            nxt["reward"].transpose(0, 1), done.transpose(0, 1),
+                                            term.transpose(0, 1), time_dim=-2)
+    adv = adv.transpose(0, 1)[..., 0].double().numpy()
+    info = td["slot", "info"]
+    actor = torch.where(info["alive"] > 0, info["vehicle"], -1).numpy()
+    ends = timeouts = 0
+    for j, ts in _runs(actor):
+        boot = float(nv[ts[-1], j]) if trunc[ts[-1], j] else 0.0
+        timeouts += bool(trunc[ts[-1], j])
+        ends += bool(done[ts[-1], j])
+        want = _own_advantages(nxt["reward"][ts, j, 0].double().numpy(), v[ts, j, 0].double().numpy(), boot, gamma)
+        np.testing.assert_allclose(adv[ts, j], want, rtol=1e-4, atol=1e-3)
+    assert ends > 3 and timeouts > 0
