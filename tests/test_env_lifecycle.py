@@ -1,4 +1,4 @@
-"""The env's lifecycle edges: one simulation per process, step out of order, close, render(mode),
+"""The env's lifecycle edges (two envs in one process: tests/test_multi_env.py): step out of order, close, render(mode),
 state(), the opt-in to drop actions of just-ended agents, SUMO's FCD output, the subprocess vector."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import coin_sumo
-from coin_sumo.env import STATE_DIM, ActionError, EnvUsageError, SimulationInUseError
+from coin_sumo.env import STATE_DIM, ActionError, EnvUsageError
 from coin_sumo.env.vehicle import LENGTH
 
 
@@ -40,21 +40,6 @@ def test_step_out_of_order_says_to_reset(make):
         env.step({"agent_0": np.zeros(2)})
     env.reset(seed=0)  # reset after close reopens the simulation
     assert env.agents == ["agent_0"]
-
-
-def test_a_second_env_in_one_process_is_refused_until_the_first_closes(make):
-    first = make("straight", num_agents=1)
-    second = make("straight", num_agents=1)  # neither holds libsumo yet: allowed
-    first.reset(seed=0)
-    with pytest.raises(SimulationInUseError, match="one SUMO simulation per process.*close\\(\\).*own process"):
-        second.reset(seed=0)
-    with pytest.raises(SimulationInUseError, match="another coin_sumo env is open"):
-        coin_sumo.make_env("intersection")
-    _drive(first, 3)  # the refused calls did not disturb the open episode
-    assert first.sim.poses(first.agents).shape == (1, 3)
-    first.close()
-    second.reset(seed=0)
-    assert second.agents == ["agent_0"] and len(_drive(second, 3)) == 3
 
 
 def test_an_env_dropped_without_close_does_not_block_the_next():
