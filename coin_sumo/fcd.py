@@ -1,16 +1,21 @@
 """SUMO's own tools on our episodes: FCD files and a `.sumocfg` that replays one in sumo-gui.
 
 `make_env(..., fcd_output=FILE)` has SUMO write its floating-car data (FCD) XML of each episode:
-one `<timestep>` per env step (SUMO time 0.1 k holds the poses after env step k + 1), one `<vehicle>`
-per agent or wreck with id = the agent id, x/y = the front bumper and angle = SUMO's navigational
-angle (0 north, clockwise). `coin-bench replay <job folder>` re-runs a recorded test episode of a
+one `<timestep>` per SUMO step, one `<vehicle>` per agent or wreck with id = the agent id, x/y = the front
+bumper and angle = SUMO's navigational angle (0 north, clockwise). SUMO steps once per env step, so SUMO
+time 0.1 (k - 1) holds the poses after `env.env_step` reached k; the one exception is a `step()` that leaves
+no agent alive while the episode goes on: the world then runs on (wrecks clear) until an agent respawns, one
+SUMO step and one `env.env_step` each, all inside that one call. A vehicle that spawns in a step is added to
+SUMO after that step's SUMO step, so it is in the file from the next timestep on. `coin-bench replay <job folder>` re-runs a recorded test episode of a
 `coin-bench run` job from its checkpoint with that output on and writes, beside the FCD, a
 `.sumocfg` that opens it in `sumo-gui` (or runs it headless in `sumo`) over the scenario's network
 with SUMO's fcd-replay device (a job without its checkpoint, like the committed reference run, gets an
 approximate FCD rebuilt from trajectories.json instead). The device keeps a vehicle driving on
 SUMO's own model after its last FCD record, so the replay file adds one record per vehicle that puts
 it at the end of its last lane, where SUMO lets it arrive (leave): an ended agent disappears within two
-frames of its end.
+frames of its end. The `.sumocfg` turns SUMO's insertion checks off, so each vehicle enters at its
+first record's time even beside another one (with them SUMO would hold it back until there is room, and
+the device would play all its records late).
 """
 from __future__ import annotations
 
@@ -48,6 +53,9 @@ SUMOCFG_XML = """<?xml version="1.0" encoding="UTF-8"?>
         <step-length value="{dt}"/>
     </time>
     <processing>
+        <!-- no insertion checks: SUMO inserts each vehicle at its first record's time even beside another one
+             (with them it waits for room and the device then replays that vehicle late) -->
+        <insertion-checks value="none"/>
         <collision.action value="none"/>
         <time-to-teleport value="-1"/>
     </processing>

@@ -123,3 +123,33 @@ def test_a_job_without_its_checkpoint_replays_approximately_from_trajectories(jo
     res = subprocess.run(["sumo", "-c", str(cfg), "--fcd-output", str(out)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert max(read_fcd(out)) > max(fcd)  # ran past the episode's end (positions are approximate here)
+
+
+def test_a_vehicle_whose_insertion_is_blocked_replays_on_time(tmp_path):
+    """Constructed FCD on the straight road: C first appears at 0.3 s right behind B, which stands there (a
+    respawn beside a wreck, a SUMO-driven vehicle queued behind an agent). SUMO's insertion checks would hold C
+    back until there is room, and the replay device would then play C's records late."""
+    from coin_sumo.fcd import write_sumocfg
+    from coin_sumo.scenarios import get_scenario
+
+    def c_x(k: int) -> float:
+        return 26.0 + 0.3 * (k - 3)
+
+    rows = []
+    for k in range(13):
+        rows.append(f'    <timestep time="{0.1 * k:.2f}">')
+        rows.append('        <vehicle id="B" x="30.00" y="-5.25" angle="90.00" type="coin_agent" speed="0.00" '
+                    'pos="30.00" lane="road_0" slope="0.00"/>')
+        if k >= 3:
+            rows.append(f'        <vehicle id="C" x="{c_x(k):.2f}" y="-5.25" angle="90.00" type="coin_agent" '
+                        f'speed="3.00" pos="{c_x(k):.2f}" lane="road_0" slope="0.00"/>')
+        rows.append("    </timestep>")
+    src = tmp_path / "blocked.fcd.xml"
+    src.write_text('<fcd-export>\n' + "\n".join(rows) + "\n</fcd-export>\n")
+    cfg = write_sumocfg(tmp_path, "blocked", src, get_scenario("straight").net_file, "constructed")
+    out = tmp_path / "out.fcd.xml"
+    res = subprocess.run(["sumo", "-c", str(cfg), "--fcd-output", str(out)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    got = read_fcd(out)
+    for k in range(3, 13):  # from its first record on, C is where the file puts it
+        assert float(got[round(0.1 * k, 3)]["C"]["x"]) == pytest.approx(c_x(k), abs=0.011), k
