@@ -217,3 +217,26 @@ def test_fixed_slots_without_autoreset_end_all_slots_together_and_pass_pettingzo
         assert len(set(term.values())) == 1 and not any(trunc.values())
         assert all(i["spawned"] == 0 for i in infos.values() if i["ended"])  # no handover in the ending step
     assert ended > 0 and all(term.values())
+
+
+def test_fixed_slots_state_holds_the_background_vehicles(make):
+    """With mixed traffic the slots' state ends with the bare env's background rows: [1, x, y, cos h, sin h, vx,
+    vy, 0...] per running SUMO-driven vehicle, checked against the env's table of them."""
+    env = FixedSlots(make("bottleneck", num_agents=4, horizon=30, background=3))
+    assert env.state_space.shape == ((env.capacity + 3) * (1 + STATE_DIM),)
+    env.reset(seed=1)
+    seen = 0
+    for _ in range(40):
+        if not env.agents:
+            break
+        env.step({s: np.array([0.0, 0.5]) for s in env.agents})
+        st = env.state()
+        assert st.shape == env.state_space.shape and env.state_space.contains(st)
+        bg_rows = st.reshape(-1, 1 + STATE_DIM)[env.capacity:]
+        bg = env.env.background_table()
+        want = np.zeros((3, 1 + STATE_DIM), np.float32)
+        for k, (x, y, h, v) in enumerate(zip(bg["x"], bg["y"], bg["heading"], bg["speed"])):
+            want[k, :7] = (1.0, x, y, np.cos(h), np.sin(h), v * np.cos(h), v * np.sin(h))
+        np.testing.assert_allclose(bg_rows, want, rtol=1e-5, atol=1e-4)
+        seen += len(bg["x"])
+    assert seen > 0
