@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -61,8 +62,30 @@ def test_render_takes_the_mode_rllib_passes(make):
     assert env.render() is None and env.render(None) is None  # render_mode None
     frame = env.render("rgb_array")
     assert frame.ndim == 3 and frame.shape[2] == 3
-    with pytest.raises(ValueError, match="render mode"):
+    with pytest.raises(ValueError, match="render mode must be None, 'rgb_array' or 'human'"):
+        env.render("ansi")
+
+
+def test_render_human_opens_a_window_or_says_there_is_no_display(make, monkeypatch):
+    from coin_sumo.env.render import DisplayError
+
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):  # a real window, shown twice, then closed
+        env = make("straight", num_agents=1, render_mode="human")
+        env.reset(seed=0)
+        assert env.render() is None
+        _drive(env, 1)
+        assert env.render() is None and env._window is not None
+        env.close()
+        assert env._window is None
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(DisplayError, match="render mode 'human' needs a display.*DISPLAY.*rgb_array"):
+        make("straight", num_agents=1, render_mode="human")  # refused when made, not at the first render
+    env = make("straight", num_agents=1)
+    env.reset(seed=0)
+    with pytest.raises(DisplayError, match="needs a display"):
         env.render("human")
+    assert env.render("rgb_array").ndim == 3 and len(_drive(env, 2)) == 2  # the env goes on
 
 
 def test_state_is_the_live_agents_infos_states_padded_to_num_agents(make):

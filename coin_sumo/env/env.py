@@ -176,7 +176,7 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
     agents that are not alive (or missing actions for alive ones) raise ActionError.
     """
 
-    metadata = {"name": "coin_sumo_v0", "render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"name": "coin_sumo_v0", "render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, scenario: str, num_agents: int | None = None, seed: int | None = None,
                  render_mode: str | None = None, net_file: str | None = None, fcd_output: str | None = None,
@@ -187,9 +187,14 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         check_seed(seed)
         self.geo = load_geometry(self.spec_, net_file)
         self.n_init = self.spec_.default_agents if num_agents is None else int(num_agents)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if render_mode == "human":
+            from coin_sumo.env.render import check_display
+
+            check_display()  # no display: say so now, not at the first render()
         self.render_mode = render_mode
+        self._window = None  # render mode "human": its window, opened by the first render()
         self._seed = seed
         n_places = len(self.geo.spawn_lanes)
         self.possible_agents = [f"agent_{i}" for i in range(self.n_init + n_places * self.config.horizon)]
@@ -670,14 +675,22 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         return out.reshape(-1)
 
     def render(self, mode: str | None = None):
-        """An RGB frame when render_mode (or mode, the argument RLlib passes) is "rgb_array", else None."""
-        if mode is not None and mode != "rgb_array":
-            raise ValueError(f"render mode must be None or 'rgb_array', got {mode!r}")
-        if (mode or self.render_mode) != "rgb_array":
+        """An RGB frame when render_mode (or mode, the argument RLlib passes) is "rgb_array"; with "human" the
+        frame is shown in a window (opened by the first call) and None returned; else None."""
+        if mode is not None and mode not in ("rgb_array", "human"):
+            raise ValueError(f"render mode must be None, 'rgb_array' or 'human', got {mode!r}")
+        mode = mode or self.render_mode
+        if mode is None:
             return None
-        from coin_sumo.env.render import render_frame
+        from coin_sumo.env.render import HumanWindow, render_frame
 
-        return render_frame(self)
+        frame = render_frame(self)
+        if mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = HumanWindow(f"coin_sumo: {self.scenario}")
+        self._window.show(frame)
+        return None
 
     def close(self) -> None:
         """Release the SUMO simulation (another env may then start in this process); closing twice is fine."""
@@ -685,5 +698,8 @@ class CoinDrivingEnv(BackgroundTraffic, ParallelEnv):
         self.sim.close()
         if self._ssm_dir is not None:
             shutil.rmtree(self._ssm_dir, ignore_errors=True)  # a later reset makes it again
+        if self._window is not None:
+            self._window.close()
+            self._window = None
         self._phase = "closed"
         self.agents = []

@@ -49,3 +49,52 @@ def _fill_box(img, x, y, h, hl, hw, origin, px, colour) -> None:
     c, s = np.cos(h), np.sin(h)
     inside = (np.abs(gx * c + gy * s) <= hl) & (np.abs(-gx * s + gy * c) <= hw)
     img[lo[1]:hi[1], lo[0]:hi[0]][inside] = colour
+
+
+class DisplayError(RuntimeError):
+    """render mode "human" asked for where no window can be opened (no display)."""
+
+
+NO_DISPLAY = ("render mode 'human' needs a display to open a window in, and {why}; use render_mode='rgb_array' "
+              "and show or save the frames yourself, or run under a display (an X server, Wayland, or xvfb-run)")
+
+
+def check_display() -> None:
+    """Raise DisplayError where a window cannot be opened: on Linux without $DISPLAY or $WAYLAND_DISPLAY."""
+    import os
+    import sys
+
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise DisplayError(NO_DISPLAY.format(why="neither $DISPLAY nor $WAYLAND_DISPLAY is set"))
+
+
+class HumanWindow:
+    """A Tk window showing the latest frame (tkinter is in the standard library; Tk reads PPM data itself)."""
+
+    def __init__(self, title: str):
+        check_display()
+        import tkinter
+
+        try:
+            self.root = tkinter.Tk()
+        except tkinter.TclError as exc:
+            raise DisplayError(NO_DISPLAY.format(why=f"Tk could not open one ({exc})")) from None
+        self.root.title(title)
+        self.label = tkinter.Label(self.root)
+        self.label.pack()
+        self._photo = None
+
+    def show(self, frame: np.ndarray) -> None:
+        import tkinter
+
+        h, w = frame.shape[:2]
+        ppm = f"P6 {w} {h} 255 ".encode() + np.ascontiguousarray(frame, np.uint8).tobytes()
+        self._photo = tkinter.PhotoImage(data=ppm, format="PPM")  # kept: Tk shows it only while referenced
+        self.label.configure(image=self._photo)
+        self.root.update()
+
+    def close(self) -> None:
+        try:
+            self.root.destroy()
+        except Exception:  # the user closed the window already
+            pass
