@@ -31,12 +31,26 @@ def bare_rewards(seed: int, **kw) -> list[float]:
 KW = dict(num_agents=3, horizon=15, max_agent_steps=25)
 
 
-def test_torchrl_pettingzoo_wrapper_with_masks_runs_fixed_slots():
+def bare_acting(seed: int, **kw) -> list[int]:
+    """How many vehicles act in each step of the bare-env episode under CONST."""
+    env = coin_sumo.make_env("straight", **kw)
+    env.reset(seed=seed)
+    out = []
+    try:
+        while env.agents:
+            out.append(len(env.agents))
+            env.step({a: CONST for a in env.agents})
+    finally:
+        env.close()
+    return out
+
+
+def test_torchrl_pettingzoo_wrapper_runs_fixed_slots_and_alive_is_the_mask():
     pytest.importorskip("torchrl", reason="TorchRL is not installed (pip install -e '.[ecosystem]')")
     import torch
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-    ref = bare_rewards(5, **KW)
+    ref, acting = bare_rewards(5, **KW), bare_acting(5, **KW)
     env = PettingZooWrapper(env=FixedSlots(coin_sumo.make_env("straight", **KW)), use_mask=True, done_on_any=False)
     try:
         assert list(env.group_map) == ["slot"]
@@ -50,11 +64,15 @@ def test_torchrl_pettingzoo_wrapper_with_masks_runs_fixed_slots():
     finally:
         env.close()
     nxt = td["next"]
-    assert td.batch_size[0] == len(ref)  # the episode's length
+    assert td.batch_size[0] == len(ref)  # the episode's length: a vehicle's done does not stop the rollout
     assert nxt["done"][:-1].sum() == 0 and nxt["done"][-1].all()
     np.testing.assert_allclose(nxt["slot", "reward"].sum(dim=(1, 2)).numpy(), ref, rtol=1e-5, atol=1e-4)
-    active = nxt["slot", "info", "active"]
-    assert active.shape == (len(ref), len(env.group_map["slot"])) and active[0].sum() == KW["num_agents"]
+    # TorchRL's own mask marks the agents in env.agents: every slot, always (the slots never leave) ...
+    assert td["slot", "mask"].all()
+    # ... the mask of a step's transition is infos' alive at its root: the slots whose vehicle acted in it
+    alive = td["slot", "info", "alive"]
+    assert alive.shape == (len(ref), len(env.group_map["slot"])) and alive.sum(-1).tolist() == acting
+    assert (nxt["slot", "reward"][..., 0][alive == 0] == 0).all()
 
 
 def test_supersuit_vector_env_of_fixed_slots_in_two_processes():

@@ -4,14 +4,17 @@ RLlib's own `ParallelPettingZooEnv` takes its spaces from the first reset's agen
 episode when every agent of one step is done, which drops the agents that spawn in that step. This
 adapter follows RLlib's multi-agent contract for agents that come and go: a step's observations hold
 the agents that act next plus those that ended in it (their final observation, with terminated or
-truncated set); an agent that spawned gets its first observation and no reward; `__all__` is set when
-no agent is left. Every agent shares one observation and action space, so one shared policy fits:
+truncated set, and in its infos `vehicle_return`, the sum of its rewards: RLlib's own episode returns
+exist only once the whole episode has ended); an agent that spawned gets its first observation and no
+reward; `__all__` is set when no agent is left. Every agent shares one observation and action space, so
+one shared policy fits:
 
     config.environment(RLlibCoinEnv, env_config={"scenario": "bottleneck", "horizon": 200})
     config.multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *a, **k: "shared")
 
-libsumo holds one simulation per process: run env runners as processes (`num_env_runners >= 1`) with
-`num_envs_per_env_runner=1`, or everything in the driver with `num_env_runners=0`.
+Env runners may be processes (`num_env_runners >= 1`) or the driver (`num_env_runners=0`); with
+`num_envs_per_env_runner > 1` a runner's first env runs on libsumo and the others over TraCI (slower:
+docs/ecosystem.md).
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ class RLlibCoinEnv(MultiAgentEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self.agents = list(self.env.agents)
+        self._returns = dict.fromkeys(self.agents, 0.0)
         return obs, {a: _plain(i) for a, i in infos.items()}
 
     def step(self, action_dict: dict):
@@ -58,11 +62,17 @@ class RLlibCoinEnv(MultiAgentEnv):
             rew.pop(a, None)
             term.pop(a, None)
             trunc.pop(a, None)
+        infos = {a: _plain(i) for a, i in infos.items()}
+        for a, r in rew.items():
+            self._returns[a] += r
+            if term[a] or trunc[a]:
+                infos[a]["vehicle_return"] = self._returns.pop(a)
+        self._returns.update(dict.fromkeys(new, 0.0))
         over = not self.env.agents
         term["__all__"] = over
         trunc["__all__"] = False
         self.agents = list(self.env.agents)
-        return obs, rew, term, trunc, {a: _plain(i) for a, i in infos.items()}
+        return obs, rew, term, trunc, infos
 
     def render(self):
         return self.env.render()
