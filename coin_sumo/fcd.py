@@ -6,7 +6,8 @@ bumper and angle = SUMO's navigational angle (0 north, clockwise). SUMO steps on
 time 0.1 (k - 1) holds the poses after `env.env_step` reached k; the one exception is a `step()` that leaves
 no agent alive while the episode goes on: the world then runs on (wrecks clear) until an agent respawns, one
 SUMO step and one `env.env_step` each, all inside that one call. A vehicle that spawns in a step is added to
-SUMO after that step's SUMO step, so it is in the file from the next timestep on. `coin-bench replay <job folder>` re-runs a recorded test episode of a
+SUMO after that step's SUMO step, so it is in the file from the next timestep on.
+`coin-bench replay <job folder>` re-runs a recorded test episode of a
 `coin-bench run` job from its checkpoint with that output on and writes, beside the FCD, a
 `.sumocfg` that opens it in `sumo-gui` (or runs it headless in `sumo`) over the scenario's network
 with SUMO's fcd-replay device (a job without its checkpoint, like the committed reference run, gets an

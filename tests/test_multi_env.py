@@ -11,7 +11,8 @@ import pytest
 import coin_sumo
 from coin_sumo.env import SimulationInUseError
 from coin_sumo.sim.sumo import replay_raw
-from coin_sumo.wrappers import FixedSlots
+from coin_sumo.wrappers import ENV_IDS, FixedSlots
+from coin_sumo.wrappers import make as make_id
 
 KW = dict(num_agents=6, horizon=25, max_agent_steps=40, background=4)
 
@@ -80,6 +81,7 @@ def test_pettingzoos_seed_tests_pass():
 def test_factory_names_and_string_ids(make):
     from pettingzoo import AECEnv, ParallelEnv
     from pettingzoo.test import api_test
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
     par = coin_sumo.parallel_env("straight", num_agents=2)
     assert isinstance(par, ParallelEnv) and par.scenario == "straight"
@@ -87,15 +89,16 @@ def test_factory_names_and_string_ids(make):
     assert coin_sumo.env.CoinDrivingEnv is type(par)
     aec = coin_sumo.env("straight", num_agents=2, horizon=10, max_agent_steps=8)
     raw = coin_sumo.raw_env("straight", num_agents=2)
-    assert isinstance(aec, AECEnv) and isinstance(raw, AECEnv) and raw.unwrapped is raw.unwrapped
+    assert isinstance(aec, OrderEnforcingWrapper) and isinstance(raw, AECEnv)
+    assert not isinstance(raw, OrderEnforcingWrapper)
     api_test(aec, num_cycles=40)
-    slots = coin_sumo.make("coin_sumo/straight-slots-v0", num_agents=2)
+    slots = make_id("coin_sumo/straight-slots-v0", num_agents=2)
     assert isinstance(slots, FixedSlots) and slots.possible_agents == ["slot_0", "slot_1", "slot_2", "slot_3"]
-    bare = coin_sumo.make("coin_sumo/bottleneck-v0", num_agents=3, seed=1)
+    bare = make_id("coin_sumo/bottleneck-v0", num_agents=3, seed=1)
     assert isinstance(bare, ParallelEnv) and bare.num_agents_initial == 3
-    assert isinstance(coin_sumo.make("coin_sumo/straight-aec-v0", num_agents=1), AECEnv)
-    assert "coin_sumo/intersection-slots-v0" in coin_sumo.ENV_IDS
+    assert isinstance(make_id("coin_sumo/straight-aec-v0", num_agents=1), AECEnv)
+    assert "coin_sumo/intersection-slots-v0" in ENV_IDS
     for env_ in (par, aec, raw, slots, bare):
         env_.close()
     with pytest.raises(ValueError, match="unknown env id 'bottleneck-v0'.*coin_sumo/<scenario>-slots-v0"):
-        coin_sumo.make("bottleneck-v0")
+        make_id("bottleneck-v0")

@@ -134,7 +134,7 @@ class FixedSlots(ParallelEnv):
         # autoreset: a new vehicle takes a slot freed this step first (the slot's next observation is its
         # first); without it, a freed slot still reports its ended vehicle this step and is taken later
         taken_now = set() if self.autoreset else set(freed)
-        order = (freed + [k for k in range(self.capacity) if k not in freed]) if self.autoreset else range(self.capacity)
+        order = freed + [k for k in range(self.capacity) if k not in freed] if self.autoreset else range(self.capacity)
         for a in spawned:
             self._assign(a, free=[k for k in order if k not in taken_now])
         return self._pack(obs, rew, term, trunc, infos, acted_in=acted_in, spawned=set(spawned))
