@@ -348,3 +348,31 @@ def test_torchrl_gae_stops_at_each_vehicles_end():
         want = _own_advantages(nxt["reward"][ts, j, 0].double().numpy(), v[ts, j, 0].double().numpy(), boot, gamma)
         np.testing.assert_allclose(adv[ts, j], want, rtol=1e-4, atol=1e-3)
     assert ends > 3 and timeouts > 0
+
+
+def test_benchmarl_mappo_trains_on_a_coin_sumo_task(tmp_path):
+    """BenchMARL (its own venv: it pins torchrl < 0.12) runs MAPPO for 2 iterations on the straight-road task, two
+    envs per worker in one process (libsumo and TraCI), and updates the policy."""
+    pytest.importorskip("benchmarl", reason="BenchMARL is not installed (pip install -e '.[benchmarl]', its own venv)")
+    import torch
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    from coin_sumo.wrappers.benchmarl import CoinSumoTask
+
+    task = CoinSumoTask.STRAIGHT.get_task(config={"num_agents": 2, "horizon": 20, "max_agent_steps": 15})
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames, cfg.on_policy_collected_frames_per_batch, cfg.on_policy_n_envs_per_worker = 120, 60, 2
+    cfg.on_policy_n_minibatch_iters, cfg.on_policy_minibatch_size = 1, 30
+    cfg.evaluation, cfg.loggers, cfg.checkpoint_interval, cfg.create_json, cfg.render = False, [], 0, False, False
+    cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
+    cfg.save_folder = str(tmp_path)
+    exp = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)
+    before = {k: v.clone() for k, v in exp.policy.state_dict().items() if isinstance(v, torch.Tensor)}
+    exp.run()
+    after = exp.policy.state_dict()
+    assert exp.n_iters_performed == 2 and exp.total_frames == 120
+    assert all(torch.isfinite(after[k]).all() for k, v in before.items() if v.is_floating_point())
+    assert any(not torch.equal(before[k], after[k]) for k in before)
