@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runners", type=int, default=0, help="env runner processes (0: sample in the driver)")
     p.add_argument("--horizon", type=int, default=200)
     p.add_argument("--num-agents", type=int, default=None, help="vehicles at once (default: the scenario's)")
+    p.add_argument("--max-agent-steps", type=int, default=None, help="steps after which a vehicle times out")
     p.add_argument("--batch", type=int, default=400, help="env steps per training iteration")
     args = p.parse_args(argv)
 
@@ -58,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     env_config = {"horizon": args.horizon, "seed": 0}
     if args.num_agents is not None:
         env_config["num_agents"] = args.num_agents
+    if args.max_agent_steps is not None:
+        env_config["max_agent_steps"] = args.max_agent_steps
     ray.init(num_cpus=max(1, args.runners + 1), include_dashboard=False, log_to_driver=False)
     try:
         algo = build_config(args.scenario, args.runners, env_config, args.batch).build_algo()

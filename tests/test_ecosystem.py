@@ -116,7 +116,7 @@ def test_rllib_parallel_pettingzoo_env_runs_fixed_slots_and_renders():
             obs, rew, term, trunc, _ = env.step({a: CONST for a in obs})
             total += sum(rew.values())
             steps += 1
-            if term["__all__"]:
+            if term["__all__"] or trunc["__all__"]:
                 break
     finally:
         env.close()
@@ -200,10 +200,15 @@ def test_rllib_env_keeps_agents_that_spawn_as_all_known_agents_end():
         obs, _ = env.reset(seed=0)
         assert list(obs) == ["agent_0"] and env.get_observation_space("agent_99").shape == (91,)
         handover = None
-        started, ended = {"agent_0"}, set()
+        started, ended, sums = {"agent_0"}, set(), {}
         for t in range(1, 400):
-            obs, rew, term, trunc, _ = env.step({a: CONST for a in env.agents})
+            obs, rew, term, trunc, infos = env.step({a: CONST for a in env.agents})
             done = {a for a in rew if term.get(a) or trunc.get(a)}
+            for a, r in rew.items():
+                sums[a] = sums.get(a, 0.0) + r
+            for a in done:  # the vehicle's own return, for logging before the whole episode ends
+                assert infos[a]["vehicle_return"] == pytest.approx(sums[a], rel=1e-9)
+            assert not any("vehicle_return" in infos[a] for a in set(infos) - done)
             for a in obs:
                 if a not in started:  # a new agent: its first observation, no reward, not done
                     started.add(a)
@@ -342,8 +347,9 @@ def test_torchrl_gae_stops_at_each_vehicles_end():
     actor = torch.where(info["alive"] > 0, info["vehicle"], -1).numpy()
     ends = timeouts = 0
     for j, ts in _runs(actor):
-        boot = float(nv[ts[-1], j]) if trunc[ts[-1], j] else 0.0
-        timeouts += bool(trunc[ts[-1], j])
+        timeout = bool(trunc[ts[-1], j]) and not bool(term[ts[-1], j])  # the episode's end truncates all slots
+        boot = float(nv[ts[-1], j]) if timeout else 0.0
+        timeouts += timeout
         ends += bool(done[ts[-1], j])
         want = _own_advantages(nxt["reward"][ts, j, 0].double().numpy(), v[ts, j, 0].double().numpy(), boot, gamma)
         np.testing.assert_allclose(adv[ts, j], want, rtol=1e-4, atol=1e-3)
@@ -376,3 +382,19 @@ def test_benchmarl_mappo_trains_on_a_coin_sumo_task(tmp_path):
     assert exp.n_iters_performed == 2 and exp.total_frames == 120
     assert all(torch.isfinite(after[k]).all() for k, v in before.items() if v.is_floating_point())
     assert any(not torch.equal(before[k], after[k]) for k in before)
+
+
+def test_rllib_example_prints_the_ended_vehicles_returns_from_its_first_iteration():
+    pytest.importorskip("ray.rllib", reason="RLlib is not installed (pip install -e '.[ecosystem]')")
+    pytest.importorskip("tree", reason="RLlib needs dm-tree (pip install -e '.[ecosystem]')")
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "rllib_ppo.py"
+    out = subprocess.run([sys.executable, str(example), "--iterations", "1", "--horizon", "40", "--num-agents", "6",
+                          "--max-agent-steps", "60", "--batch", "200"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    m = re.search(r"iteration 1: .*vehicles ended (\d+), their mean return (\S+),", out.stdout)
+    assert m and int(m[1]) > 0 and np.isfinite(float(m[2])), out.stdout

@@ -59,12 +59,12 @@ def test_fixed_slots_report_every_vehicle_of_the_bare_episode(make):
             for s in env.possible_agents:
                 a = actor[s]
                 if a is None or a not in want["done"]:  # an empty slot, or its vehicle drives on
-                    assert rew[s] == want["rew"].get(a, 0.0) and term[s] == last and not trunc[s]
+                    assert rew[s] == want["rew"].get(a, 0.0) and not term[s] and trunc[s] == last
                     assert infos[s]["ended"] == 0 and infos[s]["outcome"] == 0
                     np.testing.assert_array_equal(infos[s]["final_observation"], zeros)
                     continue
                 assert rew[s] == want["rew"][a] and infos[s]["ended"] == 1  # the vehicle's end is the slot's done
-                assert (term[s], trunc[s]) == (want["term"][a], want["trunc"][a])
+                assert (term[s], trunc[s]) == (want["term"][a], want["trunc"][a] or last)  # the end truncates all
                 assert infos[s]["TimeLimit.truncated"] == want["trunc"][a]
                 assert infos[s]["outcome"] == OUTCOME_CODES[want["outcome"][a]]
                 np.testing.assert_array_equal(infos[s]["final_observation"], want["obs"][a])
@@ -74,8 +74,8 @@ def test_fixed_slots_report_every_vehicle_of_the_bare_episode(make):
                     handovers += 1  # the slot's next observation is the next vehicle's first
                 else:
                     ended_alone += 1
-            assert last or not all(term[s] or trunc[s] for s in env.possible_agents)
-            assert not last or all(term[s] or trunc[s] for s in env.possible_agents)
+            assert last or not any(all(d.values()) for d in (term, trunc))  # never all done before the end
+            assert not last or all(trunc.values())
         assert set(obs) == set(infos) == set(env.possible_agents)
         by_vehicle = {f"agent_{int(i['vehicle'])}": s for s, i in infos.items() if i["active"]}
         if t == 0:
@@ -172,7 +172,7 @@ def test_gae_over_the_slots_stops_at_each_vehicles_end(make):
         reused += len(runs) > 1
         for ts in runs.values():
             assert ts == list(range(ts[0], ts[-1] + 1))  # a vehicle keeps its slot for its whole life
-            boot = c if rows[ts[-1]][j][3] else 0.0
+            boot = c if rows[ts[-1]][j][4] else 0.0  # a timeout (TimeLimit.truncated): bootstrapped
             timeouts += bool(boot)
             g = discounted([rew[t, j] for t in ts[:-1]] + [rew[ts[-1], j] + gamma * boot], gamma)
             want[ts, j] = np.array(g) - c

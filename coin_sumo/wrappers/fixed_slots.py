@@ -16,8 +16,9 @@ from that observation), and the slot's observation is the first one of the vehic
 it that step, or the ended vehicle's last one when none did (the slot is then empty from the next step
 on). So GAE (SB3's, TorchRL's, AgileRL's) stops at each vehicle's end. K exceeds num_agents, so one
 slot at least is never done before the episode's end, and the episode's end (the wrapped env has no
-agent left) is the only step where every slot is done: the slots without a vehicle ending then report
-terminated.
+agent left) is the only step where every slot is done: every slot then reports truncated (the episode is
+cut there; RLlib ends an episode when all agents are terminated or all truncated), and a slot whose
+vehicle crashed, left the road or arrived in that step reports terminated as well.
 
 PettingZoo's own parallel API forbids an agent that acts again after its done; ``autoreset=False`` keeps
 that contract (all slots are done together, at the episode's end, and a learner must cut trajectories
@@ -158,9 +159,9 @@ class FixedSlots(ParallelEnv):
             oc = infos[actor].get("outcome") if done_now else None
             out_obs[slot] = zeros.copy() if a is None else np.asarray(obs[a], np.float32)
             out_rew[slot] = float(rew[actor]) if actor is not None else 0.0
-            if self.autoreset:
-                out_term[slot] = bool(term.get(actor)) if done_now else over
-                out_trunc[slot] = bool(trunc.get(actor)) if done_now else False
+            if self.autoreset:  # the episode's end truncates every slot (all() of either is what RLlib reads)
+                out_term[slot] = done_now and bool(term.get(actor))
+                out_trunc[slot] = over or (done_now and bool(trunc.get(actor)))
             else:
                 out_term[slot], out_trunc[slot] = over, False
             final = np.asarray(obs[actor], np.float32) if done_now else zeros
