@@ -78,8 +78,9 @@ def test_torchrl_pettingzoo_wrapper_runs_fixed_slots_and_alive_is_the_mask():
 def test_supersuit_vector_env_of_fixed_slots_in_two_processes():
     ss = pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[ecosystem]')")
 
-    refs = sorted(sum(bare_rewards(s, **KW)) for s in (0, 1))
-    slots = FixedSlots(coin_sumo.make_env("straight", **KW))
+    kw = dict(KW, max_agent_steps=10)  # vehicles time out before the horizon: their slots' successors respawn
+    refs = sorted(sum(bare_rewards(s, **kw)) for s in (0, 1))
+    slots = FixedSlots(coin_sumo.make_env("straight", **kw))
     k = slots.capacity
     vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(slots), 2, num_cpus=2, base_class="gymnasium")
     try:  # one env per worker process: libsumo's one simulation each
