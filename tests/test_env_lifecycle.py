@@ -1,16 +1,17 @@
-"""The env's lifecycle edges: one simulation per process, step out of order, close, render(mode),
+"""The env's lifecycle edges (two envs in one process: tests/test_multi_env.py): step out of order, close, render(mode),
 state(), the opt-in to drop actions of just-ended agents, SUMO's FCD output, the subprocess vector."""
 from __future__ import annotations
 
 import gc
 import math
+import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 
 import coin_sumo
-from coin_sumo.env import STATE_DIM, ActionError, EnvUsageError, SimulationInUseError
+from coin_sumo.env import STATE_DIM, ActionError, EnvUsageError
 from coin_sumo.env.vehicle import LENGTH
 
 
@@ -42,21 +43,6 @@ def test_step_out_of_order_says_to_reset(make):
     assert env.agents == ["agent_0"]
 
 
-def test_a_second_env_in_one_process_is_refused_until_the_first_closes(make):
-    first = make("straight", num_agents=1)
-    second = make("straight", num_agents=1)  # neither holds libsumo yet: allowed
-    first.reset(seed=0)
-    with pytest.raises(SimulationInUseError, match="one SUMO simulation per process.*close\\(\\).*own process"):
-        second.reset(seed=0)
-    with pytest.raises(SimulationInUseError, match="another coin_sumo env is open"):
-        coin_sumo.make_env("intersection")
-    _drive(first, 3)  # the refused calls did not disturb the open episode
-    assert first.sim.poses(first.agents).shape == (1, 3)
-    first.close()
-    second.reset(seed=0)
-    assert second.agents == ["agent_0"] and len(_drive(second, 3)) == 3
-
-
 def test_an_env_dropped_without_close_does_not_block_the_next():
     env = coin_sumo.make_env("straight", num_agents=1)
     env.reset(seed=0)
@@ -76,8 +62,30 @@ def test_render_takes_the_mode_rllib_passes(make):
     assert env.render() is None and env.render(None) is None  # render_mode None
     frame = env.render("rgb_array")
     assert frame.ndim == 3 and frame.shape[2] == 3
-    with pytest.raises(ValueError, match="render mode"):
+    with pytest.raises(ValueError, match="render mode must be None, 'rgb_array' or 'human'"):
+        env.render("ansi")
+
+
+def test_render_human_opens_a_window_or_says_there_is_no_display(make, monkeypatch):
+    from coin_sumo.env.render import DisplayError
+
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):  # a real window, shown twice, then closed
+        env = make("straight", num_agents=1, render_mode="human")
+        env.reset(seed=0)
+        assert env.render() is None
+        _drive(env, 1)
+        assert env.render() is None and env._window is not None
+        env.close()
+        assert env._window is None
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(DisplayError, match="render mode 'human' needs a display.*DISPLAY.*rgb_array"):
+        make("straight", num_agents=1, render_mode="human")  # refused when made, not at the first render
+    env = make("straight", num_agents=1)
+    env.reset(seed=0)
+    with pytest.raises(DisplayError, match="needs a display"):
         env.render("human")
+    assert env.render("rgb_array").ndim == 3 and len(_drive(env, 2)) == 2  # the env goes on
 
 
 def test_state_is_the_live_agents_infos_states_padded_to_num_agents(make):
