@@ -437,3 +437,41 @@ def test_fused_attention_survives_underflow_and_matches_softmax():
     g_got, = torch.autograd.grad((got * w).sum(), s)
     g_ref, = torch.autograd.grad((ref * w).sum(), s)
     torch.testing.assert_close(g_got, g_ref, rtol=1e-4, atol=1e-5)
+
+def test_sparse_graph_links_agents_30_m_apart_and_not_50_m_apart():
+    """coin-sparse-graph's 40 m radius is in metres on the raw positions: ego at (120, -80), one agent 30 m
+    east, one 50 m north (58.3 m from the first). The adjacency, by hand: ego-east linked, ego-north and
+    east-north not; every node with itself. Measured on the normalised states (positions / 100 m) every
+    pair would be 0.3-0.58 units apart, far inside 40, and the graph would be fully connected."""
+    m = tiny_coin(VARIANTS["coin-sparse-graph"])
+    assert m.config.graph_radius == 40.0
+    states = torch.zeros(1, ST)
+    states[0, :2] = torch.tensor([120.0, -80.0])
+    o_states = torch.zeros(1, 3, ST)
+    o_states[0, 0, :2] = torch.tensor([150.0, -80.0])  # 30 m east
+    o_states[0, 1, :2] = torch.tensor([120.0, -30.0])  # 50 m north
+    o_mask = torch.tensor([[True, True, False]])  # the third is padding
+    _, _, mask, adj = m.graph_inputs(torch.rand(1, OBS), states, torch.zeros(1, ACT), o_states,
+                                     torch.zeros(1, 3, ACT), o_mask)
+    expect = torch.tensor([[1, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]], dtype=torch.bool)
+    assert torch.equal(mask[0], torch.tensor([True, True, True, False]))
+    assert torch.equal(adj[0], expect)
+
+
+def test_cvae_reconstructs_the_agents_own_reward_not_the_global_one():
+    """With the decoder's output layer set to 0, the reconstruction term is 0.5 ||y_i||^2 averaged over
+    the egos (every decoded pair of ego i has the target y_i = [o_i', s_i' normalised, r_i]), computed
+    here by hand with the own rewards r_i. Individual rewards 10..25 and global rewards -3: the global
+    reward as the target would change the term by 0.5 mean(r_i^2 - 9), about 150."""
+    m = tiny_coin()
+    batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    batch.rewards = torch.linspace(10.0, 25.0, 16)
+    batch.global_rewards = torch.full((16,), -3.0)
+    _set_constant(m.critic.central.cvae.dec_out, 0.0)
+    _, stats = m.critic_loss(batch)
+    # the state layout: x, y /100 m; cos, sin as is; vx, vy /22.2 m/s; two checkpoint vectors /50 m
+    ns = batch.next_states / torch.tensor([100.0, 100.0, 1.0, 1.0, 22.2, 22.2, 50.0, 50.0, 50.0, 50.0])
+    own = 0.5 * ((batch.next_obs ** 2).sum(-1) + (ns ** 2).sum(-1) + batch.rewards ** 2).mean()
+    glob = 0.5 * ((batch.next_obs ** 2).sum(-1) + (ns ** 2).sum(-1) + batch.global_rewards ** 2).mean()
+    assert float(own - glob) > 100.0
+    assert stats["vae_recon"] == pytest.approx(float(own), rel=1e-5)

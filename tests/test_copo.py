@@ -219,3 +219,49 @@ def test_config_errors():
         CoPO(91, 10, 2, CoPOConfig(initial_lcf_std=0.0), device="cpu")
     with pytest.raises(ValueError, match="radius"):
         CoPO(91, 10, 2, CoPOConfig(radius=0.0), device="cpu")
+
+
+class _RecordingCoPO(CoPO):
+    """CoPO that keeps the batch and the pre-update policy its meta-gradient was given (the real update runs)."""
+
+    def after_ppo(self, batch, old_policy):
+        self.seen = (batch, copy.deepcopy(old_policy))
+        return super().after_ppo(batch, old_policy)
+
+
+def _hand_log_prob(net: torch.nn.Module, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    mu, log_std = net(x)
+    return (-0.5 * ((a - mu) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def test_meta_gradient_takes_the_old_policy_term_at_theta_old_after_a_real_ppo_epoch():
+    """After the PPO epochs have moved the policy from theta_old to theta, one meta-step's inner product is
+    <grad_theta L_clip(theta; A_G), grad_theta_old mean log pi_theta_old(a|o)>, computed here by hand
+    (log-densities, the clipped surrogate, standardised A_G). The same product with the second gradient
+    taken at the updated theta differs by far more than the tolerance."""
+    cfg = CoPOConfig(hidden=16, batch_size=64, minibatch_size=32, num_epochs=8, lr=3e-3, lcf_num_iters=1,
+                     lcf_minibatch_size=100_000)
+    m = _RecordingCoPO(91, 10, 2, cfg, device="cpu", seed=0)
+    feed_random_frames(m, 40, n_agents=6, seed=2)
+    theta_old = copy.deepcopy(m.policy)
+    stats = m.update()
+    batch, old = m.seen
+    for p0, p1 in zip(theta_old.parameters(), old.parameters(), strict=True):
+        assert torch.equal(p0, p1)  # what the meta-gradient got is the pre-update policy
+    moved = max(float((p1 - p0).abs().max()) for p0, p1 in zip(theta_old.parameters(), m.policy.parameters()))
+    assert moved > 1e-3  # a real PPO epoch moved it
+    x, a = batch.pol_in, batch.actions
+    with torch.no_grad():
+        logp_old = _hand_log_prob(theta_old, x, a)
+    torch.testing.assert_close(batch.logp_old, logp_old)
+    g = batch.adv["glob"]
+    adv = (g - g.mean()) / (g.std(unbiased=False) + 1e-4)
+    ratio = (_hand_log_prob(m.policy, x, a) - logp_old).exp()
+    surr = -torch.minimum(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv).mean()
+    g_new = torch.autograd.grad(surr, list(m.policy.parameters()))
+    g_old = torch.autograd.grad(_hand_log_prob(theta_old, x, a).mean(), list(theta_old.parameters()))
+    g_at_new = torch.autograd.grad(_hand_log_prob(m.policy, x, a).mean(), list(m.policy.parameters()))
+    expect = float(sum((u * v).sum() for u, v in zip(g_new, g_old, strict=True)))
+    wrong = float(sum((u * v).sum() for u, v in zip(g_new, g_at_new, strict=True)))
+    assert stats["grad_value"] == pytest.approx(expect, rel=1e-4, abs=1e-7)
+    assert abs(wrong - expect) > 0.05 * abs(expect) + 1e-5  # the check above tells theta_old from theta

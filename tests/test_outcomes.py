@@ -149,3 +149,137 @@ def test_timeout_truncates(make):
         _, rew, term, trunc, infos = env.step({a: np.zeros(2)})
     assert trunc[a] and not term[a] and infos[a]["outcome"] == "timeout"
     assert env.episode_metrics()["num_timeout"] == 1
+
+
+# ---- outcome ties: several outcomes in one step (docs/design.md: timeout < off-road < collision < success) ----
+LANE0_Y = -5.25  # the straight road: lane 0's centre; the road is y in [-7, 0], 100 m long, success from s = 95 m
+
+
+def _one_step(env, places):
+    """Place the agents (name -> (x, y, heading)), step once with zero actions: (outcome, reward, term, trunc) per agent."""
+    for a, pose in places.items():
+        env.place_agent(a, *pose)
+    _, rew, term, trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
+    return {a: (infos[a].get("outcome"), rew[a], term[a], trunc[a]) for a in places}
+
+
+def test_success_on_the_last_allowed_step_is_success_not_timeout(make):
+    env = make("straight", num_agents=2, allow_respawn=False, max_agent_steps=1)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (1, 2, None)]})
+    a, b = env.agents
+    got = _one_step(env, {a: (96.0, LANE0_Y, 0.0), b: (60.0, -1.75, 0.0)})
+    assert got[a] == ("success", 10.0, True, False)  # arrived on its last step: a success, not truncated
+    assert got[b][0] == "timeout" and got[b][2:] == (False, True)  # the same step times out a car not arrived
+
+
+def test_a_collision_on_the_success_line_counts_as_success_for_the_car_that_arrived(make):
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    a, b = env.agents
+    # a at s = 96 m (inside the last 5 m), b 4 m behind: the 4.51 m bodies overlap by 0.51 m
+    got = _one_step(env, {a: (96.0, LANE0_Y, 0.0), b: (92.0, LANE0_Y, 0.0)})
+    assert got[a] == ("success", 10.0, True, False)
+    assert got[b] == ("collision", -5.0, True, False)  # b had not arrived: its collision stands
+
+
+@pytest.mark.parametrize("y", [-6.5, -9.0])  # one corner 0.43 m over the edge; the whole car off the road
+def test_a_car_off_the_road_at_the_success_line_does_not_succeed(make, y):
+    env = make("straight", num_agents=1, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None)]})
+    a = env.agents[0]
+    env.place_agent(a, 97.0, y, 0.0)
+    assert env.s[env.slot_of[a]] >= 95.0  # its progress is past the success line
+    got = _one_step(env, {a: (97.0, y, 0.0)})
+    assert got[a] == ("off_road", -5.0, True, False)
+
+
+def test_a_collision_off_the_road_is_a_collision(make):
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    a, b = env.agents
+    # a hangs 0.43 m over the road's edge (y = -7); b, on the road, overlaps it by 0.51 m
+    got = _one_step(env, {a: (50.0, -6.5, 0.0), b: (46.0, -6.0, 0.0)})
+    assert got[a] == ("collision", -5.0, True, False) and got[b] == ("collision", -5.0, True, False)
+
+
+def test_a_collision_on_the_last_allowed_step_is_a_collision_not_a_timeout(make):
+    env = make("straight", num_agents=2, allow_respawn=False, max_agent_steps=1)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    a, b = env.agents
+    got = _one_step(env, {a: (50.0, LANE0_Y, 0.0), b: (46.0, LANE0_Y, 0.0)})
+    assert got[a] == got[b] == ("collision", -5.0, True, False)
+
+
+# ---- oriented boxes at an angle: bounding boxes overlap, bodies do not --------------------------
+HL, HW = LENGTH / 2, 0.926  # the car's half length and half width
+
+
+@pytest.mark.parametrize("rotated_first", [True, False])  # the rotated car as the pair's first or second box
+@pytest.mark.parametrize("angle_deg", [30.0, 45.0])
+@pytest.mark.parametrize("gap, hit", [(0.3, False), (-0.3, True)])
+def test_rotated_cars_collide_only_when_their_bodies_touch(make, angle_deg, rotated_first, gap, hit):
+    """Car A axis-aligned at (50, -5); car B at -angle, its long side ``gap`` metres from A's front-left corner
+    C = A + (HL, HW): B's centre is C + (HW + gap) n, n = (sin th, cos th) B's lateral axis. A lies in the
+    half-plane n.p <= n.C (C is A's support point along n), B in n.p >= n.C + gap: apart for gap > 0; for
+    gap < 0, C is inside B. Their axis-aligned bounding boxes overlap in both cases (checked by hand below),
+    so a separating-axis test that tries only one car's axes reports a false hit when that car is A."""
+    th = math.radians(angle_deg)
+    n = np.array([math.sin(th), math.cos(th)])
+    ax, ay = 50.0, -5.0
+    bx, by = np.array([ax + HL, ay + HW]) + (HW + gap) * n
+    ex, ey = HL * math.cos(th) + HW * math.sin(th), HL * math.sin(th) + HW * math.cos(th)  # B's AABB half sizes
+    assert abs(bx - ax) < HL + ex and abs(by - ay) < HW + ey  # the bounding boxes overlap
+    assert by + ey < 0.0 and ay - HW > -7.0  # both on the road
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    first, second = env.agents
+    assert env.slot_of[first] < env.slot_of[second]
+    rot, aligned = (first, second) if rotated_first else (second, first)
+    got = _one_step(env, {aligned: (ax, ay, 0.0), rot: (float(bx), float(by), -th)})
+    want = "collision" if hit else None
+    assert got[rot][0] == want and got[aligned][0] == want
+
+
+# ---- the lidar's direction: beams clockwise from the heading, beam k at heading - 5k degrees --------
+def _slab_entry(o, d, centre, hl, hw):
+    """Hand ray-vs-axis-aligned-box distance: the largest of the per-axis entry distances, if below the smallest exit."""
+    t_in, t_out = [], []
+    for k, half in ((0, hl), (1, hw)):
+        t1, t2 = (centre[k] - half - o[k]) / d[k], (centre[k] + half - o[k]) / d[k]
+        t_in.append(min(t1, t2))
+        t_out.append(max(t1, t2))
+    assert max(t_in) < min(t_out)
+    return max(t_in)
+
+
+def test_a_car_30_degrees_to_the_left_lights_the_left_beam_at_the_slab_distance(make):
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    a, b = env.agents
+    ego = np.array([20.0, -5.5])
+    other = ego + np.array([3.0 / math.tan(math.radians(30)), 3.0])  # bearing +30 deg (to the left), 3 m across
+    env.place_agent(a, *ego, 0.0)
+    env.place_agent(b, *other, 0.0)
+    obs, *_ = env.step({a: np.zeros(2), b: np.zeros(2)})
+    lid = obs[a][19:]
+    d = np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])
+    expect = _slab_entry(ego, d, other, HL, HW)  # (3 - 0.926) / sin 30 = 4.148 m: the rear-right corner side
+    assert expect == pytest.approx(4.148, abs=1e-3)
+    assert lid[66] == pytest.approx(expect / 40.0, abs=1e-6)  # beam 66 = heading - 330 deg = +30 deg
+    assert lid[6] == 1.0  # its mirror (-30 deg, to the right) sees nothing
+    lit = np.flatnonzero(lid < 1.0)
+    assert len(lit) >= 3 and all(54 < k < 72 for k in lit)  # every lit beam is on the left, ahead
+
+
+def test_a_car_ahead_of_an_ego_heading_30_degrees_left_lights_its_right_beam(make):
+    env = make("straight", num_agents=2, allow_respawn=False)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (0, 3, None)]})
+    a, b = env.agents
+    env.place_agent(a, 20.0, -4.5, math.radians(30))  # the ego turned 30 deg to the left
+    env.place_agent(b, 26.0, -4.5, 0.0)  # straight down the road from the ego's centre: 30 deg to its right
+    obs, *_ = env.step({a: np.zeros(2), b: np.zeros(2)})
+    lid = obs[a][19:]
+    expect = _slab_entry(np.array([20.0, -4.5]), np.array([1.0, 0.0]), np.array([26.0, -4.5]), HL, HW)
+    assert expect == pytest.approx(6.0 - HL)  # b's rear face
+    assert lid[6] == pytest.approx(expect / 40.0, abs=1e-6)  # beam 6 = heading - 30 deg
+    assert lid[66] == 1.0

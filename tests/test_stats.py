@@ -144,3 +144,40 @@ def test_summarise_columns_and_nan_handling():
     assert s.loc["avg_travel_steps", "n"] == 3 and s.loc["avg_travel_steps", "n_nan"] == 1
     assert s.loc["avg_travel_steps", "mean"] == pytest.approx(110.0)
     assert s.loc["success_rate", "n_strata"] == 2
+
+
+def test_bonferroni_alpha_is_alpha_over_the_tests_made_not_over_every_row():
+    """27 rows, of which 17 tests were made (ippo absent, one comparison with all differences 0): the
+    threshold is 0.01 / 17, and a p-value between 0.01 / 27 and 0.01 / 17 is rejected."""
+    df, _ = constructed({"coin": 1.0, "copo": 0.0, "traco": 0.5})
+    t_rows = (df.method == "traco") & (df.scenario == "bottleneck")
+    c = df[(df.method == "coin") & (df.scenario == "bottleneck")].set_index(["train_seed", "test_seed"])
+    df.loc[t_rows, "efficiency"] = [c.loc[k, "efficiency"] for k in zip(df.loc[t_rows, "train_seed"],
+                                                                         df.loc[t_rows, "test_seed"])]
+    res = stats.paired_tests(df, "coin", ["copo", "traco", "ippo"], SCENARIOS, alpha=0.01)
+    assert len(res) == 27 and res["p"].notna().sum() == 17
+    assert (res["bonferroni_alpha"] == 0.01 / 17).all()
+    # the decision uses the same m: a constructed family with one p-value in (alpha/27, alpha/17]
+    tests = [stats.PairedTest("s", "m", "a", "b", 2, p=p) for p in [0.01 / 20] + [0.9] * 16]
+    tests += [stats.PairedTest("s", "m", "a", "b", 0, note="no pairs") for _ in range(10)]
+    table = stats.corrections_table(tests, alpha=0.01)
+    assert table["m"].iloc[0] == 17 and table["bonferroni_alpha"].iloc[0] == 0.01 / 17
+    assert table["bonferroni_reject"].iloc[0] is True and table["bonferroni_p_adj"].iloc[0] == pytest.approx(17 * 0.01 / 20)
+
+
+def test_cohen_dz_is_the_mean_difference_over_the_sample_std_of_the_differences():
+    """d_z = mean(d) / std(d, ddof=1), by hand on 5 pairs: d = (1, 2, 3, 4, 10), mean 4, sample std
+    sqrt(50 / 4) = 3.5355: d_z = 1.1314 (with ddof=0 it would be 1.2649)."""
+    a = np.array([11.0, 12.0, 13.0, 14.0, 20.0])
+    b = np.full(5, 10.0)
+    df = pd.DataFrame({"method": ["r"] * 5 + ["b"] * 5, "scenario": "x", "train_seed": [0] * 10,
+                       "test_seed": list(range(5)) * 2, "success_rate": np.concatenate([a, b])})
+    r = stats.paired_ttest(df[df.method == "r"], df[df.method == "b"], "success_rate")
+    assert r.cohen_dz == pytest.approx(4.0 / math.sqrt(12.5), rel=1e-12)
+    assert r.cohen_dz == pytest.approx(1.1313708498984762, rel=1e-12)
+    # and the column of the tests' table, on the constructed episodes, against numpy
+    df2, raw = constructed({"coin": 1.0, "copo": 0.0})
+    res = stats.paired_tests(df2, "coin", ["copo"], SCENARIOS)
+    for _, row in res.iterrows():
+        d = raw[("coin", row.scenario, row.metric)] - raw[("copo", row.scenario, row.metric)]
+        assert row.cohen_dz == pytest.approx(d.mean() / d.std(ddof=1), rel=1e-12)

@@ -271,3 +271,34 @@ def test_load_trained_rebuilds_the_method_from_its_checkpoint(tmp_path):
     assert type(m2) is type(m) and m2.config == m.config
     obs = np.random.default_rng(0).uniform(0, 1, (4, 91)).astype(np.float32)
     np.testing.assert_array_equal(m.act(obs, list("abcd"), None, True), m2.act(obs, list("abcd"), None, True))
+
+
+class GlobalDraws(Recorder):
+    """A real (trivial) method that acts from the GLOBAL generators (python, numpy, torch) and keeps every draw."""
+
+    name: ClassVar[str] = "global-draws"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.draws: list[tuple[float, float, float]] = []
+
+    def act(self, obs, agent_ids, states=None, deterministic=False):
+        import random
+
+        self.draws.append((random.random(), float(np.random.random()), float(torch.rand(1))))
+        return np.random.uniform(-1, 1, (len(obs), 2)).astype(np.float32)
+
+
+def test_resume_continues_the_global_random_streams(tmp_path):
+    """A method drawing from python's, numpy's and torch's global generators: 100 steps + resume to 200 makes
+    the same draws from step 101 on as one uninterrupted run of 200 (not the seed's first draws again)."""
+    whole = GlobalDraws()
+    train(whole, "straight", 200, seed=5, out_dir=tmp_path / "a", env_overrides=STRAIGHT)
+    first = GlobalDraws()
+    train(first, "straight", 100, seed=5, out_dir=tmp_path / "b", env_overrides=STRAIGHT)
+    resumed = GlobalDraws()
+    res = train(resumed, "straight", 200, seed=5, out_dir=tmp_path / "b", env_overrides=STRAIGHT)
+    assert res["resumed_from_env_steps"] == 100 and len(first.draws) == 100 and len(resumed.draws) == 100
+    assert first.draws == whole.draws[:100]
+    assert resumed.draws == whole.draws[100:]
+    assert resumed.draws[:5] != whole.draws[:5]  # a reseeded (not restored) stream would repeat these
