@@ -2,7 +2,7 @@
 
 Helper modules, not a test file. Parametrise a test module over a factory ``make(seed, **cfg) -> Method``:
 
-    from method_harness import check_trains_on_scenario, check_save_load_same_actions, ...
+    from method_harness import check_runs_on_scenario, check_save_load_same_actions, ...
 
 and call the checks. ``ToyRespawnEnv`` is a tiny hand-written PettingZoo-style ParallelEnv with
 constructed ids, agents leaving and spawning every few steps and a shuffled agent order, whose
@@ -222,18 +222,33 @@ def tiny_env_overrides(scenario: str) -> dict[str, Any]:
     return {"horizon": 60, "max_agent_steps": 80}
 
 
-def check_trains_on_scenario(make: MethodFactory, scenario: str, steps: int = 200, num_agents: int | None = None,
-                             tmp: Path | None = None) -> dict[str, Any]:
-    """A few hundred env steps on a real scenario, with updates happening, and a well-formed log."""
+def _acting_net(method: Method) -> torch.nn.Module:
+    """The network that chooses the actions: TD3's ``actor`` or PPO's ``policy``."""
+    net = getattr(method, "actor", None) or getattr(method, "policy", None)
+    assert isinstance(net, torch.nn.Module), f"{method.name} has neither an actor nor a policy network"
+    return net
+
+
+def check_runs_on_scenario(make: MethodFactory, scenario: str, steps: int = 200, num_agents: int | None = None,
+                           tmp: Path | None = None) -> dict[str, Any]:
+    """A few hundred env steps on a real scenario: updates happen, they move the acting network and every
+    trained parameter stays finite, and the log and checkpoint are well formed. A smoke run: it shows the
+    method runs on the scenario, not that it learns (tests/test_learning.py does that)."""
     from coin_sumo.train import read_log, train
 
     method = make(0)
+    acting = _acting_net(method)
+    before = [p.detach().clone() for p in acting.parameters()]
     tmpdir = tempfile.TemporaryDirectory() if tmp is None else None
     out = Path(tmpdir.name if tmpdir else tmp) / f"{method.name}_{scenario}"
     res = train(method, scenario, steps, seed=0, out_dir=out, num_agents=num_agents,
                 env_overrides=tiny_env_overrides(scenario), checkpoint_every=10**9)
     assert res["env_steps"] == steps
     assert res["updates"] > 0, "the method never updated within the smoke budget"
+    after = list(acting.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True)), "the updates left the acting network as built"
+    modules = [m for m in vars(method).values() if isinstance(m, torch.nn.Module)]
+    assert all(torch.isfinite(p).all() for m in modules for p in m.parameters()), "a trained parameter is not finite"
     rows = read_log(out)
     assert rows and all(np.isfinite(float(r["mean_return"])) for r in rows)
     assert (out / "checkpoint.pt").exists()

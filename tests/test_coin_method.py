@@ -18,7 +18,7 @@ from method_harness import (  # noqa: E402
     FAST_TD3,
     check_same_seed_same_updates,
     check_save_load_same_actions,
-    check_trains_on_scenario,
+    check_runs_on_scenario,
     feed_random_frames,
 )
 
@@ -100,8 +100,8 @@ def test_same_seed_gives_identical_first_updates(name):
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
-def test_trains_on_each_scenario(name, scenario, tmp_path):
-    res = check_trains_on_scenario(factory(name, update_every=4), scenario, steps=200, num_agents=4, tmp=tmp_path)
+def test_runs_and_updates_on_each_scenario(name, scenario, tmp_path):
+    res = check_runs_on_scenario(factory(name, update_every=4), scenario, steps=200, num_agents=4, tmp=tmp_path)
     assert res["updates"] >= 20
 
 

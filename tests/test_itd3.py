@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 from method_harness import (FAST_TD3, check_same_seed_same_updates, check_save_load_same_actions,
-                            check_trains_on_scenario)
+                            check_runs_on_scenario)
 
 from baselines.itd3 import ITD3, ITD3Config
 from coin_sumo.methods.registry import make_method
@@ -20,8 +20,8 @@ def make(seed: int = 0, **kw) -> ITD3:
 
 
 @pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
-def test_trains_on_each_scenario(scenario, tmp_path):
-    check_trains_on_scenario(make, scenario, steps=200, tmp=tmp_path)
+def test_runs_and_updates_on_each_scenario(scenario, tmp_path):
+    check_runs_on_scenario(make, scenario, steps=200, tmp=tmp_path)
 
 
 def test_save_load_gives_identical_actions():

@@ -16,6 +16,9 @@ from pathlib import Path
 
 import pytest
 
+#: the source's form, not its behaviour: a lint step (``python -m pytest -q -m lint``; .ci/run runs it)
+pytestmark = pytest.mark.lint
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: (module prefix, layer): the longest matching prefix gives a module's layer

@@ -27,11 +27,19 @@ def test_builtins_register_through_entry_points():
     listed = dict(list_methods())
     assert listed["itd3"] and not listed["itd3"].startswith("BROKEN")
     assert "no public code" in listed["traco"]
-    for name in names:  # every registered method satisfies the contract, with documented config fields
+    for name in names:  # every registered method satisfies the contract
+        if listed[name].startswith("BROKEN"):
+            continue
+        validate_method_class(get_method(name))
+
+
+@pytest.mark.lint
+def test_every_registered_config_field_has_a_doc():
+    listed = dict(list_methods())
+    for name in registered_names():
         if listed[name].startswith("BROKEN"):
             continue
         cls = get_method(name)
-        validate_method_class(cls)
         fields = {f.name for f in dataclasses.fields(cls.Config)}
         assert set(config_docs(cls.Config)) == fields, f"{name}: config fields without a #: doc"
 
@@ -93,6 +101,7 @@ def test_joint_frame_check():
 
 
 # ---- plugins from files ------------------------------------------------------------------------
+@pytest.mark.lint
 def test_readme_template_is_the_example_file():
     md = (ROOT / "README.md").read_text()
     blocks = [b for b in re.findall(r"```python\n(.*?)```", md, re.S) if "class MyDDPG(Method)" in b]

@@ -154,6 +154,7 @@ def test_a_quarter_turn_reads_90_degrees_on_the_radius_of_its_arc(make, lane, ex
     assert o[16] * (60 + 2 * 3.5) == pytest.approx(r_arc, rel=0.05)  # radius / (60 + lane_num x lane_width)
 
 
+@pytest.mark.lint
 def test_obs_fields_table_covers_the_observation_and_matches_the_docs():
     """``kernels.OBS_FIELDS`` spans the 91 floats in order, and docs/design.md section 4.3 lists each field at its index."""
     from pathlib import Path

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import test_ppo_common as common
 import torch
-from method_harness import check_same_seed_same_updates, check_save_load_same_actions, check_trains_on_scenario
+from method_harness import check_same_seed_same_updates, check_save_load_same_actions, check_runs_on_scenario
 
 from coin_sumo.methods.registry import make_method
 
@@ -23,8 +23,8 @@ def factory(name: str):
 
 @pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
 @pytest.mark.parametrize("name", PPO_FAMILY)
-def test_trains_on_each_scenario(name, scenario, tmp_path):
-    res = check_trains_on_scenario(factory(name), scenario, steps=200, tmp=tmp_path)
+def test_runs_and_updates_on_each_scenario(name, scenario, tmp_path):
+    res = check_runs_on_scenario(factory(name), scenario, steps=200, tmp=tmp_path)
     if name == "copo":
         assert "lcf_mean" in res["last_stats"] and -1 < res["last_stats"]["lcf_mean"] < 1
 
