@@ -258,6 +258,44 @@ def check_runs_on_scenario(make: MethodFactory, scenario: str, steps: int = 200,
     return res
 
 
+def check_losses_fall_on_a_fixed_batch(make: MethodFactory, updates: int = 100) -> dict[str, float]:
+    """What training must do, on one batch held fixed: the critic's loss falls (TD3 family: the critic loss
+    of a replay batch before and after ``updates`` updates; PPO family: each value head's squared error to
+    the returns of the update's own batch), and for PPO the clipped surrogate of that batch falls below
+    its value at the behaviour policy (0: the standardised advantages have mean 0)."""
+    m = make(0)
+    feed_random_frames(m, 60, n_agents=5, seed=1)
+    if hasattr(m, "replay"):  # the TD3 family
+        torch.manual_seed(0)
+        batch = m.sample_batch()
+        before = [float(m.critic_loss(batch)[0].detach()) for _ in range(3)]  # the target's noise varies it
+        for _ in range(updates):
+            m.update()
+        after = float(m.critic_loss(batch)[0].detach())
+        assert after < 0.9 * min(before), (before, after)  # measured falls: 13-62%
+        return {"critic_before": min(before), "critic_after": after}
+    m = make(0, num_epochs=10)  # the PPO family: ten passes over the one batch of the update
+    feed_random_frames(m, 60, n_agents=5, seed=1)
+    seen = []
+    after_ppo = m.after_ppo
+    m.after_ppo = lambda b, old: (seen.append(b), after_ppo(b, old))[1]  # keep the update's own batch
+    old = copy.deepcopy(m)
+    m.update()
+    (batch,) = seen
+    idx = torch.arange(len(batch))
+    out = {}
+    with torch.no_grad():
+        for h in m.value_heads:
+            out[f"{h}_before"] = float(((old.values[h](batch.crit_in) - batch.returns[h]) ** 2).mean())
+            out[f"{h}_after"] = float(((m.values[h](batch.crit_in) - batch.returns[h]) ** 2).mean())
+        out["surrogate_before"] = float(old.policy_loss(batch, idx)[0])
+        out["surrogate_after"] = float(m.policy_loss(batch, idx)[0])
+        for h in m.value_heads:  # measured falls: 6-16% (synthetic rewards are mostly noise the nets cannot fit)
+            assert out[f"{h}_after"] < 0.97 * out[f"{h}_before"], (h, out)
+    assert abs(out["surrogate_before"]) < 1e-6 and out["surrogate_after"] < -1e-3, out
+    return out
+
+
 def feed_random_frames(method: Method, n_frames: int = 40, n_agents: int = 5, seed: int = 0) -> None:
     """Observe synthetic frames of 1..``n_agents`` agents with plausible states (a constructed stream, for
     unit-level checks): the perf harness's generator, with this harness's spread (30 m) and 10% endings."""

@@ -16,6 +16,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from method_harness import (  # noqa: E402
     FAST_TD3,
+    check_losses_fall_on_a_fixed_batch,
     check_same_seed_same_updates,
     check_save_load_same_actions,
     check_runs_on_scenario,
@@ -103,6 +104,10 @@ def test_same_seed_gives_identical_first_updates(name):
 def test_runs_and_updates_on_each_scenario(name, scenario, tmp_path):
     res = check_runs_on_scenario(factory(name, update_every=4), scenario, steps=200, num_agents=4, tmp=tmp_path)
     assert res["updates"] >= 20
+
+
+def test_critic_loss_falls_on_a_fixed_batch():
+    check_losses_fall_on_a_fixed_batch(factory("coin"))
 
 
 def test_update_touches_all_three_objectives():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 from method_harness import (FAST_TD3, check_same_seed_same_updates, check_save_load_same_actions,
-                            check_runs_on_scenario)
+                            check_losses_fall_on_a_fixed_batch, check_runs_on_scenario)
 
 from baselines.itd3 import ITD3, ITD3Config
 from coin_sumo.methods.registry import make_method
@@ -22,6 +22,10 @@ def make(seed: int = 0, **kw) -> ITD3:
 @pytest.mark.parametrize("scenario", ["intersection", "roundabout", "bottleneck"])
 def test_runs_and_updates_on_each_scenario(scenario, tmp_path):
     check_runs_on_scenario(make, scenario, steps=200, tmp=tmp_path)
+
+
+def test_critic_loss_falls_on_a_fixed_batch():
+    check_losses_fall_on_a_fixed_batch(make)
 
 
 def test_save_load_gives_identical_actions():

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 from method_harness import (FAST_TD3, check_same_seed_same_updates, check_save_load_same_actions,
-                            check_runs_on_scenario, feed_random_frames)
+                            check_losses_fall_on_a_fixed_batch, check_runs_on_scenario, feed_random_frames)
 
 from baselines.traco import CrossAttention, TraCo, TraCoConfig, neighbour_mask
 from coin_sumo.methods.registry import make_method
@@ -28,6 +28,10 @@ def make(seed: int = 0, **kw) -> TraCo:
 def test_runs_and_updates_on_each_scenario(scenario, tmp_path):
     res = check_runs_on_scenario(make, scenario, steps=200, tmp=tmp_path)
     assert res["last_stats"]["neighbours"] > 0  # the coordinator saw neighbours in real traffic
+
+
+def test_critic_loss_falls_on_a_fixed_batch():
+    check_losses_fall_on_a_fixed_batch(make)
 
 
 def test_save_load_gives_identical_actions():
