@@ -2,7 +2,7 @@
 
 Helper modules, not a test file. Parametrise a test module over a factory ``make(seed, **cfg) -> Method``:
 
-    from method_harness import check_trains_on_scenario, check_save_load_same_actions, ...
+    from method_harness import check_runs_on_scenario, check_save_load_same_actions, ...
 
 and call the checks. ``ToyRespawnEnv`` is a tiny hand-written PettingZoo-style ParallelEnv with
 constructed ids, agents leaving and spawning every few steps and a shuffled agent order, whose
@@ -222,18 +222,33 @@ def tiny_env_overrides(scenario: str) -> dict[str, Any]:
     return {"horizon": 60, "max_agent_steps": 80}
 
 
-def check_trains_on_scenario(make: MethodFactory, scenario: str, steps: int = 200, num_agents: int | None = None,
-                             tmp: Path | None = None) -> dict[str, Any]:
-    """A few hundred env steps on a real scenario, with updates happening, and a well-formed log."""
+def _acting_net(method: Method) -> torch.nn.Module:
+    """The network that chooses the actions: TD3's ``actor`` or PPO's ``policy``."""
+    net = getattr(method, "actor", None) or getattr(method, "policy", None)
+    assert isinstance(net, torch.nn.Module), f"{method.name} has neither an actor nor a policy network"
+    return net
+
+
+def check_runs_on_scenario(make: MethodFactory, scenario: str, steps: int = 200, num_agents: int | None = None,
+                           tmp: Path | None = None) -> dict[str, Any]:
+    """A few hundred env steps on a real scenario: updates happen, they move the acting network and every
+    trained parameter stays finite, and the log and checkpoint are well formed. A smoke run: it shows the
+    method runs on the scenario, not that it learns (tests/test_learning.py does that)."""
     from coin_sumo.train import read_log, train
 
     method = make(0)
+    acting = _acting_net(method)
+    before = [p.detach().clone() for p in acting.parameters()]
     tmpdir = tempfile.TemporaryDirectory() if tmp is None else None
     out = Path(tmpdir.name if tmpdir else tmp) / f"{method.name}_{scenario}"
     res = train(method, scenario, steps, seed=0, out_dir=out, num_agents=num_agents,
                 env_overrides=tiny_env_overrides(scenario), checkpoint_every=10**9)
     assert res["env_steps"] == steps
     assert res["updates"] > 0, "the method never updated within the smoke budget"
+    after = list(acting.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True)), "the updates left the acting network as built"
+    modules = [m for m in vars(method).values() if isinstance(m, torch.nn.Module)]
+    assert all(torch.isfinite(p).all() for m in modules for p in m.parameters()), "a trained parameter is not finite"
     rows = read_log(out)
     assert rows and all(np.isfinite(float(r["mean_return"])) for r in rows)
     assert (out / "checkpoint.pt").exists()
@@ -241,6 +256,44 @@ def check_trains_on_scenario(make: MethodFactory, scenario: str, steps: int = 20
     if tmpdir:
         tmpdir.cleanup()
     return res
+
+
+def check_losses_fall_on_a_fixed_batch(make: MethodFactory, updates: int = 100) -> dict[str, float]:
+    """What training must do, on one batch held fixed: the critic's loss falls (TD3 family: the critic loss
+    of a replay batch before and after ``updates`` updates; PPO family: each value head's squared error to
+    the returns of the update's own batch), and for PPO the clipped surrogate of that batch falls below
+    its value at the behaviour policy (0: the standardised advantages have mean 0)."""
+    m = make(0)
+    feed_random_frames(m, 60, n_agents=5, seed=1)
+    if hasattr(m, "replay"):  # the TD3 family
+        torch.manual_seed(0)
+        batch = m.sample_batch()
+        before = [float(m.critic_loss(batch)[0].detach()) for _ in range(3)]  # the target's noise varies it
+        for _ in range(updates):
+            m.update()
+        after = float(m.critic_loss(batch)[0].detach())
+        assert after < 0.9 * min(before), (before, after)  # measured falls: 13-62%
+        return {"critic_before": min(before), "critic_after": after}
+    m = make(0, num_epochs=10)  # the PPO family: ten passes over the one batch of the update
+    feed_random_frames(m, 60, n_agents=5, seed=1)
+    seen = []
+    after_ppo = m.after_ppo
+    m.after_ppo = lambda b, old: (seen.append(b), after_ppo(b, old))[1]  # keep the update's own batch
+    old = copy.deepcopy(m)
+    m.update()
+    (batch,) = seen
+    idx = torch.arange(len(batch))
+    out = {}
+    with torch.no_grad():
+        for h in m.value_heads:
+            out[f"{h}_before"] = float(((old.values[h](batch.crit_in) - batch.returns[h]) ** 2).mean())
+            out[f"{h}_after"] = float(((m.values[h](batch.crit_in) - batch.returns[h]) ** 2).mean())
+        out["surrogate_before"] = float(old.policy_loss(batch, idx)[0])
+        out["surrogate_after"] = float(m.policy_loss(batch, idx)[0])
+        for h in m.value_heads:  # measured falls: 6-16% (synthetic rewards are mostly noise the nets cannot fit)
+            assert out[f"{h}_after"] < 0.97 * out[f"{h}_before"], (h, out)
+    assert abs(out["surrogate_before"]) < 1e-6 and out["surrogate_after"] < -1e-3, out
+    return out
 
 
 def feed_random_frames(method: Method, n_frames: int = 40, n_agents: int = 5, seed: int = 0) -> None:
