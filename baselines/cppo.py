@@ -57,6 +57,7 @@ class CPPO(PPOCore):
     Config: ClassVar[type] = CPPOConfig
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True
+    value_out_std: ClassVar[float] = 1.0  #: CoPO's torch CCPPO model starts its value output at normc 1.0
 
     @property
     def critic_in_dim(self) -> int:

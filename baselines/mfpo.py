@@ -46,6 +46,7 @@ class MFPO(PPOCore):
     Config: ClassVar[type] = MFPOConfig
     needs_state: ClassVar[bool] = True
     needs_neighbours: ClassVar[bool] = True
+    value_out_std: ClassVar[float] = 1.0  #: CoPO's torch CCPPO model starts its value output at normc 1.0
 
     @property
     def critic_in_dim(self) -> int:

@@ -1,8 +1,10 @@
 """The shared PPO core of the PPO family (IPPO, CPPO, MFPO, CoPO), CoPO's RLlib PPO made explicit.
 
-PPO (Schulman et al. 2017) with parameter sharing: one Gaussian policy (2 x 256 tanh MLP for the
-mean, a state-independent log std) and separate value networks, trained with the clipped surrogate,
-RLlib's adaptive KL penalty and clipped value loss, on GAE advantages (gamma 0.99, lambda 0.95).
+PPO (Schulman et al. 2017) with parameter sharing: one Gaussian policy (a 2 x 256 tanh MLP whose
+output layer gives the mean and the log std, RLlib's default model with ``free_log_std=False``, as
+CoPO trains it) and separate value networks, trained with the clipped surrogate, RLlib's adaptive KL
+penalty and clipped value loss, on GAE advantages (gamma 0.99, lambda 0.95). The networks start from
+RLlib's normc initialisation. docs/fidelity.md ("PPO family") lists where this differs from CoPO.
 
 Agents appear and leave mid-rollout, so the rollout is stored per agent id:
 
@@ -44,14 +46,14 @@ class PPOConfig:
     """PPO-family hyperparameters; defaults are CoPO's IPPO (RLlib PPO as CoPO set it, reference section 5.2)."""
 
     lr: float = 3e-4  #: Adam learning rate of the policy and value networks (CoPO: 3e-4)
-    batch_size: int = 1024  #: env steps (joint frames) per rollout; every agent transition in them is one sample (CoPO: 1024 env steps)
+    batch_size: int = 1600  #: env steps (joint frames) per rollout; every agent transition in them is one sample (CoPO's benchmark: 1600, i.e. 2 rounds of 4 workers x 200 steps, the first count >= its train_batch_size 1024)
     minibatch_size: int = 512  #: agent transitions per SGD minibatch (CoPO: 512)
     num_epochs: int = 5  #: SGD passes over the rollout per update (CoPO: 5)
     clip: float = 0.3  #: PPO ratio clip epsilon (RLlib default kept by CoPO: 0.3)
     gamma: float = 0.99  #: discount of the individual (and neighbour) reward (RLlib: 0.99)
     lam: float = 0.95  #: GAE lambda (CoPO: 0.95)
     hidden: int = 256  #: units of each of the 2 tanh hidden layers of every network (RLlib: 2 x 256 tanh)
-    init_log_std: float = 0.0  #: initial log std of the Gaussian policy (RLlib's output init gives ~0)
+    init_log_std: float = 0.0  #: initial log std of the Gaussian policy: the log-std outputs' bias (or the parameter's value); RLlib's zero bias gives ~0
     vf_coeff: float = 1.0  #: weight of each value head's loss (RLlib: 1.0)
     vf_clip: float = 10.0  #: value-loss clip around the rollout's values, 0 = no clip (RLlib: 10.0)
     kl_coeff: float = 0.2  #: initial KL penalty coefficient, adapted towards kl_target (RLlib: 0.2)
@@ -60,6 +62,8 @@ class PPOConfig:
     max_grad_norm: float = 0.0  #: clip the global gradient norm to this, 0 = off (RLlib grad_clip: None)
     obs_norm: bool = False  #: True: observations divided by their running std after the running mean is taken off (clipped to +-10) before the policy and critic inputs are built, as CleanRL's PPO (gymnasium's NormalizeObservation); the statistics advance after each frame is observed, so an action and its stored input use the same ones (coin_sumo/methods/obs_norm.py); False = raw observations (CoPO's)
     lr_anneal_updates: int = 0  #: decay the learning rate linearly to 0 over this many updates (CleanRL's anneal_lr, over a run's updates), so the last policy is not a snapshot of a still-moving one; 0 = constant (CoPO's)
+    log_std: str = "network"  #: "network" = the policy's output layer gives mean and log std, 2 x act_dim outputs (CoPO's RLlib model, free_log_std=False); "parameter" = a learned state-independent log std (CleanRL's PPO)
+    init: str = "normc"  #: weight init: "normc" = RLlib's normalised columns (hidden layers norm 1, policy output 0.01, value output per method), zero biases; "orthogonal" = CleanRL's (hidden sqrt 2, policy output 0.01, value output 1)
 
     def validate(self) -> None:
         """Raise ValueError naming the first field with an impossible value."""
@@ -71,6 +75,14 @@ class PPOConfig:
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"{type(self).__name__}.{name} = {getattr(self, name)!r} is out of range")
+        for name, choices in (("log_std", LOG_STD_FORMS), ("init", INITS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{type(self).__name__}.{name} = {getattr(self, name)!r} must be one of {choices}")
+
+
+#: the two forms of the policy's log std (``PPOConfig.log_std``) and the two weight inits (``PPOConfig.init``)
+LOG_STD_FORMS = ("network", "parameter")
+INITS = ("normc", "orthogonal")
 
 
 # ---- the pieces, as plain functions (hand-checked in tests/test_ppo_common.py) --------------------
@@ -159,24 +171,54 @@ def layer_init(layer: nn.Linear, std: float = math.sqrt(2.0)) -> nn.Linear:
     return layer
 
 
-def tanh_mlp(in_dim: int, out_dim: int, hidden: int, out_std: float) -> nn.Sequential:
-    """Linear-tanh-Linear-tanh-Linear (RLlib's default 2 x 256 tanh model)."""
-    return nn.Sequential(layer_init(nn.Linear(in_dim, hidden)), nn.Tanh(),
-                         layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
-                         layer_init(nn.Linear(hidden, out_dim), out_std))
+def normc_init(layer: nn.Linear, std: float = 1.0) -> nn.Linear:
+    """RLlib's ``normc_initializer``: standard normal weights, each output unit's weight vector scaled to norm
+    ``std`` (a column of TF's [in, out] kernel, a row of torch's [out, in] weight); zero bias."""
+    with torch.no_grad():
+        w = torch.randn(layer.weight.shape)
+        layer.weight.copy_(w * (std / w.pow(2).sum(1, keepdim=True).sqrt()))
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+def tanh_mlp(in_dim: int, out_dim: int, hidden: int, out_std: float, init: str = "orthogonal") -> nn.Sequential:
+    """Linear-tanh-Linear-tanh-Linear (RLlib's default 2 x 256 tanh model); ``init`` "normc" (RLlib: hidden
+    layers norm 1) or "orthogonal" (CleanRL: hidden layers gain sqrt 2); the output layer's scale is ``out_std``."""
+    lay, hid = (normc_init, 1.0) if init == "normc" else (layer_init, math.sqrt(2.0))
+    return nn.Sequential(lay(nn.Linear(in_dim, hidden), hid), nn.Tanh(),
+                         lay(nn.Linear(hidden, hidden), hid), nn.Tanh(),
+                         lay(nn.Linear(hidden, out_dim), out_std))
 
 
 class GaussianPolicy(nn.Module):
-    """pi(a | x) = N(mu(x), diag(exp(log_std))^2): a tanh-MLP mean and a learned state-independent log std."""
+    """pi(a | x) = N(mu(x), diag(exp(log_std))^2) from a tanh MLP ``net``.
 
-    def __init__(self, in_dim: int, act_dim: int, hidden: int = 256, init_log_std: float = 0.0) -> None:
+    ``log_std="network"`` (CoPO's RLlib model, ``free_log_std=False``): ``net`` has 2 x act_dim outputs, the
+    first half the mean, the second the log std (RLlib's DiagGaussian splits them so), its bias started at
+    ``init_log_std``; ``"parameter"``: ``net`` gives the mean and a learned state-independent ``log_std``
+    parameter the spread. The output layer is started at scale 0.01 (RLlib and CleanRL), so both forms
+    begin with mean ~0 and log std ~``init_log_std``.
+    """
+
+    def __init__(self, in_dim: int, act_dim: int, hidden: int = 256, init_log_std: float = 0.0,
+                 log_std: str = "network", init: str = "normc") -> None:
         super().__init__()
-        self.mean = tanh_mlp(in_dim, act_dim, hidden, out_std=0.01)
-        self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+        if log_std not in LOG_STD_FORMS:
+            raise ValueError(f"log_std must be one of {LOG_STD_FORMS}, got {log_std!r}")
+        self.act_dim, self.form = act_dim, log_std
+        if log_std == "network":
+            self.net = tanh_mlp(in_dim, 2 * act_dim, hidden, out_std=0.01, init=init)
+            with torch.no_grad():
+                self.net[-1].bias[act_dim:] = float(init_log_std)
+        else:
+            self.net = tanh_mlp(in_dim, act_dim, hidden, out_std=0.01, init=init)
+            self.log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu = self.mean(x)
-        return mu, self.log_std.expand_as(mu)
+        out = self.net(x)
+        if self.form == "network":
+            return out[..., :self.act_dim], out[..., self.act_dim:]
+        return out, self.log_std.expand_as(out)
 
     def log_prob(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """Sum over action dims of the Gaussian log density of the (unclipped) actions ``a``."""
@@ -191,9 +233,9 @@ def gaussian_log_prob(mu: torch.Tensor, log_std: torch.Tensor, a: torch.Tensor) 
 class ValueNet(nn.Module):
     """V(x): a 2 x hidden tanh MLP with a scalar head (separate from the policy: RLlib vf_share_layers=False)."""
 
-    def __init__(self, in_dim: int, hidden: int = 256) -> None:
+    def __init__(self, in_dim: int, hidden: int = 256, init: str = "orthogonal", out_std: float = 1.0) -> None:
         super().__init__()
-        self.net = tanh_mlp(in_dim, 1, hidden, out_std=1.0)
+        self.net = tanh_mlp(in_dim, 1, hidden, out_std=out_std, init=init)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).squeeze(-1)
@@ -288,6 +330,9 @@ class PPOCore(Method):
     value_heads: ClassVar[tuple[str, ...]] = ("ind",)
     #: keep a copy of the pre-update policy for ``after_ppo`` (CoPO's meta-gradient needs it)
     keep_old_policy: ClassVar[bool] = False
+    #: scale of the value heads' output layer under ``init="normc"``: 0.01 in CoPO's TF models (IPPO's RLlib
+    #: default model, CoPO's own), 1.0 in its torch centralised-critic model (CCPPO: CPPO and MFPO)
+    value_out_std: ClassVar[float] = 0.01
 
     def __init__(self, obs_dim: int = OBS_DIM, state_dim: int = STATE_DIM, act_dim: int = ACT_DIM,
                  config: Any = None, device: str | torch.device = "auto", seed: int = 0) -> None:
@@ -296,12 +341,13 @@ class PPOCore(Method):
         cfg.validate()
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(self.seed)
-            self.policy = GaussianPolicy(self.policy_in_dim, act_dim, cfg.hidden, cfg.init_log_std).to(self.device)
-            self.values = nn.ModuleDict({h: ValueNet(self.critic_in_dim, cfg.hidden) for h in self.value_heads})
+            self.policy = self._make_policy()
+            v_std = self.value_out_std if cfg.init == "normc" else 1.0
+            self.values = nn.ModuleDict({h: ValueNet(self.critic_in_dim, cfg.hidden, cfg.init, v_std)
+                                         for h in self.value_heads})
             self.values.to(self.device)
             self.build_extra()
-        params = list(self.policy.parameters()) + list(self.values.parameters())
-        self.opt = torch.optim.Adam(params, lr=cfg.lr, foreach=True)
+        self.opt = self._make_opt()
         self.kl_coeff = float(cfg.kl_coeff)
         self.gen = torch.Generator(device=self.device)  # action noise and minibatch order
         self.gen.manual_seed(self.seed + 1)
@@ -312,6 +358,15 @@ class PPOCore(Method):
         self._raw_actions: dict[str, np.ndarray] = {}  # agent id -> its unclipped sampled action
         self.n_updates = 0
         self.sgd_steps = 0
+
+    def _make_policy(self) -> GaussianPolicy:
+        cfg = self.config
+        return GaussianPolicy(self.policy_in_dim, self.act_dim, cfg.hidden, cfg.init_log_std, cfg.log_std,
+                              cfg.init).to(self.device)
+
+    def _make_opt(self) -> torch.optim.Adam:
+        params = list(self.policy.parameters()) + list(self.values.parameters())
+        return torch.optim.Adam(params, lr=self.config.lr, foreach=True)
 
     # ---- choices of a subclass -------------------------------------------------------------
     @property
@@ -533,8 +588,23 @@ class PPOCore(Method):
                 "config": dataclasses.asdict(self.config), **self.extra_state(),
                 **obs_norm.checkpoint_entry(self.obs_normaliser)}
 
+    def _adopt_old_policy_form(self, state: dict[str, Any]) -> dict[str, Any]:
+        """A checkpoint written before the log std's form was a choice (no ``log_std`` in its config) holds the
+        state-independent log std (keys ``mean.*`` and ``log_std``): rebuild the policy and the optimiser in
+        that form, so such a checkpoint still loads (the config says so), and return its policy's weights."""
+        pol = state["policy"]
+        if "log_std" in state.get("config", {}) or "log_std" not in pol:
+            return pol
+        if self.config.log_std != "parameter":
+            self.config = dataclasses.replace(self.config, log_std="parameter", init="orthogonal")
+            with torch.random.fork_rng(devices=[]):  # the weights are loaded next; the global RNG stays as it was
+                self.policy = self._make_policy()
+            self.opt = self._make_opt()
+        return {k.replace("mean.", "net.", 1) if k.startswith("mean.") else k: v for k, v in pol.items()}
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.policy.load_state_dict(state["policy"])
+        policy_state = self._adopt_old_policy_form(state)  # may rebuild self.policy: bind it only after
+        self.policy.load_state_dict(policy_state)
         self.values.load_state_dict(state["values"])
         self.opt.load_state_dict(state["opt"])
         self.kl_coeff = float(state["kl_coeff"])
@@ -548,6 +618,6 @@ class PPOCore(Method):
         self._raw_actions.clear()
 
 
-__all__ = ["GaussianPolicy", "PPOBatch", "PPOConfig", "PPOCore", "Rollout", "ValueNet", "clipped_surrogate", "gae",
-           "gaussian_log_prob", "layer_init", "nearest_neighbours", "neighbour_mask", "neighbour_mean",
-           "standardise", "tanh_mlp", "value_loss"]
+__all__ = ["INITS", "LOG_STD_FORMS", "GaussianPolicy", "PPOBatch", "PPOConfig", "PPOCore", "Rollout", "ValueNet",
+           "clipped_surrogate", "gae", "gaussian_log_prob", "layer_init", "nearest_neighbours", "neighbour_mask",
+           "neighbour_mean", "normc_init", "standardise", "tanh_mlp", "value_loss"]

@@ -18,15 +18,17 @@ def make(seed: int = 0, **kw) -> IPPO:
 def test_defaults_are_copos_and_the_networks_are_2x256_tanh():
     cfg = IPPOConfig()
     assert (cfg.lr, cfg.batch_size, cfg.minibatch_size, cfg.num_epochs, cfg.clip, cfg.lam, cfg.gamma, cfg.hidden) == \
-        (3e-4, 1024, 512, 5, 0.3, 0.95, 0.99, 256)
+        (3e-4, 1600, 512, 5, 0.3, 0.95, 0.99, 256)
     assert (cfg.vf_clip, cfg.kl_coeff, cfg.kl_target, cfg.entropy_coeff) == (10.0, 0.2, 0.01, 0.0)
     # batch_size counts env steps, not agent transitions: test_update_is_due_every_batch_size_env_steps below
     m = get_method("ippo")(91, 10, 2, cfg, device="cpu")
     assert m.on_policy and isinstance(m.policy, GaussianPolicy) and set(m.values) == {"ind"}
     assert isinstance(m.values["ind"], ValueNet)
-    lin = [x for x in m.policy.mean if isinstance(x, torch.nn.Linear)]
-    acts = [x for x in m.policy.mean if not isinstance(x, torch.nn.Linear)]
-    assert [layer.out_features for layer in lin] == [256, 256, 2] and all(isinstance(a, torch.nn.Tanh) for a in acts)
+    lin = [x for x in m.policy.net if isinstance(x, torch.nn.Linear)]
+    acts = [x for x in m.policy.net if not isinstance(x, torch.nn.Linear)]
+    # the output layer gives the mean and the log std (CoPO's RLlib model, free_log_std=False)
+    assert [layer.out_features for layer in lin] == [256, 256, 4] and all(isinstance(a, torch.nn.Tanh) for a in acts)
+    assert (cfg.log_std, cfg.init) == ("network", "normc") and not hasattr(m.policy, "log_std")
     assert not set(map(id, m.policy.parameters())) & set(map(id, m.values.parameters()))  # separate value net
 
 

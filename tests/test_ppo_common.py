@@ -258,3 +258,79 @@ def test_bad_input_gives_clear_errors(name):
 FAST_PPO = dict(hidden=64, batch_size=64, minibatch_size=256, num_epochs=2)
 #: (the "straight" learning settings are ``LEARN_PPO`` in method_harness.py, used by test_learning.py)
 
+
+
+# ---- the policy's form and the init: CoPO's RLlib model ------------------------------------------
+def manual_forward(layers: list[torch.nn.Linear], x: torch.Tensor) -> torch.Tensor:
+    """Linear-tanh-Linear-tanh-Linear by hand, from the layers' weights."""
+    (w1, b1), (w2, b2), (w3, b3) = ((layer.weight, layer.bias) for layer in layers)
+    return torch.tanh(torch.tanh(x @ w1.T + b1) @ w2.T + b2) @ w3.T + b3
+
+
+@pytest.mark.parametrize("name", PPO_NAMES)
+def test_log_std_is_the_second_half_of_the_policy_output_by_default(name):
+    """CoPO's RLlib model (free_log_std=False): the output layer has 2 x act_dim units, the first half the mean
+    and the second the log std (RLlib's DiagGaussian split), so the log std depends on the observation;
+    ``log_std="parameter"`` keeps one state-independent log std."""
+    m = make_method(name, device="cpu", seed=0, hidden=16, init_log_std=-0.5)
+    layers = [x for x in m.policy.net if isinstance(x, torch.nn.Linear)]
+    assert layers[-1].out_features == 2 * m.act_dim and not any(n == "log_std" for n, _ in m.policy.named_parameters())
+    with torch.no_grad():  # a trained-looking output layer, so the log std visibly varies
+        layers[-1].weight.normal_(0.0, 0.5, generator=torch.Generator().manual_seed(1))
+        x = torch.rand(6, m.policy_in_dim, generator=torch.Generator().manual_seed(2))
+        mu, log_std = m.policy(x)
+        out = manual_forward(layers, x)
+    torch.testing.assert_close(mu, out[:, :2])
+    torch.testing.assert_close(log_std, out[:, 2:])
+    assert log_std.std(0).min() > 0.05  # differs between observations
+    assert torch.equal(make_method(name, device="cpu", seed=0, hidden=16, init_log_std=-0.5).policy.net[-1].bias,
+                       torch.tensor([0.0, 0.0, -0.5, -0.5]))  # the log-std bias starts at init_log_std
+    p = make_method(name, device="cpu", seed=0, hidden=16, init_log_std=-0.5, log_std="parameter")
+    assert p.policy.net[-1].out_features == p.act_dim
+    with torch.no_grad():
+        mu_p, log_std_p = p.policy(x)
+    assert torch.equal(log_std_p, torch.full((6, 2), -0.5))
+    torch.testing.assert_close(mu_p, manual_forward([x for x in p.policy.net if isinstance(x, torch.nn.Linear)], x))
+
+
+@pytest.mark.parametrize("name", PPO_NAMES)
+def test_init_is_rllibs_normc_and_orthogonal_stays_an_option(name):
+    """normc (RLlib's normc_initializer): every unit's incoming weights have norm 1 in the hidden layers, 0.01 in
+    the policy's output layer, 0.01 in the value output of CoPO's TF models (IPPO, CoPO) and 1.0 in its torch
+    CCPPO model (CPPO, MFPO); biases 0. "orthogonal" (CleanRL): hidden W W^T = 2 I."""
+    m = make_method(name, device="cpu", seed=0, hidden=16)
+    v_out = 1.0 if name in ("cppo", "mfpo") else 0.01
+    nets = [(m.policy.net, 0.01)] + [(v.net, v_out) for v in m.values.values()]
+    for net, out_std in nets:
+        lin = [x for x in net if isinstance(x, torch.nn.Linear)]
+        for layer, std in zip(lin, (1.0, 1.0, out_std), strict=True):
+            torch.testing.assert_close(layer.weight.norm(dim=1), torch.full((layer.out_features,), std))
+            assert not layer.bias.any()
+    o = make_method(name, device="cpu", seed=0, hidden=16, init="orthogonal")
+    w = o.policy.net[2].weight.detach()
+    torch.testing.assert_close(w @ w.T, 2.0 * torch.eye(16), atol=1e-5, rtol=0)
+    wm = m.policy.net[2].weight.detach()
+    assert (wm @ wm.T - torch.eye(16)).abs().max() > 0.1  # normc's rows are not orthogonal
+
+
+def test_a_checkpoint_from_before_the_log_std_choice_loads_in_its_own_form():
+    """A checkpoint whose config has no ``log_std`` (the state-independent form, its MLP named ``mean``) rebuilds
+    the policy in that form, so it acts as it did when it was written."""
+    old = make_method("ippo", device="cpu", seed=3, hidden=16, log_std="parameter", init="orthogonal")
+    with torch.no_grad():
+        old.policy.log_std.fill_(-0.7)
+    state = old.state_dict()
+    state["policy"] = {k.replace("net.", "mean.", 1): v for k, v in state["policy"].items()}
+    state["config"] = {k: v for k, v in state["config"].items() if k not in ("log_std", "init")}
+    new = make_method("ippo", device="cpu", seed=0, hidden=16)  # the default: network log std
+    new.load_state_dict(state)
+    assert new.config.log_std == "parameter" and float(new.policy.log_std[0]) == pytest.approx(-0.7)
+    obs = np.random.default_rng(0).uniform(0, 1, (5, 91)).astype(np.float32)
+    ids = [f"a{i}" for i in range(5)]
+    np.testing.assert_array_equal(new.act(obs, ids, deterministic=True), old.act(obs, ids, deterministic=True))
+    new.observe(frame(ids, obs, [1.0] * 5, [True] * 5, [False] * 5, obs, actions=new.act(obs, ids)))
+    assert new.update()["n_updates"] == 1.0  # the rebuilt optimiser steps the rebuilt policy
+    with pytest.raises(ValueError, match="log_std"):
+        make_method("ippo", device="cpu", log_std="free")
+    with pytest.raises(ValueError, match="init"):
+        make_method("ippo", device="cpu", init="xavier")
