@@ -1,6 +1,7 @@
 """CoPO: Coordinated Policy Optimization with local coordination factors (Peng et al., NeurIPS 2021).
 
-As CoPO's torch implementation (decisionforce/CoPO ``torch_copo/algo_copo.py``) does it:
+As CoPO's code does it (the TF code's settings; the meta-gradient written as its torch port,
+decisionforce/CoPO ``torch_copo/algo_copo.py``, writes it; docs/fidelity.md lists the differences):
 
 - Local coordination. Each new agent draws its LCF from N(mu, sigma) clipped to [-1, 1] and keeps
   it for its life; phi = LCF x pi/2. The policy (and the critics) see (LCF + 1)/2 appended to the
@@ -39,7 +40,7 @@ from coin_sumo.methods.base import JointFrame
 
 @dataclass
 class CoPOConfig(PPOConfig):
-    """CoPO's PPO settings plus the LCF distribution and its meta-gradient (reference section 5.4)."""
+    """CoPO's PPO settings plus the LCF distribution and its meta-gradient (``train_all_copo_dist.py``'s values)."""
 
     radius: float = 40.0  #: neighbour-reward radius in metres (CoPO: neighbours_distance = 40)
     initial_lcf_mean: float = 0.0  #: initial LCF mean mu in (-1, 1) (CoPO: 0, i.e. 0 degrees)

@@ -43,7 +43,7 @@ from coin_sumo.methods import obs_norm
 
 @dataclass
 class PPOConfig:
-    """PPO-family hyperparameters; defaults are CoPO's IPPO (RLlib PPO as CoPO set it, reference section 5.2)."""
+    """PPO-family hyperparameters; defaults are CoPO's IPPO (RLlib PPO as CoPO's TF code set it; docs/fidelity.md, "PPO family")."""
 
     lr: float = 3e-4  #: Adam learning rate of the policy and value networks (CoPO: 3e-4)
     batch_size: int = 1600  #: env steps (joint frames) per rollout; every agent transition in them is one sample (CoPO's benchmark: 1600, i.e. 2 rounds of 4 workers x 200 steps, the first count >= its train_batch_size 1024)
