@@ -145,13 +145,13 @@ def test_with_phi_zero_the_policy_gradient_equals_ippos():
     gi = dict(zip(names, torch.autograd.grad(ippo.policy_loss(bi, idx)[0], list(ippo.policy.parameters())), strict=True))
     gc = dict(zip(names, torch.autograd.grad(copo.policy_loss(bc, idx)[0], list(copo.policy.parameters())), strict=True))
     for k in names:  # every weight, the first layer without CoPO's extra LCF input column
-        torch.testing.assert_close(gc[k][:, :91] if k == "mean.0.weight" else gc[k], gi[k], atol=1e-6, rtol=1e-4)
+        torch.testing.assert_close(gc[k][:, :91] if k == "net.0.weight" else gc[k], gi[k], atol=1e-6, rtol=1e-4)
     assert max(float(g.abs().max()) for g in gi.values()) > 1e-3  # a real, non-trivial gradient
     # and with phi = pi/2 (LCF 1) it is the neighbour advantage that drives it: not IPPO's any more
     bc.pol_adv = standardise(copo.coordinated(bc.adv, torch.ones(len(bc))))
     torch.testing.assert_close(bc.pol_adv, standardise(bc.adv["nei"]))
     g1 = torch.autograd.grad(copo.policy_loss(bc, idx)[0], list(copo.policy.parameters()))
-    assert not torch.allclose(g1[-2], gc["mean.4.weight"], atol=1e-5)
+    assert not torch.allclose(g1[-2], gc["net.4.weight"], atol=1e-5)
 
 
 def constructed_batch(m: CoPO, global_sign: float) -> tuple[PPOBatch, torch.Tensor]:

@@ -125,8 +125,10 @@ def test_copo_lcf_angle_turns_the_policy_from_selfish_to_altruistic():
     altruistic = copo_throttle_change(0.999, 20.0)  # phi = 89.9 degrees: the neighbour's reward only
     assert selfish > 0.1, selfish
     assert altruistic < -0.1, altruistic
-    lonely = copo_throttle_change(0.999, 60.0)  # beyond 40 m there is no neighbour reward to serve
-    assert abs(lonely) < 0.5 * abs(altruistic), (lonely, altruistic)
+    # beyond 40 m there is no neighbour reward to serve: A = cos(phi) A_i, and standardising it over the batch
+    # (as CoPO does) gives back A_i's direction, so the lone agent turns selfish again, not altruistic
+    lonely = copo_throttle_change(0.999, 60.0)
+    assert lonely > 0.1, (lonely, altruistic)
 
 
 # ---- COIN: the centralised critic's gradient reaching the actor follows the neighbour ----------------------
