@@ -337,7 +337,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--methods", help="comma list (default every TD3-family method and the PPO family)")
     p.add_argument("--scenarios", help="comma list (default the three benchmark scenarios)")
     p.add_argument("--train-steps", type=int, default=200, help="env steps per TD3-family measurement")
-    p.add_argument("--ppo-steps", type=int, default=1024, help="env steps per PPO-family measurement")
+    p.add_argument("--ppo-steps", type=int, default=1600, help="env steps per PPO-family measurement")
     p.add_argument("--coin-widths", default="paper,narrow", help="the COIN family's width presets to measure")
     args = p.parse_args(argv)
     res = training_rates(print, args.methods.split(",") if args.methods else None,

@@ -64,7 +64,7 @@ def ratios(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
             and isinstance(v, float) and isinstance(b.get(k), float) and v > 0}
 
 
-def methods_perf(print_fn: Callable[[str], None] = print, train_steps: int = 200, ppo_steps: int = 1024,
+def methods_perf(print_fn: Callable[[str], None] = print, train_steps: int = 200, ppo_steps: int = 1600,
                  scenarios: tuple[str, ...] | list[str] | None = None, device: str = "cpu", rounds: int = 2,
                  coin_repeats: int = 10, batch_size: int = 256, n_agents: int = 40,
                  methods: list[str] | None = None, coin_widths: tuple[str, ...] = ("paper", "narrow"),
@@ -119,7 +119,7 @@ def methods_perf(print_fn: Callable[[str], None] = print, train_steps: int = 200
 
 
 def training_rates(print_fn: Callable[[str], None] = print, methods: list[str] | None = None,
-                   scenarios: tuple[str, ...] | list[str] | None = None, train_steps: int = 200, ppo_steps: int = 1024,
+                   scenarios: tuple[str, ...] | list[str] | None = None, train_steps: int = 200, ppo_steps: int = 1600,
                    device: str = "cpu", coin_widths: tuple[str, ...] = ("paper", "narrow")) -> dict[str, Any]:
     """Only the training rates of :func:`methods_perf` (what a run-cost calibration needs), at one thread."""
     from coin_sumo.bench.perf.td3_updates import td3_family_names
