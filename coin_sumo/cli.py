@@ -89,10 +89,17 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
     for path in getattr(args, "plugin", []) or []:
         load_plugin(path)
+    from coin_sumo.methods.registry import get_method
+
     rows = list_methods()
     width = max((len(n) for n, _ in rows), default=4)
     for name, summary in rows:
-        print(f"{name:<{width}}  {summary}")
+        try:
+            table1 = getattr(get_method(name), "table_group", "") == "table1"
+        except Exception:  # noqa: BLE001 - a broken plugin is listed by its summary, unmarked
+            table1 = False
+        print(f"{'*' if table1 else ' '} {name:<{width}}  {summary}")
+    print("* = a method of the paper's Table 1 (what `coin-bench run --all-methods` runs)")
     return 0
 
 
@@ -191,15 +198,21 @@ def _add_run(sub: Any) -> None:
     p.add_argument("--ablations", action="store_true", help="COIN and its variants")
     p.add_argument("--scenarios",
                    help="comma list of scenarios and scenario files (.toml) (default: intersection,roundabout,bottleneck)")
-    p.add_argument("--profile", default="paper", help="smoke | quick | paper, or a .toml file (default paper)")
+    p.add_argument("--profile", default="smoke",
+                   help="smoke | quick | paper, or a .toml file (default smoke, minutes; quick and paper take hours "
+                        "to years of CPU: see --dry-run)")
     p.add_argument("--train-seeds", help="override the profile's train seeds: 0,1,2 or 0-7")
     p.add_argument("--test-seeds", help="override the profile's test seeds")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override any profile field")
     p.add_argument("--out", help="results store folder (default results/<profile>)")
     p.add_argument("--workers", type=int, default=2, help="parallel job processes (default 2)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: --workers processes on this machine (default); ray: jobs as Ray tasks, one core each, "
+                        "on a local Ray instance or the cluster at --ray-address")
     p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="where the methods' networks and updates run (the env is always on the CPU); auto = CUDA "
+                        "where torch sees a GPU, else the CPU")
     p.add_argument("--plugin", action="append", help="load a method from this .py file")
     p.add_argument("--dry-run", action="store_true", help="print the job plan, its size and estimated cost, run nothing")
     p.add_argument("--calibration", help="training rates for --dry-run's estimate (default results/calibration.json "

@@ -149,5 +149,9 @@ def get_scenario(name: str) -> ScenarioSpec:
     files = registered_files()
     if name in files:
         return register_scenario_file(files[name], name)
-    raise UnknownScenarioError(f"unknown scenario {name!r}; valid scenarios: {', '.join(ALL_SCENARIOS)}, "
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [*ALL_SCENARIOS, *TEST_SCENARIOS, *files], n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ";"
+    raise UnknownScenarioError(f"unknown scenario {name!r}{hint} valid scenarios: {', '.join(ALL_SCENARIOS)}, "
                                "or the path of a scenario file (.toml)")

@@ -274,7 +274,7 @@ def check_losses_fall_on_a_fixed_batch(make: MethodFactory, updates: int = 100) 
         after = float(m.critic_loss(batch)[0].detach())
         assert after < 0.9 * min(before), (before, after)  # measured falls: 13-62%
         return {"critic_before": min(before), "critic_after": after}
-    m = make(0, num_epochs=10)  # the PPO family: ten passes over the one batch of the update
+    m = make(0, num_epochs=10, lr=1e-3)  # the PPO family: ten passes over the one batch of the update, at the learning tests' lr
     feed_random_frames(m, 60, n_agents=5, seed=1)
     seen = []
     after_ppo = m.after_ppo
@@ -290,8 +290,8 @@ def check_losses_fall_on_a_fixed_batch(make: MethodFactory, updates: int = 100) 
             out[f"{h}_after"] = float(((m.values[h](batch.crit_in) - batch.returns[h]) ** 2).mean())
         out["surrogate_before"] = float(old.policy_loss(batch, idx)[0])
         out["surrogate_after"] = float(m.policy_loss(batch, idx)[0])
-        for h in m.value_heads:  # measured falls: 6-16% (synthetic rewards are mostly noise the nets cannot fit)
-            assert out[f"{h}_after"] < 0.97 * out[f"{h}_before"], (h, out)
+        for h in m.value_heads:  # measured falls at lr 1e-3: 2.4-4.3% with RLlib's normc init (value output layer at 0.01), 6-16% with the orthogonal one (synthetic rewards are mostly noise)
+            assert out[f"{h}_after"] < 0.99 * out[f"{h}_before"], (h, out)
     assert abs(out["surrogate_before"]) < 1e-6 and out["surrogate_after"] < -1e-3, out
     return out
 

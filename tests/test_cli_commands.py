@@ -63,12 +63,16 @@ def test_networks_build_rebuilds_every_network_as_committed(tmp_path):
 def test_list_shows_the_builtins_and_a_plugin_only_when_given():
     plain = cli("list")
     assert plain.returncode == 0, plain.stderr
+    marked = {ln.split()[1]: True for ln in plain.stdout.splitlines() if ln.startswith("* ")}
+    names = {ln.split()[0] for ln in plain.stdout.splitlines() if ln.startswith("  ")} | set(marked)
     for name in ("coin", "ippo", "itd3", "cppo", "mfpo", "copo", "traco", "coin-no-gat"):
-        assert any(ln.split()[:1] == [name] for ln in plain.stdout.splitlines()), name
+        assert name in names, name
+    # the seven methods of the paper's Table 1 are marked, an ablation is not
+    assert set(marked) == {"coin", "ippo", "itd3", "cppo", "mfpo", "copo", "traco"}
     assert "my-ddpg" not in plain.stdout
     res = cli("list", "--plugin", str(TEMPLATE))
     assert res.returncode == 0, res.stderr
-    line = next(ln for ln in res.stdout.splitlines() if ln.split()[:1] == ["my-ddpg"])
+    line = next(ln for ln in res.stdout.splitlines() if ln.split()[1:2] == ["my-ddpg"])
     assert "example plugin: independent DDPG with parameter sharing" in line
 
 

@@ -35,6 +35,7 @@ README = ROOT / "README.md"
 SKIP = {
     ("pip", "install"): "installs packages: the tests run in the installed environment",
     ("python", "-m", "pytest"): "the test suite itself",
+    ("python", "tests/plant_bugs.py"): "reruns the suite once per planted bug (many minutes); docs/testing.md",
 }
 #: overrides appended per coin-bench subcommand (argparse keeps the last value of a repeated option)
 RULES = {

@@ -172,6 +172,8 @@ def test_failing_job_is_retried_then_reported(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--methods", "nope"], "unknown method"),
     (["--methods", "itd3", "--scenarios", "highway"], "valid scenarios: intersection"),
+    (["--methods", "itd3", "--scenarios", "bottlenek"], "did you mean 'bottleneck'?"),
+    (["--methods", "itd4", "--scenarios", "bottleneck"], "did you mean 'itd3'?"),
     (["--methods", "itd3", "--profile", "huge"], "unknown profile 'huge'"),
     (["--methods", "itd3", "--set", "protocol.train_seeds=seven"], "protocol.train_seeds must be list"),
     (["--methods", "itd3", "--set", "nonsense"], "must look like section.key=value"),
@@ -215,6 +217,13 @@ def test_unwritable_out(tmp_path):
     blocker.write_text("")
     res = cli("run", "--methods", "itd3", "--scenarios", "bottleneck", *TINY, "--out", str(blocker / "sub"))
     assert res.returncode != 0 and "cannot write to" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_run_without_a_profile_plans_the_smoke_profile():
+    """Leaving --profile out must never start the paper profile's years of CPU: the default is smoke."""
+    res = cli("run", "--all-methods", "--dry-run")
+    assert res.returncode == 0, res.stderr
+    assert "42 jobs = 7 methods x 3 scenarios x 2 train seeds (profile smoke)" in res.stdout
 
 
 def test_dry_run_prints_the_plan():

@@ -72,7 +72,12 @@ def get_method(name: str) -> type[Method]:
                 return validate_method_class(cls)
             except ContractError as exc:
                 raise PluginError(f"method '{name}' (entry point {ep.value}): {exc}") from exc
-    raise UnknownMethodError(f"unknown method '{name}'; registered methods: {', '.join(registered_names()) or '(none)'}")
+    import difflib
+
+    close = difflib.get_close_matches(name, registered_names(), n=1)
+    hint = f"; did you mean '{close[0]}'?" if close else ";"
+    raise UnknownMethodError(f"unknown method '{name}'{hint} registered methods: "
+                             f"{', '.join(registered_names()) or '(none)'}")
 
 
 def list_methods() -> list[tuple[str, str]]:
