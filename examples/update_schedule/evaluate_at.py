@@ -1,7 +1,7 @@
 """Test the kept checkpoints of ``run_schedule.py``: each run's last one, and the faster run's at the env-step
 count the slower run reached (the first checkpoint at or after it), 3 deterministic episodes (seeds 100-102).
 
-    python results/update-schedule/evaluate_at.py
+    python examples/update_schedule/evaluate_at.py
 
 Writes results/update-schedule/tests.csv: one row per (run, checkpoint env steps, test seed).
 """
@@ -16,7 +16,7 @@ from coin_sumo.methods.registry import make_method
 from coin_sumo.threads import set_threads
 from coin_sumo.train import load_checkpoint
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[2] / "results" / "update-schedule"  # the data this script writes and reads
 CKPT = Path("/tmp/update-schedule-ckpt")
 SEEDS = [100, 101, 102]
 

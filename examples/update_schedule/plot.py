@@ -1,6 +1,6 @@
 """The update-schedule figure: mean return per agent per training episode against env steps and against wall time.
 
-    python results/update-schedule/plot.py    # writes results/update-schedule/learning_curves.png
+    python examples/update_schedule/plot.py    # writes results/update-schedule/learning_curves.png
 
 The last episode of each run was cut by the 20-minute limit (``complete`` = 0): drawn hollow.
 """
@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[2] / "results" / "update-schedule"  # the data this script writes and reads
 LABELS = {"per_env_step": "one update per env step", "per_agent": "per-agent loop (one update per live agent per env step)"}
 
 

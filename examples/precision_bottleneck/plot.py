@@ -1,6 +1,6 @@
 """The precision comparison's figure and numbers: fp32 against bf16 per method, at equal env steps.
 
-    python results/precision-bottleneck/plot.py
+    python examples/precision_bottleneck/plot.py
 
 Reads <method>-<precision>/train_log.csv, cuts both runs of a method at the env steps both reached,
 plots success rate and mean return per training episode against env steps (raw and a 5-episode
@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parents[2] / "results" / "precision-bottleneck"  # the data this script writes and reads
 METHODS = ("itd3", "coin")
 
 

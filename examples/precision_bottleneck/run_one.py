@@ -1,6 +1,6 @@
 """One learning run of the precision comparison: train METHOD on the bottleneck for MINUTES of wall time.
 
-    taskset -c 0 python results/precision-bottleneck/run_one.py --method itd3 --precision fp32 --minutes 20 \
+    taskset -c 0 python examples/precision_bottleneck/run_one.py --method itd3 --precision fp32 --minutes 20 \
         --out results/precision-bottleneck/itd3-fp32
 
 The paper's defaults otherwise (one update per env step, batch 256, 5,000 warm-up transitions), one

@@ -1,7 +1,7 @@
 """ITD3 on the bottleneck under one update schedule, for a fixed wall time, keeping a checkpoint per episode.
 
-    taskset -c 0 nice -n 5 python results/update-schedule/run_schedule.py --schedule per_env_step --minutes 20
-    taskset -c 1 nice -n 5 python results/update-schedule/run_schedule.py --schedule per_agent --minutes 20
+    taskset -c 0 nice -n 5 python examples/update_schedule/run_schedule.py --schedule per_env_step --minutes 20
+    taskset -c 1 nice -n 5 python examples/update_schedule/run_schedule.py --schedule per_agent --minutes 20
 
 Writes OUT/train_log.csv (one row per training episode), OUT/summary.json, and a copy of the checkpoint
 at every episode end under CKPT/ (not committed), so that the faster run can be tested at the env-step
@@ -20,7 +20,7 @@ from coin_sumo.methods.registry import make_method
 from coin_sumo.threads import set_threads
 from coin_sumo.train import train
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[2] / "results" / "update-schedule"  # the data this script writes and reads
 
 
 def main() -> None:
