@@ -99,7 +99,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
         except Exception:  # noqa: BLE001 - a broken plugin is listed by its summary, unmarked
             table1 = False
         print(f"{'*' if table1 else ' '} {name:<{width}}  {summary}")
-    print("* = a method of the paper's Table 1 (what `coin-bench run --all-methods` runs)")
+    print("(* marks the methods of the paper's Table 1: what `coin-bench run --all-methods` runs)")
     return 0
 
 

@@ -72,7 +72,7 @@ def test_list_shows_the_builtins_and_a_plugin_only_when_given():
     assert "my-ddpg" not in plain.stdout
     res = cli("list", "--plugin", str(TEMPLATE))
     assert res.returncode == 0, res.stderr
-    line = next(ln for ln in res.stdout.splitlines() if ln.split()[1:2] == ["my-ddpg"])
+    line = next(ln for ln in res.stdout.splitlines() if ln.lstrip("* ").split()[:1] == ["my-ddpg"])
     assert "example plugin: independent DDPG with parameter sharing" in line
 
 
