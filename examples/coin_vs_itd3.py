@@ -106,7 +106,7 @@ def paired(tests: pd.DataFrame) -> str:
     lines = [f"At {at:,} env steps, train seeds {seeds}, test seeds paired by scenario instance "
              "(train seed, test seed): COIN minus ITD3, scipy's ttest_rel, two-sided.", "",
              "| metric | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |", "|---|---|---|---|---|---|---|---|---|"]
-    for metric in ("success_rate", "collision_rate", "off_road_rate", "mean_return"):
+    for metric in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency"):
         ref = have["coin"][(have["coin"]["checkpoint_env_steps"] == at) & have["coin"]["train_seed"].isin(seeds)]
         base = have["itd3"][(have["itd3"]["checkpoint_env_steps"] == at) & have["itd3"]["train_seed"].isin(seeds)]
         r = paired_ttest(ref, base, metric, reference="coin", baseline="itd3")
