@@ -64,8 +64,8 @@ def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
     for _, g in s.groupby("pid", sort=False):  # one process per piece; pieces follow each other
         parts.append((g["env_steps_logged"].to_numpy(), g["process_cpu_s"].to_numpy() + total))
         total = float(parts[-1][1][-1])
-    steps = np.concatenate([p[0] for p in parts])
-    secs = np.concatenate([p[1] for p in parts])
+    steps = np.concatenate([[0], *[p[0] for p in parts]])  # a run starts at 0 env steps and 0 CPU seconds
+    secs = np.concatenate([[0.0], *[p[1] for p in parts]])
     if env_steps > steps.max():
         return float("nan")
     return float(np.interp(env_steps, steps, secs)) / 3600
@@ -134,7 +134,7 @@ def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
             axes[1].plot(hours, gs["success_rate"], "o-", color=colour, alpha=0.45, lw=1)
         mean = g.groupby("checkpoint_env_steps")["success_rate"].mean()
         axes[0].plot(mean.index / 1000, mean.values, "-", color=colour, lw=2.5,
-                     label=f"{'COIN' if method == 'coin' else method.upper()} (mean of {g['train_seed'].nunique()} seeds)")
+                     label=f"{'COIN' if method == 'coin' else method.upper()} (mean of {g['train_seed'].nunique()} train seed(s))")
     axes[0].set_xlabel("training env steps (thousands)")
     axes[1].set_xlabel("training process CPU hours (one core)")
     for ax in axes:
