@@ -26,6 +26,7 @@ import csv
 import os
 import sys
 import tempfile
+from fractions import Fraction
 import time
 from pathlib import Path
 from typing import Any
@@ -108,7 +109,7 @@ def plot(out: Path) -> None:
     import pandas as pd
 
     df = pd.read_csv(out / "runs.csv")
-    df["r"] = df["ratio"].map(lambda s: eval(s))  # "1/4" -> 0.25 (labels are this file's own)
+    df["r"] = df["ratio"].map(lambda s: float(Fraction(s)))  # "1/4" -> 0.25
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=150)
     lines = ["| method | critic steps per agent transition | seeds | test success % per seed | mean | "
              "CPU s per run (mean) | success % per CPU minute |", "|---|---|---|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""Bad input and faults (issue 13): one clear line before any work is spent, and nothing lost.
+"""Bad input and faults: one clear line before any work is spent, and nothing lost.
 
 Every class on real runs and real files: command-line and profile values refused before a store
 exists, the env's argument and action checks, a store that never mixes two configs or counts an

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -165,6 +166,7 @@ class StoreData:
         return (f"mixed traffic: {mixed.get('background', '?')} SUMO-driven vehicles "
                 f"({mixed.get('model', 'Krauss')}) among the agents")
 
+    @cached_property
     def update_schedules(self) -> dict[str, str]:
         """method -> how often its critic was updated, for the methods whose job configs have an update schedule
         (the TD3 family), read from each finished job's ``config.json`` (``method_config_full``)."""
@@ -184,7 +186,7 @@ class StoreData:
         them has an update schedule): Algorithm 1 of the COIN paper updates once per agent transition; one
         update per env step is 1/N of that."""
         by_words: dict[str, list[str]] = {}
-        schedules = self.update_schedules()
+        schedules = self.update_schedules
         shown = self.methods if methods is None else self.table.order(list(methods))
         for method in [m for m in shown if m in schedules]:  # the tables' row order
             by_words.setdefault(schedules[method], []).append(self.display_name(method))
