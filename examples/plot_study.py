@@ -4,7 +4,7 @@
     python examples/plot_study.py results/study-bottleneck --table results/study-bottleneck/table.md
 
 Writes STUDY/learning_curves.png: success rate and mean return per training episode against env steps
-(a moving average, one line per method), the deterministic tests of the kept policies as markers and the
+(a moving average, one line per method; a middle panel zooms on the first 150k env steps), the deterministic tests of the kept policies as markers and the
 scripted driver's test success as a dashed line. Prints (and with ``--table`` writes) the table of docs/learning-study.md:
 test success / collision rate at every kept checkpoint, env steps per second with the load it ran under,
 and the untrained and scripted rows; a method or checkpoint without results is "-".
@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from coin_sumo.report.figures import DPI, PALETTE, figure_legend, smooth
 
@@ -58,9 +59,14 @@ def colors(methods: list[str]) -> dict[str, str]:
     return {m: PALETTE[i % len(PALETTE)] for i, m in enumerate(methods)}
 
 
+#: the zoomed panel's x range: the budgets where COIN and TraCo have been trained, which fill a few
+#: percent of an axis that runs to the PPO family's 1M env steps
+ZOOM_ENV_STEPS = 150_000
+
+
 def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
-    fig = Figure(figsize=(10.0, 3.8))
-    ax_s, ax_r = fig.subplots(1, 2)
+    fig = Figure(figsize=(14.0, 3.9))
+    ax_s, ax_z, ax_r = fig.subplots(1, 3)
     methods = ordered(runs)
     col = colors(methods)
     for m in methods:
@@ -71,13 +77,19 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
         if "complete" in log:  # an episode cut by the budget is not a whole episode's return
             log = log[(log["complete"] == 1) | (log.index < len(log) - 1)]
         x = log["env_steps"].to_numpy(float)
-        for ax, key in ((ax_s, "success_rate"), (ax_r, "mean_return")):
-            ax.plot(x, smooth(log[key].to_numpy(float), window), color=col[m], lw=1.5, label=display_name(m))
+        for ax, key in ((ax_s, "success_rate"), (ax_z, "success_rate"), (ax_r, "mean_return")):
+            ax.plot(x, smooth(log[key].to_numpy(float), window), color=col[m], lw=1.5,
+                    label=display_name(m) if ax is ax_s else None)
         if run["tests"] is not None:
             t = run["tests"].groupby("checkpoint_env_steps")["success_rate"].mean()
-            ax_s.plot(t.index, t.values, ls="none", marker="o", ms=4, color=col[m], mec="black", mew=0.5)
+            for ax in (ax_s, ax_z):
+                ax.plot(t.index, t.values, ls="none", marker="o", ms=4, color=col[m], mec="black", mew=0.5)
     peaks = [np.nanmax(np.asarray(line.get_ydata(), float)) for line in ax_s.get_lines() if len(line.get_ydata())]
     top = max([5.0] + [float(p) for p in peaks if np.isfinite(p)]) * 1.15  # low rates would vanish on 0-100
+    # the zoom's own scale, from what lies inside its x range
+    inside = [np.asarray(line.get_ydata(), float)[np.asarray(line.get_xdata(), float) <= ZOOM_ENV_STEPS]
+              for line in ax_z.get_lines()]
+    top_z = max([5.0] + [float(np.nanmax(v)) for v in inside if v.size and np.isfinite(np.nanmax(v))]) * 1.15
     scripted = runs.get(SCRIPTED)
     if scripted is not None and scripted["tests"] is not None:
         rate = float(scripted["tests"]["success_rate"].mean())
@@ -88,12 +100,16 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
                       fontsize=8, va="top", color="gray")
     ax_s.set_ylabel("success rate (%)")
     ax_s.set_ylim(-0.03 * top, top)
+    ax_z.set_ylim(-0.03 * top_z, top_z)
     ax_r.set_ylabel("mean return per agent")
-    for ax in (ax_s, ax_r):
+    for ax in (ax_s, ax_z, ax_r):
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x / 1000:g}k" if x else "0"))
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
+    ax_z.set_xlim(0, ZOOM_ENV_STEPS)
     ax_s.set_title("success rate: training (line), test of the policy (dots)", fontsize=9)
+    ax_z.set_title(f"the same, first {ZOOM_ENV_STEPS // 1000}k env steps", fontsize=9)
     ax_r.set_title("mean return per training episode", fontsize=9)
     figure_legend(fig)
     s = next(iter(runs.values()))["summary"]
@@ -101,7 +117,7 @@ def plot(runs: dict[str, dict[str, Any]], out: Path, window: int) -> None:
     fig.suptitle(f"{s.get('scenario', '?').capitalize()}, {agents} agents, train seed {s.get('train_seed', '?')}: "
                  f"moving average over {window} training episodes; dots = mean of "
                  f"{len(s.get('test_seeds', []))} deterministic test episodes", fontsize=9)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.24, wspace=0.25)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.24, wspace=0.22)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI)
 
