@@ -48,24 +48,24 @@ class PPOConfig:
     """PPO-family hyperparameters; defaults are CoPO's IPPO (RLlib PPO as CoPO's TF code set it; docs/fidelity.md, "PPO family")."""
 
     lr: Annotated[float, Range(0, 1, open_lo=True)] = 3e-4  #: Adam learning rate of the policy and value networks (CoPO: 3e-4)
-    batch_size: Annotated[int, Range(1, 100_000)] = 1600  #: env steps (joint frames) per rollout; every agent transition in them is one sample (CoPO's benchmark: 1600, i.e. 2 rounds of 4 workers x 200 steps, the first count >= its train_batch_size 1024)
+    batch_size: Annotated[int, Range(1, 100_000)] = 1600  #: env steps (joint frames) per rollout, every agent transition in them a sample (CoPO's benchmark: 1600)
     minibatch_size: Annotated[int, Range(1, 1_000_000)] = 512  #: agent transitions per SGD minibatch (CoPO: 512)
     num_epochs: Annotated[int, Range(1, 1000)] = 5  #: SGD passes over the rollout per update (CoPO: 5)
     clip: Annotated[float, Range(0, 1, open_lo=True)] = 0.3  #: PPO ratio clip epsilon (RLlib default kept by CoPO: 0.3)
     gamma: Annotated[float, Range(0, 1)] = 0.99  #: discount of the individual (and neighbour) reward (RLlib: 0.99)
     lam: Annotated[float, Range(0, 1)] = 0.95  #: GAE lambda (CoPO: 0.95)
     hidden: Annotated[int, Range(1, 4096)] = 256  #: units of each of the 2 tanh hidden layers of every network (RLlib: 2 x 256 tanh)
-    init_log_std: Annotated[float, Range(-20, 2)] = 0.0  #: initial log std of the Gaussian policy: the log-std outputs' bias (or the parameter's value); RLlib's zero bias gives ~0
+    init_log_std: Annotated[float, Range(-20, 2)] = 0.0  #: initial log std of the Gaussian policy: the log-std outputs' bias or the parameter (RLlib: 0)
     vf_coeff: Annotated[float, Range(0, None)] = 1.0  #: weight of each value head's loss (RLlib: 1.0)
     vf_clip: Annotated[float, Range(0, None)] = 10.0  #: value-loss clip around the rollout's values, 0 = no clip (RLlib: 10.0)
     kl_coeff: Annotated[float, Range(0, None)] = 0.2  #: initial KL penalty coefficient, adapted towards kl_target (RLlib: 0.2)
     kl_target: Annotated[float, Range(0, None, open_lo=True)] = 0.01  #: KL target of the adaptive penalty (RLlib: 0.01)
     entropy_coeff: Annotated[float, Range(0, None)] = 0.0  #: entropy bonus weight (RLlib: 0)
     max_grad_norm: Annotated[float, Range(0, None)] = 0.0  #: clip the global gradient norm to this, 0 = off (RLlib grad_clip: None)
-    obs_norm: bool = False  #: True: observations divided by their running std after the running mean is taken off (clipped to +-10) before the policy and critic inputs are built, as CleanRL's PPO (gymnasium's NormalizeObservation); the statistics advance after each frame is observed, so an action and its stored input use the same ones (coin_sumo/methods/obs_norm.py); False = raw observations (CoPO's)
-    lr_anneal_updates: Annotated[int, Range(0, 1_000_000_000)] = 0  #: decay the learning rate linearly to 0 over this many updates (CleanRL's anneal_lr, over a run's updates), so the last policy is not a snapshot of a still-moving one; 0 = constant (CoPO's)
-    log_std: Annotated[str, OneOf("network", "parameter")] = "network"  #: "network" = the policy's output layer gives mean and log std, 2 x act_dim outputs (CoPO's RLlib model, free_log_std=False); "parameter" = a learned state-independent log std (CleanRL's PPO)
-    init: Annotated[str, OneOf("normc", "orthogonal")] = "normc"  #: weight init: "normc" = RLlib's normalised columns (hidden layers norm 1, policy output 0.01, value output per method), zero biases; "orthogonal" = CleanRL's (hidden sqrt 2, policy output 0.01, value output 1)
+    obs_norm: bool = False  #: policy and critics read observations standardised by running mean and std; False = CoPO's (exists for the learning tests)
+    lr_anneal_updates: Annotated[int, Range(0, 1_000_000_000)] = 0  #: decay the learning rate linearly to 0 over this many updates (CleanRL's anneal_lr); 0 = constant, CoPO's (exists for the learning tests)
+    log_std: Annotated[str, OneOf("network", "parameter")] = "network"  #: "network" = the policy's output layer gives mean and log std (CoPO's RLlib model); "parameter" = learned, state-free (CleanRL)
+    init: Annotated[str, OneOf("normc", "orthogonal")] = "normc"  #: "normc" = RLlib's normalised columns (CoPO's); "orthogonal" = CleanRL's
 
     def validate(self) -> None:
         """Raise ValueError naming the first field with an impossible value."""

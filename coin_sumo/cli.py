@@ -107,9 +107,14 @@ def _cmd_list(args: argparse.Namespace) -> int:
 def _add_train(sub: Any) -> None:
     p = sub.add_parser("train", help="train one method on one scenario and seed, then evaluate it")
     p.add_argument("--method", required=True, help="registered method name (see `coin-bench list`)")
-    p.add_argument("--scenario", required=True,
-                   help="intersection | roundabout | bottleneck (or straight), or a scenario file (.toml)")
-    p.add_argument("--steps", type=int, default=100_000, help="total env steps")
+    p.add_argument("--scenario", default=None,
+                   help="intersection | roundabout | bottleneck (or straight), or a scenario file (.toml); "
+                        "required unless --preset names it")
+    p.add_argument("--preset", default=None,
+                   help="start from settings measured to learn: the method's config, env overrides, steps and "
+                        "scenario of this preset (straight; coin_sumo/methods/presets.py); --set, --env, --steps "
+                        "and --scenario override it")
+    p.add_argument("--steps", type=int, default=None, help="total env steps (default: the preset's, else 100000)")
     p.add_argument("--seed", type=int, default=0, help="train seed")
     p.add_argument("--out", required=True, help="output folder (resumes if it holds a checkpoint)")
     p.add_argument("--num-agents", type=int, default=None, help="initial agents (default: the scenario's)")
@@ -140,6 +145,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from coin_sumo.train import train
 
     # every argument is checked before anything is built, trained or written
+    preset = None
+    if args.preset is not None:
+        from coin_sumo.methods.presets import get_preset
+
+        preset = get_preset(args.preset, args.method)
+    if args.scenario is None:
+        if preset is None:
+            raise ValueError("--scenario is required (or --preset, whose scenario is used)")
+        args.scenario = preset.scenario
+    if args.steps is None:
+        args.steps = preset.env_steps if preset is not None else 100_000
     if args.steps < 1:
         raise ValueError(f"--steps must be at least 1, got {args.steps} (an untrained checkpoint is no use)")
     if args.checkpoint_every < 1:
@@ -151,7 +167,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from coin_sumo.bench.config import UPPER
 
     seeds = _int_list(args.test_seeds, "--test-seeds", UPPER["protocol", "test_seeds"]) if args.test_seeds.strip() else []
-    env_over = parse_kv(args.env, "--env")
+    env_over = {**(preset.env if preset else {}), **parse_kv(args.env, "--env")}
     check_env_args(args.scenario, args.num_agents, env_over)
     if args.torch_threads and args.torch_threads > 0:
         from coin_sumo.threads import set_threads
@@ -159,7 +175,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         set_threads(args.torch_threads)
     for path in args.plugin:
         load_plugin(path)
-    method_set = parse_kv(args.set, "--set")
+    method_set = {**(preset.method_config if preset else {}), **parse_kv(args.set, "--set")}
     config_cls = get_method(args.method).Config
     fields = [f.name for f in dataclasses.fields(config_cls)]
     defaults = config_cls()
@@ -172,6 +188,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
                              f" (its default is {default!r})")
     check_config_values(config_cls, method_set, args.method, "--set ")
     method = make_method(args.method, device=args.device, seed=args.seed, **method_set)
+    if preset is not None:
+        print(f"preset {args.preset}: --scenario {args.scenario} --steps {args.steps} "
+              + " ".join([f"--env {k}={v}" for k, v in env_over.items()] + [f"--set {k}={v}" for k, v in method_set.items()]),
+              flush=True)
 
     def show(row: dict[str, Any]) -> None:
         print(f"episode {row['episode']:>4}  steps {row['env_steps']:>8}  return {row['mean_return']:8.2f}  "

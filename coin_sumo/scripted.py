@@ -19,21 +19,14 @@ from coin_sumo.env.vehicle import MAX_SPEED, max_curvature
 class ScriptedConfig:
     """Settings of the scripted driver."""
 
-    #: cruise speed on open road (m/s)
-    cruise_speed: float = 30 / 3.6
-    #: lateral acceleration allowed in bends (m/s^2)
-    lateral_accel: float = 2.0
-    #: pure-pursuit lookahead = base + gain * speed (m)
-    lookahead_base: float = 3.0
-    lookahead_gain: float = 0.6
-    #: lidar half-angle of the cone searched for a leader (deg)
-    gap_cone_deg: float = 15.0
-    #: lidar distance (centre to obstacle) at which the driver wants to stand still (m)
-    standstill_distance: float = 6.0
-    #: time gap kept to the leader (s)
-    time_gap: float = 1.2
-    #: proportional gain from speed error (m/s) to pedal
-    speed_gain: float = 0.6
+    cruise_speed: float = 30 / 3.6  #: cruise speed on open road (m/s)
+    lateral_accel: float = 2.0  #: lateral acceleration allowed in bends (m/s^2)
+    lookahead_base: float = 3.0  #: pure-pursuit lookahead at standstill: lookahead = base + gain * speed (m)
+    lookahead_gain: float = 0.6  #: pure-pursuit lookahead per m/s of speed (s)
+    gap_cone_deg: float = 15.0  #: lidar half-angle of the cone searched for a leader (deg)
+    standstill_distance: float = 6.0  #: lidar distance (centre to obstacle) at which the driver wants to stand still (m)
+    time_gap: float = 1.2  #: time gap kept to the leader (s)
+    speed_gain: float = 0.6  #: proportional gain from speed error (m/s) to pedal
 
 
 class ScriptedDriver:

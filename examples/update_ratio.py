@@ -10,7 +10,7 @@ quick profile's) takes 1/N at N agents. The straight road has one agent, so ever
     ratio 1:   Algorithm 1's (per agent transition)
     ratio 2, 4: the learning tests' settings (COIN 2, ITD3 4 gradient steps per env step)
 
-Each run is one seed of the learning test's task (tests/method_harness.py: the straight road, 5,000 env
+Each run is one seed of the learning test's task (the "straight" preset, coin_sumo/methods/presets.py: 5,000 env
 steps, its settings apart from the ratio), tested on the same six test episodes. Per run the CPU seconds
 of the process are recorded (``time.process_time``: hardly changed by other load on a shared machine).
 
@@ -42,11 +42,11 @@ COLUMNS = ("method", "ratio", "seed", "update_every", "gradient_steps", "env_ste
 
 
 def learning_settings(method: str) -> tuple[dict[str, Any], int, dict[str, Any]]:
-    """The learning test's (config, env steps, env overrides) for ``method`` (tests/method_harness.py)."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from method_harness import LEARN_CASES  # the one place the straight road's learning settings live
+    """The learning test's (config, env steps, env overrides) for ``method``: the "straight" preset."""
+    from coin_sumo.methods.presets import get_preset
 
-    return LEARN_CASES[method]
+    p = get_preset("straight", method)
+    return dict(p.method_config), p.env_steps, dict(p.env)
 
 
 def run_one(method: str, ratio: str, seed: int) -> dict[str, Any]:

@@ -23,64 +23,17 @@ import torch
 
 from coin_sumo.bench.perf.frames import feed_synthetic_frames
 from coin_sumo.methods.base import OBS_DIM, STATE_DIM, JointFrame, Method
+from coin_sumo.methods.presets import PRESETS
 
 MethodFactory = Callable[..., Method]
 
 #: small-but-real budgets so that every check stays fast on 2 shared cores
 FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions=64, learning_starts=64)
 
-#: The small learning task (``learn_straight``): one agent on the 100 m "straight" road, no respawn.
-#: Success needs about full throttle from the first steps (91 m in 10 s) and the car kept on the two-lane,
-#: 7 m road (changing lanes is allowed), so the policy must steer back, not just hold the wheel. Why every setting below is what it is, and every
-#: seed measured with it: docs/learning-tests.md.
-#:
-#: The TD3 family's base: a small network, a short warm-up, the actor's output layer started near 0
-#: (``actor_init_scale``, DDPG's 3e-3, so the untrained car drives straight), Polyak tau 0.05 (at 0.005
-#: the critic's values were still at 1-4 of the returns' 80-100 after 4,000 updates) and exploration
-#: noise 0.2 correlated in time (``exploration_noise_rho`` 0.9, a drift of about 1 s instead of a jitter
-#: that averages out), and the observations normalised (``obs_norm``: the road-edge distances, the only
-#: features that tell the lanes apart, move by 0.19 per lane; without it the failing seeds drove one
-#: lane's path from both lanes).
-LEARN_TD3 = dict(hidden=64, batch_size=64, buffer_size=20_000, warmup_transitions=300, learning_starts=300,
-                 policy_delay=2, actor_lr=3e-4, critic_lr=1e-3, exploration_noise=0.2, exploration_noise_rho=0.9,
-                 target_noise=0.1, tau=0.05, actor_init_scale=3e-3, obs_norm=True)
-#: ITD3 and TraCo: four gradient steps per env step (their networks are small enough) and the cures for
-#: the four ways their seeds failed: critic lr 3e-4 (at 1e-3 every first-layer ReLU of the critic died on
-#: the lone car's barely varying inputs), ``actor_preact_l2`` 0.01 (rlkit's DDPG pre-activation penalty:
-#: an actor parked deep in tanh's saturation at full brake gets no gradient back), gamma 0.95 (at 0.99 the
-#: critic's throttle slope turned negative at speed and the saturated actor flipped to braking) and a
-#: slower actor, lr 1e-4 (at 3e-4 two ITD3 seeds in twelve drove at full throttle and wove off the road).
-#: At one gradient step per env step the slower critic and actor do not get there in 5,000 env steps
-#: (TraCo with only the slower actor: 1 of 6 seeds).
-LEARN_TD3_FOUR_STEPS = dict(LEARN_TD3, gradient_steps=4, gamma=0.95, critic_lr=3e-4, actor_preact_l2=0.01,
-                            actor_lr=1e-4)
-LEARN_STEPS = 5000
-LEARN_ENV = {"horizon": 1, "max_agent_steps": 100}
-#: COIN: the same at two gradient steps per env step (at four one seed took 306 s, ITD3's about 40; at one step
-#: 4 of 6 seeds learned, its steering swinging to full lock within its first 300 actor updates on one that
-#: did not), and the narrow widths (the paper's 256 would only slow it down)
-LEARN_COIN = dict(LEARN_TD3_FOUR_STEPS, gradient_steps=2, local_hidden=32, gat_dim=64, gat_mlp_hidden=32,
-                  node_feat_dim=128)
-#: The PPO family: 15 s instead of 10 s to reach the end, 200-step rollouts, 10 epochs at lr 1e-3, no
-#: value clip, a smaller initial std (0.37), a shorter horizon (gamma 0.95, lambda 0.9), RLlib's adaptive
-#: KL penalty kept (without it 10 epochs at lr 1e-3 let a policy collapse late), and the learning rate
-#: decayed to 0 over the run's 80 updates (CleanRL's anneal_lr: the last policy of a run at a constant
-#: lr 1e-3 was still moving, and half the runs solved one lane only). CoPO's 1M-step defaults would
-#: barely move in this budget. The observations normalised, as for the TD3 family (``obs_norm``, CleanRL's PPO).
-LEARN_PPO_STEPS = 16_000
-LEARN_PPO = dict(hidden=64, batch_size=200, minibatch_size=50, num_epochs=10, lr=1e-3, init_log_std=-1.0,
-                 kl_coeff=0.2, vf_clip=0.0, gamma=0.95, lam=0.9, lr_anneal_updates=LEARN_PPO_STEPS // 200,
-                 obs_norm=True)
-LEARN_ENV_PPO = {"horizon": 1, "max_agent_steps": 150}
-#: every method's learning test: name -> (config, env steps, env overrides); TraCo gets the PPO family's
-#: 15 s (at LEARN_TD3: 5 of 6 seeds, against 1-2 of 3 with 10 s), ITD3 and COIN keep 10 s (ITD3 at
-#: LEARN_TD3 with four gradient steps: 3 of 6 with 15 s, 4 of 6 with 10 s)
+#: every method's learning test (``learn_straight``): name -> (config, env steps, env overrides), read from the
+#: package's "straight" preset (coin_sumo/methods/presets.py; why each setting: docs/learning-tests.md)
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
-    "itd3": (LEARN_TD3_FOUR_STEPS, LEARN_STEPS, LEARN_ENV),
-    "traco": (LEARN_TD3_FOUR_STEPS, LEARN_STEPS, LEARN_ENV_PPO),
-    "coin": (LEARN_COIN, LEARN_STEPS, LEARN_ENV),
-    **{name: (LEARN_PPO, LEARN_PPO_STEPS, LEARN_ENV_PPO) for name in ("ippo", "cppo", "mfpo", "copo")},
-}
+    name: (dict(p.method_config), p.env_steps, dict(p.env)) for name, p in PRESETS["straight"].items()}
 LEARN_SEEDS = (0, 1, 2)
 
 

@@ -95,6 +95,35 @@ def test_train_with_a_plugin_trains_checkpoints_and_tests(tmp_path):
     assert [r["seed"] for r in rows] == ["5", "6"] and all(r["method"] == "my-ddpg" for r in rows)
 
 
+def test_train_with_a_preset_starts_from_its_settings_and_the_flags_override_them(tmp_path, capsys):
+    """`coin-bench train --preset straight`: the scenario, the env and the config come from the preset (its
+    values written out here by hand) unless a flag gives them; a flag wins over the preset field by field.
+    In-process (``main``), so the interpreter and torch start once."""
+    from coin_sumo.cli import main
+
+    out = tmp_path / "itd3"
+    assert main(["train", "--preset", "straight", "--method", "itd3", "--steps", "30", "--out", str(out),
+                 "--device", "cpu", "--set", "hidden=16", "--env", "max_agent_steps=10"]) == 0
+    assert "preset straight: --scenario straight --steps 30" in capsys.readouterr().out
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert ckpt["scenario"] == "straight" and ckpt["env_steps"] == 30
+    cfg = ckpt["config"]
+    assert cfg["hidden"] == 16  # --set wins
+    assert (cfg["gradient_steps"], cfg["gamma"], cfg["actor_lr"], cfg["critic_lr"], cfg["obs_norm"]) == (4, 0.95, 1e-4, 3e-4, True)
+    assert (cfg["actor_init_scale"], cfg["actor_preact_l2"], cfg["exploration_noise_rho"]) == (3e-3, 0.01, 0.9)
+    with open(out / "train_log.csv") as fh:
+        log = list(csv.DictReader(fh))
+    # --env max_agent_steps=10 wins over the preset's 100; the preset's horizon=1 keeps one car per episode
+    assert [int(r["env_steps"]) for r in log] == [10, 20, 30]
+    assert all(int(r["agents"]) == 1 for r in log)
+    for argv, message in ((["--preset", "straigth"], "unknown preset 'straigth' (did you mean straight?)"),
+                          ([], "--scenario is required")):
+        assert main(["train", *argv, "--method", "itd3", "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "x").exists()
+
+
 def test_train_with_an_unregistered_method_is_one_clear_line(tmp_path):
     res = cli("train", "--method", "my-ddpg", "--scenario", "straight", "--steps", "10", "--out", str(tmp_path / "x"))
     assert res.returncode != 0 and "my-ddpg" in res.stderr

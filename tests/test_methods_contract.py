@@ -44,6 +44,26 @@ def test_every_registered_config_field_has_a_doc():
         assert set(config_docs(cls.Config)) == fields, f"{name}: config fields without a #: doc"
 
 
+#: the longest a config field's ``#:`` doc may be: one line that says what the field is; the reasons go to docs/
+MAX_FIELD_DOC = 140
+
+
+@pytest.mark.lint
+def test_every_config_field_doc_is_one_short_line():
+    """Every field of the methods' Configs, the env's and the scripted driver's has a one-line ``#:`` doc on its
+    own line of at most MAX_FIELD_DOC characters (a field's history and rationale live in docs/)."""
+    from coin_sumo.env.env import EnvConfig
+    from coin_sumo.scripted import ScriptedConfig
+
+    listed = dict(list_methods())
+    classes = [get_method(n).Config for n in registered_names() if not listed[n].startswith("BROKEN")]
+    for cls in [*classes, EnvConfig, ScriptedConfig]:
+        docs = config_docs(cls)
+        assert set(docs) == {f.name for f in dataclasses.fields(cls)}, f"{cls.__name__}: a field without a #: doc"
+        long = {k: len(v) for k, v in docs.items() if len(v) > MAX_FIELD_DOC}
+        assert not long, f"{cls.__name__}: field docs over {MAX_FIELD_DOC} characters: {long}"
+
+
 def test_unknown_method_lists_registered_names():
     with pytest.raises(UnknownMethodError) as exc:
         get_method("no-such-method")

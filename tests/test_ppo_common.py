@@ -256,7 +256,7 @@ def test_bad_input_gives_clear_errors(name):
 # ---- settings the per-method test files share ---------------------------------------------------
 #: small-but-real budgets for the smoke checks (updates happen within 200 env steps)
 FAST_PPO = dict(hidden=64, batch_size=64, minibatch_size=256, num_epochs=2)
-#: (the "straight" learning settings are ``LEARN_PPO`` in method_harness.py, used by test_learning.py)
+#: (the "straight" learning settings are the package's preset, coin_sumo/methods/presets.py, used by test_learning.py)
 
 
 

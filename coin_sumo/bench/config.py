@@ -27,8 +27,7 @@ SCHEMA: dict[str, dict[str, type | tuple[type, ...]]] = {
     # ssm: SUMO's surrogate safety measures in the test episodes (docs/ssm.md; off by default)
     "test_env": {"horizon": int, "max_agent_steps": int, "ssm": bool},
     "sweep": {"enabled": bool, "test_seeds": list, "intersection": list, "roundabout": list, "bottleneck": list},
-    #: mixed traffic (docs/mixed-traffic.md): SUMO-driven vehicles among the agents in training and test
-    #: episodes; absent or enabled = false (every built-in profile) is the paper's protocol
+    #: mixed traffic (docs/mixed-traffic.md); absent or enabled = false (every built-in profile) = the paper's
     "mixed": {"enabled": bool, "background": int, "model": str},
     "method_config": {},
 }

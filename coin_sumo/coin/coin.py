@@ -61,17 +61,17 @@ class COINConfig(TD3Config):
     graph: Annotated[str, OneOf(*GRAPHS)] = "gat"  #: global module: "gat" (paper), "gcn", "sage", "mean" (no graph: mean pooling)
     graph_radius: Annotated[float, Range(0, None)] = 0.0  #: 0 = fully connected graph (paper); > 0 = edges only within this many metres
     latent_dim: Annotated[int, Range(1, 4096)] = 20  #: size of z_ij (paper: 20)
-    widths: Annotated[str, OneOf(*WIDTHS)] = "paper"  #: width preset of the centralised critic: "paper" (CVAE, node-MLP hidden and GAT layers 256) or "narrow" (32 / 32 / 64: this repository's cheap setting for smoke runs and tests); a width field set to a value > 0 overrides its preset
+    widths: Annotated[str, OneOf(*WIDTHS)] = "paper"  #: the centralised critic's widths: "paper" (256) or "narrow" (CVAE 32, node MLP 32, GAT 64; cheap, not the paper's)
     local_hidden: Annotated[int, Range(0, 4096)] = 0  #: hidden width of the CVAE encoder/decoder layers (0 = from ``widths``: paper 256, narrow 32)
     node_feat_dim: Annotated[int, Range(1, 4096)] = 128  #: width of h^(0) = MLP(x_j), the GAT's node features (paper: 128)
     gat_dim: Annotated[int, Range(0, 4096)] = 0  #: width of W h in both GAT layers (0 = from ``widths``: paper 256, narrow 64)
-    gat_mlp_hidden: Annotated[int, Range(0, 4096)] = 0  #: hidden width of the node MLP x_j -> hidden -> 128, LeakyReLU after both layers (0 = from ``widths``: paper 256, narrow 32)
+    gat_mlp_hidden: Annotated[int, Range(0, 4096)] = 0  #: hidden width of the node MLP x_j -> hidden -> 128 (0 = from ``widths``: paper 256, narrow 32)
     vae_pairs: Annotated[int, Range(1, 1000)] = 8  #: pairs per ego the CVAE decoder reconstructs each update (the KL covers all pairs)
     kl_weight: Annotated[float, Range(0, None)] = 1.0  #: weight of the KL term in the negative ELBO (1 = the ELBO of Eq. 3)
     vae_weight: Annotated[float, Range(0, None)] = 1.0  #: weight of the negative ELBO in the centralised critic's loss
-    others_next_actions: Annotated[str, OneOf("target_policy", "stored")] = "target_policy"  #: a'_-i in y^G: "target_policy" = clip(mu_targ(o'_j) + clip(eps, -c, c)) at update time (Eq. 11's text); "stored" = mu(o'_j) + exploration noise computed when the frame is observed and kept per replay row (Algorithm 1, lines 13-15; cheaper, but from the behaviour policy of that moment)
-    critic_impl: Annotated[str, OneOf(*IMPLS)] = "fused"  #: form of the graph heads: "fused" (the fast path in networks.py) or "reference" (coin/reference_heads.py: the paper's formulas one by one, same parameters and values, slower; for reading and checking)
-    baseline: bool = True  #: subtract the counterfactual baseline V^b in the actor loss (Eq. 12); False = Eq. 12 without V^b (V^b is still trained, Eq. 10)
+    others_next_actions: Annotated[str, OneOf("target_policy", "stored")] = "target_policy"  #: a'_-i in y^G: "target_policy" = the smoothed mu_targ(o'_j) at update time (Eq. 11); "stored" = Algorithm 1's
+    critic_impl: Annotated[str, OneOf(*IMPLS)] = "fused"  #: the graph heads: "fused" (the fast path) or "reference" (the paper's formulas one by one: same values, slower)
+    baseline: bool = True  #: subtract the counterfactual baseline V^b in the actor loss (Eq. 12); False = without it (V^b still trained)
 
 
 #: the centralised critic's width presets (``COINConfig.widths``): CVAE hidden, GAT width, node-MLP hidden

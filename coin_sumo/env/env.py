@@ -54,40 +54,22 @@ FREE, AGENT, WRECK, LEAVING = 0, 1, 2, 3  # LEAVING: ended this step, removed af
 class EnvConfig:
     """Overridable settings of an episode (pass as keyword overrides to make_env)."""
 
-    #: env step after which no agent respawns (MetaDrive's horizon)
-    horizon: int = 1000
-    #: steps after which an agent is truncated
-    max_agent_steps: int = 1000
-    #: steps a crashed or off-road vehicle stays as an obstacle
-    wreck_steps: int = 25
-    #: reward per metre advanced along the route
-    driving_reward: float = 1.0
-    #: reward for speed, times speed / 80 km/h
-    speed_reward: float = 0.1
-    #: terminal reward on success (replaces the dense reward)
-    success_reward: float = 10.0
-    #: terminal reward on going off-road
-    off_road_penalty: float = -5.0
-    #: terminal reward on a collision
-    collision_penalty: float = -5.0
-    #: distance from the route's end counted as arrival (m)
-    success_distance: float = 5.0
-    #: whether agents respawn
-    allow_respawn: bool = True
-    #: initial jitter along / across the lane (m)
-    jitter_long: float = 1.0
-    jitter_lat: float = 0.25
-    #: drop (instead of refusing) actions given for agents that ended in the previous step, for
-    #: trainers that act for every agent they hold a last observation of; off: such actions raise
-    ignore_ended_actions: bool = False
-    #: SUMO's SSM device on every agent: episode_metrics() then adds min_ttc, ttc_conflicts, max_drac and
-    #: min_pet (coin_sumo.metrics.SSM_KEYS), read from SUMO's SSM file when the episode ends (docs/ssm.md);
-    #: off: no device, no file, no SSM metric keys
-    ssm: bool = False
-    #: SUMO-driven vehicles kept in the scene among the agents (mixed traffic; 0: none, the benchmark's setting)
-    background: int = 0
-    #: their car-following model (SUMO's carFollowModel name)
-    background_model: str = "Krauss"
+    horizon: int = 1000  #: env step after which no agent respawns (MetaDrive's horizon)
+    max_agent_steps: int = 1000  #: steps after which an agent is truncated
+    wreck_steps: int = 25  #: steps a crashed or off-road vehicle stays as an obstacle
+    driving_reward: float = 1.0  #: reward per metre advanced along the route
+    speed_reward: float = 0.1  #: reward for speed, times speed / 80 km/h
+    success_reward: float = 10.0  #: terminal reward on success (replaces the dense reward)
+    off_road_penalty: float = -5.0  #: terminal reward on going off-road
+    collision_penalty: float = -5.0  #: terminal reward on a collision
+    success_distance: float = 5.0  #: distance from the route's end counted as arrival (m)
+    allow_respawn: bool = True  #: whether agents respawn
+    jitter_long: float = 1.0  #: initial jitter along the lane (m)
+    jitter_lat: float = 0.25  #: initial jitter across the lane (m)
+    ignore_ended_actions: bool = False  #: drop (instead of refusing) actions for agents that ended the step before (docs/env.md, MARL libraries)
+    ssm: bool = False  #: SUMO's SSM device on every agent, its measures in episode_metrics() (docs/ssm.md); off: none
+    background: int = 0  #: SUMO-driven vehicles kept in the scene among the agents (mixed traffic; 0: none, the benchmark's setting)
+    background_model: str = "Krauss"  #: the background vehicles' car-following model (SUMO's carFollowModel name)
 
 
 class ActionError(ValueError):

@@ -45,7 +45,7 @@ class TD3Config:
     tau: Annotated[float, Range(0, 1, open_lo=True)] = 0.005  #: Polyak rate of the target networks (paper: 0.005)
     batch_size: Annotated[int, Range(1, 100_000)] = 256  #: agent transitions per gradient step (paper: 256)
     exploration_noise: Annotated[float, Range(0, 10)] = 0.05  #: std of the Gaussian exploration noise on actions (paper: 0.05)
-    exploration_noise_rho: Annotated[float, Range(0, 1, open_hi=True)] = 0.0  #: step-to-step AR(1) correlation of each agent's exploration noise, its std kept at ``exploration_noise``: 0 = independent per step (TD3's, the paper's); 0.9 = a time constant of about 1 s at 0.1 s steps, which drifts a car as DDPG's Ornstein-Uhlenbeck noise does instead of jittering it
+    exploration_noise_rho: Annotated[float, Range(0, 1, open_hi=True)] = 0.0  #: step-to-step AR(1) correlation of each agent's exploration noise, its std kept; 0 = the paper's (exists for the learning tests)
     target_noise: Annotated[float, Range(0, 10)] = 0.1  #: std of the target policy smoothing noise (paper: 0.1)
     target_noise_clip: Annotated[float, Range(0, 10)] = 0.5  #: the smoothing noise is clipped to +-this (paper: 0.5)
     policy_delay: Annotated[int, Range(1, 1000)] = 5  #: one actor + target update every this many critic updates (paper: 5)
@@ -54,13 +54,13 @@ class TD3Config:
     learning_starts: Annotated[int, Range(0, 1_000_000_000)] = 5_000  #: agent transitions in replay before the first update
     update_every: Annotated[int, Range(1, 1_000_000)] = 1  #: env steps between two update calls
     gradient_steps: Annotated[int, Range(1, 10_000)] = 1  #: gradient steps per update call and per agent unit of ``update_schedule``
-    update_schedule: Annotated[str, OneOf(*UPDATE_SCHEDULES)] = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call (one per env step by default); "per_agent" = Algorithm 1's inner loop: ``gradient_steps`` per agent of the last observed frame (one per live agent per env step)
+    update_schedule: Annotated[str, OneOf(*UPDATE_SCHEDULES)] = "per_env_step"  #: "per_env_step" = ``gradient_steps`` per update call; "per_agent" = that per live agent of the last frame (Algorithm 1)
     obs_float16: bool = False  #: store observations as float16 in the replay (halves its size)
     checkpoint_replay: bool = False  #: put the replay buffer in state_dict (exact resume; large files)
-    actor_preact_l2: Annotated[float, Range(0, None)] = 0.0  #: > 0: adds this times the mean square of the actor's tanh pre-activations to the actor loss (rlkit's DDPG ``policy_pre_activation_weight``), so the actor cannot sit deep in tanh's saturation, where the critic's gradient no longer reaches it and the exploration noise cannot leave the bound (a car parked at full brake stays parked); 0 = TD3's plain loss (the paper's)
-    obs_norm: bool = False  #: True: every network reads observations divided by their running std (after the running mean is taken off; clipped to +-10), as gymnasium's NormalizeObservation / SB3's VecNormalize; the replay keeps raw observations (coin_sumo/methods/obs_norm.py); False = raw observations (the paper's)
-    actor_init_scale: Annotated[float, Range(0, None)] = 0.0  #: > 0: the actor's output layer starts uniform in +-this, so first actions are ~0 (DDPG's 3e-3); 0 = PyTorch's default init
-    precision: Annotated[str, OneOf(*PRECISIONS)] = "fp32"  #: arithmetic of the update's forward passes: "fp32"; "bf16" = bf16 autocast (fp32 master weights, Adam state, losses and targets); "auto" = bf16 where the device has a bf16 matrix engine (AMX-BF16 CPU, CUDA compute capability >= 8.0), else fp32 (coin_sumo/precision.py)
+    actor_preact_l2: Annotated[float, Range(0, None)] = 0.0  #: weight of the mean square of the actor's tanh pre-activations in its loss; 0 = the paper's (exists for the learning tests)
+    obs_norm: bool = False  #: networks read observations standardised by running mean and std, replay keeps raw; False = the paper's (exists for the learning tests)
+    actor_init_scale: Annotated[float, Range(0, None)] = 0.0  #: > 0: the actor's output layer starts uniform in +-this (DDPG's 3e-3); 0 = PyTorch's init (exists for the learning tests)
+    precision: Annotated[str, OneOf(*PRECISIONS)] = "fp32"  #: the update's forward passes: "fp32", "bf16" (autocast, fp32 weights) or "auto" (bf16 on a bf16 matrix engine; docs/precision.md)
 
 
 #: the update schedules of :class:`TD3Config` (see ``update_schedule``)
