@@ -97,22 +97,23 @@ def load_calibration(path: Path | str | None = None) -> tuple[dict[str, Any], Pa
     return cal, p
 
 
+def job_value(method_cls: type, method_config: dict[str, Any], name: str, missing: Any = None) -> Any:
+    """A Config field's value in a job of this method: the run's method_config where the Config has the field
+    (as the job builds it: ``jobs.build_method``), else the Config's default; ``missing`` where it has no such field."""
+    if name not in {f.name for f in dataclasses.fields(method_cls.Config)}:
+        return missing
+    return method_config.get(name, getattr(method_cls.Config(), name))
+
+
 def job_setting(method_cls: type, method_config: dict[str, Any], device: str) -> tuple[str, str | None]:
-    """(precision, widths) a job of this method will run at: the run's method_config where the Config has
-    the field, else the Config's default; precision resolved for ``device`` ("auto" on this machine)."""
+    """(precision, widths) a job of this method will run at (:func:`job_value`); precision resolved for
+    ``device`` ("auto" on this machine)."""
     from coin_sumo.precision import resolve_precision
 
-    fields = {f.name: f for f in dataclasses.fields(method_cls.Config)}
-
-    def value(name: str) -> Any:
-        if name not in fields:
-            return None
-        return method_config.get(name, getattr(method_cls.Config(), name))
-
-    precision = value("precision")
+    precision = job_value(method_cls, method_config, "precision")
     dev = _job_device(device)
     precision = resolve_precision(precision, dev) if precision is not None else "fp32"
-    return precision, value("widths")
+    return precision, job_value(method_cls, method_config, "widths")
 
 
 def _job_device(device: str) -> str:
@@ -139,16 +140,12 @@ def extra_updates_per_env_step(method_cls: type, method_config: dict[str, Any], 
 
     ``per_agent`` (Algorithm 1) takes ``gradient_steps`` per agent of the frame: ``agents`` is the scenario's
     agent count, an upper estimate (early, crash-heavy episodes have fewer alive)."""
-    fields = {f.name for f in dataclasses.fields(method_cls.Config)}
-    if "update_schedule" not in fields:
+    schedule = job_value(method_cls, method_config, "update_schedule")
+    if schedule is None:
         return 0.0
-    default = method_cls.Config()
-
-    def value(name: str) -> Any:
-        return method_config.get(name, getattr(default, name)) if name in fields else 1
-
-    steps, every = int(value("gradient_steps")), max(int(value("update_every")), 1)
-    per_call = steps * (agents if value("update_schedule") == "per_agent" else 1)
+    steps = int(job_value(method_cls, method_config, "gradient_steps", missing=1))
+    every = max(int(job_value(method_cls, method_config, "update_every", missing=1)), 1)
+    per_call = steps * (agents if schedule == "per_agent" else 1)
     return max(per_call / every - 1.0, 0.0)
 
 
@@ -361,6 +358,7 @@ __all__ = [
     "format_estimate",
     "human_hours",
     "job_setting",
+    "job_value",
     "load_calibration",
     "makespan",
     "measure_update_costs",
