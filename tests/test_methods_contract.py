@@ -226,3 +226,24 @@ def test_plugin_may_not_take_a_registered_name(tmp_path):
     first = load_plugin(TEMPLATE)
     again = load_plugin(write(tmp_path, "copy.py", TEMPLATE.read_text()))  # loading a plugin again replaces it
     assert get_method("my-ddpg") is again and again is not first
+
+
+@pytest.mark.lint
+def test_the_straight_preset_table_in_the_docs_is_the_preset():
+    """docs/learning-tests.md's table of the "straight" preset (config, env steps, episode length per method)
+    says what coin_sumo/methods/presets.py holds."""
+    from coin_sumo.methods import presets
+
+    md = (ROOT / "docs" / "learning-tests.md").read_text()
+    section = md.split("## The preset and why each setting", 1)[1].split("\n## ", 1)[0]
+    rows = [ln.strip("|").split("|") for ln in section.splitlines() if ln.startswith("| ") and "`STRAIGHT_" in ln]
+    seen = {}
+    for names, config, steps, episode in ([c.strip() for c in r] for r in rows):
+        for name in names.split(", "):
+            seen[name] = (config.strip("`"), int(steps.replace(",", "")), int(episode.split()[0]))
+    expected = {}
+    for name, p in presets.PRESETS["straight"].items():
+        config = next(k for k in ("STRAIGHT_TD3_FOUR_STEPS", "STRAIGHT_COIN", "STRAIGHT_PPO")
+                      if getattr(presets, k) is p.method_config)
+        expected[name] = (config, p.env_steps, p.env["max_agent_steps"])
+    assert seen == expected
