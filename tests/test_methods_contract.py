@@ -44,6 +44,26 @@ def test_every_registered_config_field_has_a_doc():
         assert set(config_docs(cls.Config)) == fields, f"{name}: config fields without a #: doc"
 
 
+#: the longest a config field's ``#:`` doc may be: one line that says what the field is; the reasons go to docs/
+MAX_FIELD_DOC = 140
+
+
+@pytest.mark.lint
+def test_every_config_field_doc_is_one_short_line():
+    """Every field of the methods' Configs, the env's and the scripted driver's has a one-line ``#:`` doc on its
+    own line of at most MAX_FIELD_DOC characters (a field's history and rationale live in docs/)."""
+    from coin_sumo.env.env import EnvConfig
+    from coin_sumo.scripted import ScriptedConfig
+
+    listed = dict(list_methods())
+    classes = [get_method(n).Config for n in registered_names() if not listed[n].startswith("BROKEN")]
+    for cls in [*classes, EnvConfig, ScriptedConfig]:
+        docs = config_docs(cls)
+        assert set(docs) == {f.name for f in dataclasses.fields(cls)}, f"{cls.__name__}: a field without a #: doc"
+        long = {k: len(v) for k, v in docs.items() if len(v) > MAX_FIELD_DOC}
+        assert not long, f"{cls.__name__}: field docs over {MAX_FIELD_DOC} characters: {long}"
+
+
 def test_unknown_method_lists_registered_names():
     with pytest.raises(UnknownMethodError) as exc:
         get_method("no-such-method")
@@ -206,3 +226,24 @@ def test_plugin_may_not_take_a_registered_name(tmp_path):
     first = load_plugin(TEMPLATE)
     again = load_plugin(write(tmp_path, "copy.py", TEMPLATE.read_text()))  # loading a plugin again replaces it
     assert get_method("my-ddpg") is again and again is not first
+
+
+@pytest.mark.lint
+def test_the_straight_preset_table_in_the_docs_is_the_preset():
+    """docs/learning-tests.md's table of the "straight" preset (config, env steps, episode length per method)
+    says what coin_sumo/methods/presets.py holds."""
+    from coin_sumo.methods import presets
+
+    md = (ROOT / "docs" / "learning-tests.md").read_text()
+    section = md.split("## The preset and why each setting", 1)[1].split("\n## ", 1)[0]
+    rows = [ln.strip("|").split("|") for ln in section.splitlines() if ln.startswith("| ") and "`STRAIGHT_" in ln]
+    seen = {}
+    for names, config, steps, episode in ([c.strip() for c in r] for r in rows):
+        for name in names.split(", "):
+            seen[name] = (config.strip("`"), int(steps.replace(",", "")), int(episode.split()[0]))
+    expected = {}
+    for name, p in presets.PRESETS["straight"].items():
+        config = next(k for k in ("STRAIGHT_TD3_FOUR_STEPS", "STRAIGHT_COIN", "STRAIGHT_PPO")
+                      if getattr(presets, k) is p.method_config)
+        expected[name] = (config, p.env_steps, p.env["max_agent_steps"])
+    assert seen == expected
