@@ -67,7 +67,8 @@ def paired_values(ref: pd.DataFrame, base: pd.DataFrame, metric: str,
         s = df.set_index(list(keys))[metric].astype(float)
         if s.index.has_duplicates:
             dup = s.index[s.index.duplicated()][0]
-            raise ValueError(f"{side} has several episodes for pair {dict(zip(keys, np.atleast_1d(dup)))}")
+            pair = {k: int(v) for k, v in zip(keys, np.atleast_1d(dup))}
+            raise ValueError(f"{side} has several episodes for pair {pair}")
         return s.dropna()
 
     a, b = index(ref, "reference"), index(base, "baseline")

@@ -181,3 +181,143 @@ def test_cohen_dz_is_the_mean_difference_over_the_sample_std_of_the_differences(
     for _, row in res.iterrows():
         d = raw[("coin", row.scenario, row.metric)] - raw[("copo", row.scenario, row.metric)]
         assert row.cohen_dz == pytest.approx(d.mean() / d.std(ddof=1), rel=1e-12)
+
+
+# ---- the table's form and the edge cases (found by the mutation pass, docs/mutation.md) ----------
+#: the tests table's columns, in order, written out here as the report reads them
+TABLE_COLUMNS = ["scenario", "metric", "reference", "baseline", "n_pairs", "mean_reference", "mean_baseline",
+                 "mean_diff", "ci_low", "ci_high", "ci_level", "t", "df", "p", "cohen_dz", "alpha", "m",
+                 "bonferroni_alpha", "bonferroni_method", "bonferroni_p_adj", "bonferroni_reject", "holm_method",
+                 "holm_p_adj", "holm_reject", "missing_in_reference", "missing_in_baseline", "note"]
+
+
+def pairs_frame(d: list[float], keys: tuple[str, ...] = ("train_seed", "test_seed")) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Reference and baseline episodes whose paired differences are ``d`` (baseline 10, reference 10 + d)."""
+    n = len(d)
+    index = {keys[0]: [0] * n, **({keys[1]: list(range(n))} if len(keys) > 1 else {})} if len(keys) > 1 else \
+        {keys[0]: list(range(n))}
+    ref = pd.DataFrame({**index, "success_rate": 10.0 + np.asarray(d, float)})
+    base = pd.DataFrame({**index, "success_rate": np.full(n, 10.0)})
+    return ref, base
+
+
+def test_tests_table_has_its_columns_and_the_rows_of_tests_not_made_carry_no_decision():
+    made = stats.PairedTest("roundabout", "safety", "coin", "copo", 5, mean_reference=80.0, mean_baseline=70.0,
+                            mean_diff=10.0, ci_low=5.0, ci_high=15.0, t=4.0, df=4.0, p=0.004, cohen_dz=1.8)
+    not_made = stats.PairedTest("roundabout", "efficiency", "coin", "ippo", 0, note="no pairs")
+    table = stats.corrections_table([made, not_made], alpha=0.05)
+    assert list(table.columns) == TABLE_COLUMNS
+    r, u = table.iloc[0], table.iloc[1]
+    assert (r.scenario, r.metric, r.reference, r.baseline, r.n_pairs) == ("roundabout", "safety", "coin", "copo", 5)
+    assert (r.mean_reference, r.mean_baseline, r.mean_diff, r.ci_low, r.ci_high) == (80.0, 70.0, 10.0, 5.0, 15.0)
+    assert (r.ci_level, r.t, r.df, r.p, r.cohen_dz, r.alpha, r.m) == (0.95, 4.0, 4.0, 0.004, 1.8, 0.05, 1)
+    assert (r.bonferroni_alpha, r.bonferroni_method, r.holm_method) == (0.05, "bonferroni", "holm")
+    # one test made: both adjusted p-values are the p-value itself, and 0.004 <= 0.05 is rejected
+    assert (r.bonferroni_p_adj, r.bonferroni_reject, r.holm_p_adj, r.holm_reject) == (0.004, True, 0.004, True)
+    assert math.isnan(u.bonferroni_p_adj) and math.isnan(u.holm_p_adj) and math.isnan(u.p)
+    assert (u.bonferroni_reject, u.holm_reject, u.note, u.m) == ("", "", "no pairs", 1)
+    # no test made at all: m = 0, no threshold, no decision; no test at all: the columns, no rows
+    none = stats.corrections_table([not_made])
+    assert none["m"].iloc[0] == 0 and math.isnan(none["bonferroni_alpha"].iloc[0])
+    assert none["bonferroni_reject"].iloc[0] == "" and none["holm_reject"].iloc[0] == ""
+    empty = stats.corrections_table([])
+    assert list(empty.columns) == TABLE_COLUMNS and len(empty) == 0
+    reject, adjusted = stats.correct([], 0.01, "holm")
+    assert reject.shape == adjusted.shape == (0,) and reject.dtype == bool and adjusted.dtype == float
+
+
+def test_paired_ttest_with_0_1_and_2_pairs_and_with_equal_nonzero_differences():
+    """0 pairs: no test; 1 pair: the means but no test; 2 pairs d = (1, 3): t = mean / (sd / sqrt 2) = 2 / 1,
+    df 1, and the two-sided p of Student's t with 1 df (Cauchy) is 1 - (2 / pi) atan 2 = 0.29517; d = (2, 2, 2)
+    is a test (t infinite, p 0, d_z infinite), unlike d = (0, 0, 0)."""
+    ref, base = pairs_frame([])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert (r.n_pairs, r.note) == (0, "no pairs") and math.isnan(r.mean_diff) and not r.made
+    ref, base = pairs_frame([4.0])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert (r.n_pairs, r.note, r.mean_reference, r.mean_baseline, r.mean_diff) == (1, "fewer than 2 pairs", 14.0, 10.0, 4.0)
+    assert not r.made
+    ref, base = pairs_frame([1.0, 3.0])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert r.made and r.note == "" and (r.t, r.df) == (pytest.approx(2.0), 1.0)
+    assert r.p == pytest.approx(1 - 2 / math.pi * math.atan(2.0), rel=1e-12)
+    assert r.cohen_dz == pytest.approx(2.0 / math.sqrt(2.0))
+    ref, base = pairs_frame([2.0, 2.0, 2.0])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert r.made and r.note == "" and r.p == 0.0 and r.t == math.inf and r.cohen_dz == math.inf
+    ref, base = pairs_frame([-2.0, -2.0, -2.0])
+    assert stats.paired_ttest(ref, base, "success_rate").cohen_dz == -math.inf
+    ref, base = pairs_frame([0.0, 0.0, 0.0])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert r.note == "all paired differences are 0" and not r.made
+
+
+def test_paired_ttest_labels_its_result_and_pairs_on_the_keys_given():
+    ref, base = pairs_frame([1.0, 3.0])
+    r = stats.paired_ttest(ref, base, "success_rate")
+    assert (r.scenario, r.reference, r.baseline) == ("", "", "")
+    r = stats.paired_ttest(ref, base, "success_rate", scenario="s", reference="coin", baseline="copo")
+    assert (r.scenario, r.metric, r.reference, r.baseline) == ("s", "success_rate", "coin", "copo")
+    # keyed on an 'episode' column alone (no train/test seed columns at all)
+    ref, base = pairs_frame([1.0, 3.0], keys=("episode",))
+    r = stats.paired_ttest(ref, base, "success_rate", keys=("episode",))
+    assert r.n_pairs == 2 and r.t == pytest.approx(2.0)
+
+
+def test_a_duplicate_pair_is_named_with_its_side_and_its_seeds():
+    ref, base = pairs_frame([1.0, 2.0, 3.0, 4.0])
+    twice = pd.concat([ref, ref.iloc[[3]]])
+    with pytest.raises(ValueError, match=r"^reference has several episodes for pair \{'train_seed': 0, 'test_seed': 3\}$"):
+        stats.paired_values(twice, base, "success_rate")
+    twice = pd.concat([base, base.iloc[[1]]])
+    with pytest.raises(ValueError, match=r"^baseline has several episodes for pair \{'train_seed': 0, 'test_seed': 1\}$"):
+        stats.paired_values(ref, twice, "success_rate")
+
+
+def test_bootstrap_ci_of_two_values_and_of_a_stratum_held_fixed_by_hand():
+    """One stratum {0, 1}: resamples {0,0}, {0,1}, {1,1} with probabilities 1/4, 1/2, 1/4 and IQMs 0, 0.5, 1, so
+    the 95% percentile interval is [0, 1] around the point 0.5. Add a one-episode stratum {100}, held fixed:
+    the IQM of three values cuts none (int(0.25 * 3) = 0), so the resamples' IQMs are 100/3, 101/3, 102/3."""
+    point, lo, hi = stats.iqm_ci([np.array([0.0, 1.0])], n_resamples=2000, seed=0)
+    assert (point, lo, hi) == (0.5, 0.0, 1.0)
+    point, lo, hi = stats.iqm_ci([np.array([100.0]), np.array([0.0, 1.0])], n_resamples=2000, seed=0)
+    assert point == pytest.approx(101 / 3) and lo == pytest.approx(100 / 3) and hi == pytest.approx(34.0)
+
+
+def test_bootstrap_ci_passes_its_settings_to_scipy_and_defaults_to_10000_resamples_seed_0():
+    """Against scipy.stats.bootstrap called directly (one stratum, nothing held fixed)."""
+    x = np.random.default_rng(4).normal(size=30)
+
+    def ref(n: int, confidence: float, seed: int) -> tuple[float, float]:
+        ci = sps.bootstrap((x,), lambda s, axis: sps.trim_mean(s, 0.25, axis=axis), n_resamples=n,
+                           confidence_level=confidence, method="percentile", rng=np.random.default_rng(seed))
+        return ci.confidence_interval.low, ci.confidence_interval.high
+
+    _, lo, hi = stats.iqm_ci([x], confidence=0.8, n_resamples=777, seed=3)
+    assert (lo, hi) == pytest.approx(ref(777, 0.8, 3), rel=1e-12)
+    _, lo, hi = stats.iqm_ci([x])
+    assert (lo, hi) == pytest.approx(ref(10_000, 0.95, 0), rel=1e-12)
+
+
+def test_summarise_keeps_the_order_of_first_appearance_its_columns_and_its_settings():
+    df = pd.DataFrame({"method": ["zeta", "zeta", "alpha", "alpha"], "scenario": "bottleneck",
+                       "train_seed": [0, 1, 0, 1], "test_seed": 0, "success_rate": [10.0, 30.0, 50.0, np.nan]})
+    s = stats.summarise(df, ["success_rate"], n_resamples=300, seed=7)
+    assert list(s.columns) == ["method", "scenario", "metric", "n", "n_nan", "n_strata", "mean", "std", "iqm",
+                               "iqm_ci_low", "iqm_ci_high", "ci", "n_resamples", "seed"]
+    assert s["method"].tolist() == ["zeta", "alpha"] and s["scenario"].tolist() == ["bottleneck"] * 2
+    z = s.iloc[0]
+    assert (z.n, z["mean"], z["std"], z.iqm) == (2, 20.0, pytest.approx(math.sqrt(200.0)), 20.0)
+    assert (z.ci, z.n_resamples, z.seed) == ("95% stratified bootstrap (percentile)", 300, 7)
+    # two one-episode strata, both held fixed: nothing to resample, the interval is the point
+    assert (z.iqm_ci_low, z.iqm_ci_high) == (20.0, 20.0)
+    assert math.isnan(s.iloc[1]["std"]) and s.iloc[1]["mean"] == 50.0
+    # the CI uses the seed and the resample count given: against iqm_ci on the same strata
+    df2 = pd.DataFrame({"method": "m", "scenario": "x", "train_seed": [0] * 5 + [1] * 5, "test_seed": list(range(10)),
+                        "success_rate": np.random.default_rng(1).normal(size=10)})
+    row = stats.summarise(df2, ["success_rate"], n_resamples=300, seed=7).iloc[0]
+    strata = [df2.success_rate.to_numpy()[:5], df2.success_rate.to_numpy()[5:]]
+    assert (row.iqm, row.iqm_ci_low, row.iqm_ci_high) == stats.iqm_ci(strata, n_resamples=300, seed=7)
+    default = stats.summarise(df2, ["success_rate"]).iloc[0]
+    assert (default.n_resamples, default.seed) == (10_000, 0)
+    assert (default.iqm_ci_low, default.iqm_ci_high) == stats.iqm_ci(strata, n_resamples=10_000, seed=0)[1:]

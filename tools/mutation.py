@@ -1,0 +1,153 @@
+"""Mutation testing of the core with mutmut 3, one module at a time (docs/mutation.md).
+
+mutmut reads its settings from the ``pyproject.toml`` of the directory it runs in, and each module
+here is tested by its own small set of tests, so every module gets a directory of its own,
+``.mutation/<module>/``: links to the sources, tests and networks, a generated ``pyproject.toml``, and
+mutmut's state (``mutants/``, kept between runs, so a rerun continues where the last one stopped and
+only re-runs mutants whose function changed).
+
+    python tools/mutation.py stats              # run (or continue) one module
+    python tools/mutation.py stats --results    # list the mutants that survived
+    python tools/mutation.py stats --show NAME  # the diff of one mutant
+
+mutmut must be installed (``pip install -e .[mutation]``, best in a venv); the test suite does not need it.
+Pin it to a core with ``taskset -c 1``: every mutant is a fork of the process that ran the tests once.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+WORK = ROOT / ".mutation"
+#: what every per-module directory links to (the tests find networks/ next to the package)
+LINKS = ("coin_sumo", "baselines", "tests", "networks", "data", "examples")
+
+
+@dataclass(frozen=True)
+class Module:
+    """One piece of the pass: the files mutated, the tests that cover them, and which functions."""
+
+    files: tuple[str, ...]  #: files mutated (glob patterns relative to the repository root)
+    tests: tuple[str, ...]  #: pytest node ids or files: the tests that cover these files
+    names: tuple[str, ...] = ()  #: mutmut mutant-name globs to restrict to (empty: every function)
+
+
+MODULES: dict[str, Module] = {
+    "stats": Module(("coin_sumo/stats.py",), ("tests/test_stats.py",)),
+    "reward": Module(("coin_sumo/env/env.py",), ("tests/test_reward.py", "tests/test_outcomes.py"),
+                     ("coin_sumo.env.env.xǁ*ǁ_outcomes_and_rewards__mutmut_*",
+                      "coin_sumo.env.env.xǁ*ǁ_answer__mutmut_*")),
+    "coin": Module(("coin_sumo/coin/coin.py", "coin_sumo/coin/networks.py"),
+                   ("tests/test_coin_equations.py",)),
+    "td3": Module(("coin_sumo/methods/td3.py",), ("tests/test_itd3.py",)),
+    "ppo": Module(("baselines/ppo_common.py",), ("tests/test_ppo_common.py",)),
+    "copo": Module(("baselines/copo.py",), ("tests/test_copo.py",)),
+}
+
+
+def _toml_list(xs: tuple[str, ...] | list[str]) -> str:
+    return "[" + ", ".join(f'"{x}"' for x in xs) + "]"
+
+
+def prepare(name: str) -> Path:
+    """The module's directory with its links and mutmut settings (the state in it is left alone)."""
+    mod = MODULES[name]
+    here = WORK / name
+    here.mkdir(parents=True, exist_ok=True)
+    for link in LINKS:
+        p = here / link
+        if not p.is_symlink():
+            p.symlink_to(ROOT / link)
+    (here / "pyproject.toml").write_text(f"""\
+[tool.mutmut]
+source_paths = ["coin_sumo", "baselines"]
+only_mutate = {_toml_list(mod.files)}
+pytest_add_cli_args_test_selection = {_toml_list(mod.tests)}
+pytest_add_cli_args = ["-p", "no:cacheprovider", "-q", "-x"]
+also_copy = ["networks", "data", "examples"]
+# one fork per mutant from the process that ran the tests once; mutants run one at a time
+process_isolation = "fork"
+
+[tool.pytest.ini_options]
+testpaths = ["tests"]
+addopts = '-m "not lint"'
+markers = ["lint: checks of the source's and docs' form"]
+""")
+    return here
+
+
+def _functions(path: Path) -> dict[str, str]:
+    """Every top-level function and method of mutmut's mutated copy of a file, by name."""
+    import ast
+
+    src = path.read_text()
+    tree = ast.parse(src)
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and "__mutmut_" in node.name:
+            body = ast.get_source_segment(src, node) or ""
+            out[node.name] = body.replace(node.name, "f", 1)
+    return out
+
+
+def survivors(name: str) -> int:
+    """Each surviving mutant (exit code 0: its tests passed) with its diff, from mutmut's state files."""
+    import difflib
+    import json
+
+    here = WORK / name / "mutants"
+    n = 0
+    for meta in sorted(here.rglob("*.py.meta")):
+        codes = json.loads(meta.read_text())["exit_code_by_key"]
+        funcs = _functions(meta.with_suffix(""))
+        for key, code in codes.items():
+            if code != 0:
+                continue
+            n += 1
+            short = key.rsplit(".", 1)[-1] if "ǁ" not in key else key.split(".")[-1]
+            base, num = short.rsplit("__mutmut_", 1)
+            orig, mut = funcs.get(base + "__mutmut_orig", ""), funcs.get(short, "")
+            diff = [ln for ln in difflib.unified_diff(orig.splitlines(), mut.splitlines(), lineterm="", n=0)
+                    if ln[:1] in "+-" and ln[:3] not in ("+++", "---")]
+            print(f"== {key}")
+            print("\n".join(diff))
+    print(f"{n} survivors")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("module", choices=sorted(MODULES))
+    p.add_argument("--results", action="store_true", help="list the surviving mutants")
+    p.add_argument("--survivors", action="store_true", help="print every survivor's diff")
+    p.add_argument("--show", metavar="MUTANT", help="print one mutant's diff")
+    p.add_argument("--fresh", action="store_true", help="forget the module's state and start over")
+    p.add_argument("names", nargs="*", help="mutant-name globs (default: the module's own restriction)")
+    a = p.parse_args(argv)
+    if a.survivors:
+        return survivors(a.module)
+    mutmut = shutil.which("mutmut") or str(Path(sys.executable).parent / "mutmut")
+    if not Path(mutmut).exists():
+        print("tools/mutation.py: mutmut is not installed (pip install -e '.[mutation]')", file=sys.stderr)
+        return 2
+    if a.fresh:
+        shutil.rmtree(WORK / a.module, ignore_errors=True)
+    here = prepare(a.module)
+    env = {**os.environ, "PYTHONPATH": "", "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    if a.results:
+        cmd = [mutmut, "results"]
+    elif a.show:
+        cmd = [mutmut, "show", a.show]
+    else:
+        cmd = [mutmut, "run", "--max-children", "1", *(a.names or MODULES[a.module].names)]
+    return subprocess.run(cmd, cwd=here, env=env).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
