@@ -119,3 +119,26 @@ def test_global_reward_is_the_mean_of_all_agents_that_acted(make):
     rew, term, trunc, infos = step(env, {a: (0.0, 0.0), b: (0.0, 0.0)})
     assert rew[a] == 10.0 and 0.5 < rew[b] < 1.5
     assert infos[a]["global_reward"] == infos[b]["global_reward"] == pytest.approx((10.0 + rew[b]) / 2)
+
+
+def test_agents_spawned_in_a_step_get_reward_0_no_ending_and_their_own_first_state(make):
+    """Both cars arrive in one step, so two new agents take lane 0's and lane 1's first slots (x = 4 m) in
+    that step: each is answered with reward 0.0, not terminated, not truncated, no global reward (it did not
+    act) and its own first state (the second one's is the second new row, not an acting agent's)."""
+    env = make("straight", num_agents=2, horizon=60)
+    env.reset(seed=0, options={"spawns": [(0, 0, None), (1, 0, None)]})
+    a, b = env.agents
+    env.place_agent(a, 94.5, LANE0_Y, 0.0, 10.0)
+    env.place_agent(b, 94.5, LANE1_Y, 0.0, 10.0)
+    rew, term, trunc, infos = step(env, {a: (0.0, 0.0), b: (0.0, 0.0)})
+    assert (rew[a], rew[b], term[a], term[b]) == (10.0, 10.0, True, True)
+    new = [x for x in infos if x not in (a, b)]
+    assert len(new) == 2 and sorted(env.agents) == sorted(new)
+    ys = []
+    for x in new:
+        assert rew[x] == 0.0 and isinstance(rew[x], float)
+        assert term[x] is False and trunc[x] is False
+        assert set(infos[x]) == {"state", "spawned"} and infos[x]["spawned"] is True
+        assert infos[x]["state"][0] == pytest.approx(4.0, abs=1e-6)
+        ys.append(float(infos[x]["state"][1]))
+    assert sorted(ys) == pytest.approx(sorted([LANE0_Y, LANE1_Y]), abs=1e-6)

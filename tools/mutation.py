@@ -43,8 +43,12 @@ MODULES: dict[str, Module] = {
     "reward": Module(("coin_sumo/env/env.py",), ("tests/test_reward.py", "tests/test_outcomes.py"),
                      ("coin_sumo.env.env.xǁ*ǁ_outcomes_and_rewards__mutmut_*",
                       "coin_sumo.env.env.xǁ*ǁ_answer__mutmut_*")),
-    "coin": Module(("coin_sumo/coin/coin.py", "coin_sumo/coin/networks.py"),
-                   ("tests/test_coin_equations.py",)),
+    "coin": Module(("coin_sumo/coin/coin.py",), ("tests/test_coin_equations.py",),
+                   ("coin_sumo.coin.coin.x_coin_actor_loss__mutmut_*",
+                    *(f"coin_sumo.coin.coin.xǁCOINǁ{f}__mutmut_*" for f in
+                      ("graph_inputs", "_others_next_actions", "targets", "critic_loss", "actor_terms",
+                       "actor_loss")))),
+    "coin-networks": Module(("coin_sumo/coin/networks.py",), ("tests/test_coin_equations.py",)),
     "td3": Module(("coin_sumo/methods/td3.py",), ("tests/test_itd3.py",)),
     "ppo": Module(("baselines/ppo_common.py",), ("tests/test_ppo_common.py",)),
     "copo": Module(("baselines/copo.py",), ("tests/test_copo.py",)),
@@ -87,11 +91,11 @@ def _functions(path: Path) -> dict[str, str]:
     import ast
 
     src = path.read_text()
-    tree = ast.parse(src)
+    lines = src.splitlines()
     out = {}
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(src)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and "__mutmut_" in node.name:
-            body = ast.get_source_segment(src, node) or ""
+            body = "\n".join(lines[node.lineno - 1:node.end_lineno])
             out[node.name] = body.replace(node.name, "f", 1)
     return out
 
