@@ -321,3 +321,18 @@ def test_summarise_keeps_the_order_of_first_appearance_its_columns_and_its_setti
     default = stats.summarise(df2, ["success_rate"]).iloc[0]
     assert (default.n_resamples, default.seed) == (10_000, 0)
     assert (default.iqm_ci_low, default.iqm_ci_high) == stats.iqm_ci(strata, n_resamples=10_000, seed=0)[1:]
+
+
+def test_a_missing_reference_or_baseline_row_is_labelled_and_names_who_is_missing():
+    """coin has no episodes in the roundabout, ippo none anywhere: each of those rows keeps its scenario,
+    metric, reference and baseline, has 0 pairs, and its note names the method that is missing."""
+    df, _ = constructed({"coin": 1.0, "copo": 0.0})
+    df = df[~((df.method == "coin") & (df.scenario == "roundabout"))]
+    res = stats.paired_tests(df, "coin", ["copo", "ippo"], ["intersection", "roundabout"], ["safety"])
+    rows = {(r.scenario, r.baseline): r for _, r in res.iterrows()}
+    assert len(rows) == 4 and (res["reference"] == "coin").all() and (res["metric"] == "safety").all()
+    assert rows[("intersection", "copo")].n_pairs == 20 and rows[("intersection", "copo")].note == ""
+    for scenario, baseline, who in (("intersection", "ippo", "ippo"), ("roundabout", "copo", "coin"),
+                                    ("roundabout", "ippo", "ippo")):
+        r = rows[(scenario, baseline)]
+        assert r.n_pairs == 0 and r.note == f"no finished episodes of {who} in {scenario}"
