@@ -328,7 +328,8 @@ def test_a_missing_reference_or_baseline_row_is_labelled_and_names_who_is_missin
     metric, reference and baseline, has 0 pairs, and its note names the method that is missing."""
     df, _ = constructed({"coin": 1.0, "copo": 0.0})
     df = df[~((df.method == "coin") & (df.scenario == "roundabout"))]
-    res = stats.paired_tests(df, "coin", ["copo", "ippo"], ["intersection", "roundabout"], ["safety"])
+    res = stats.paired_tests(df, "coin", ["copo", "ippo"], ["intersection", "roundabout"], ["safety"], alpha=0.05)
+    assert (res["alpha"] == 0.05).all() and res["bonferroni_alpha"].iloc[0] == 0.05  # one test made
     rows = {(r.scenario, r.baseline): r for _, r in res.iterrows()}
     assert len(rows) == 4 and (res["reference"] == "coin").all() and (res["metric"] == "safety").all()
     assert rows[("intersection", "copo")].n_pairs == 20 and rows[("intersection", "copo")].note == ""
