@@ -210,6 +210,9 @@ def _add_run(sub: Any) -> None:
                    help="local: --workers processes on this machine (default); ray: jobs as Ray tasks, one core each, "
                         "on a local Ray instance or the cluster at --ray-address")
     p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    p.add_argument("--storage", metavar="URI",
+                   help="ray executor: where jobs keep their checkpoints, a path or an fsspec URL (s3://..., gs://...) "
+                        "every node can reach; a job retried after a lost node resumes from there (see docs/cluster.md)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="where the methods' networks and updates run (the env is always on the CPU); auto = CUDA "
                         "where torch sees a GPU, else the CPU")
@@ -237,7 +240,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(dry_run_cost(jobs, resolved["methods"], args.calibration, args.executor, args.workers, args.device))
         return 0
     t0 = time.time()
-    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
+    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address, storage=args.storage)
     stopped = manifest.pop("stopped", None)
     failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
     done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")

@@ -221,7 +221,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
           num_agents: int | None = None, env_overrides: dict[str, Any] | None = None,
           log_every: int = 1, checkpoint_every: int = 50_000, resume: bool = True,
           env_fn: Callable[[], Any] | None = None, progress: Callable[[dict[str, Any]], None] | None = None,
-          max_wall_s: float | None = None) -> dict[str, Any]:
+          max_wall_s: float | None = None, on_checkpoint: Callable[[Path], None] | None = None) -> dict[str, Any]:
     """Train ``method`` on ``scenario`` for ``total_env_steps`` env steps; write log + checkpoints to ``out_dir``.
 
     :param method: a constructed Method (its seed/device are its own), or a registered name (built with
@@ -239,6 +239,8 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     :param env_fn: build the env with this instead of ``make_env`` (tests use hand-written envs).
     :param progress: called with each logged row.
     :param max_wall_s: stop (with a checkpoint) after this many seconds of wall time.
+    :param on_checkpoint: called with ``out_dir`` after each checkpoint is written, the log holding every row
+        the checkpoint includes (a Ray job copies both to its run's storage there).
     :return: dict with env_steps, resumed_from_env_steps (the checkpoint's, 0 for a fresh run), episodes,
         updates (the job's, across resumes), log and checkpoint paths, wall_s (this call's).
     """
@@ -286,6 +288,8 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
             if done or env_steps - last_ckpt_step >= checkpoint_every:
                 save_checkpoint(ckpt_path, method, scenario, env_steps, episode, extra={"updates": updates})
                 last_ckpt_step = env_steps
+                if on_checkpoint is not None:
+                    on_checkpoint(out)
     finally:
         env.close()
     return {"env_steps": env_steps, "resumed_from_env_steps": resumed_from, "episodes": episode, "updates": updates,

@@ -116,16 +116,25 @@ def _check_reachable(address: str) -> None:
         raise RuntimeError(f"cannot reach the Ray cluster at {address}: {exc.strerror or exc}") from None
 
 
+#: how often Ray runs a task again after its worker or node died (each retry resumes from the stored checkpoint)
+RAY_RETRIES = 3
+
+
 class RayExecutor:
     """The same jobs as Ray tasks on a cluster (`address`) or a local Ray instance (address None).
 
     Each task runs in a fresh worker process (`max_calls=1`), asks for one CPU, and for one GPU when
-    the job's device may use CUDA and the cluster has GPUs.
+    the job's device may use CUDA and the cluster has GPUs. No disk is shared: a task gets the files it
+    reads as contents, writes only its node's scratch folder, and sends its job folder's files back in
+    its result (``files``), which the caller writes into the store. With ``storage`` (the run's folder in
+    the checkpoint storage, see ``coin_sumo.bench.remote``) each checkpoint is copied there, and a task
+    that Ray runs again after a lost worker or node (``RAY_RETRIES`` times, system failures only) resumes
+    from it; a finished job's stored checkpoint is deleted once the caller has taken the result.
     """
 
     name = "ray"
 
-    def __init__(self, workers: int = 1, address: str | None = None):
+    def __init__(self, workers: int = 1, address: str | None = None, storage: str | None = None):
         try:
             import ray
         except ImportError:
@@ -143,17 +152,19 @@ class RayExecutor:
             raise RuntimeError(f"cannot reach the Ray cluster at {address or 'local'}: "
                                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         self.gpus = float(ray.cluster_resources().get("GPU", 0))
+        self.storage = storage
         self.pending: dict[Any, dict[str, Any]] = {}
 
     def run(self, jobs: list[dict[str, Any]], on_start=None, on_tick=None
             ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
-        from coin_sumo.bench.jobs import run_job_captured
+        from coin_sumo.bench.remote import remove_checkpoint, run_job_remote
 
         ray = self.ray
         for spec in jobs:
             gpus = 1 if self.gpus >= 1 and spec.get("device", "auto") in ("auto", "cuda") else 0
-            task = ray.remote(max_calls=1, num_cpus=1, num_gpus=gpus)(run_job_captured)
-            self.pending[task.remote(spec)] = spec
+            task = ray.remote(max_calls=1, num_cpus=1, num_gpus=gpus, max_retries=RAY_RETRIES,
+                              retry_exceptions=False)(run_job_remote)
+            self.pending[task.remote(self._remote_spec(spec))] = spec
             if on_start is not None:
                 on_start(spec)  # submitted: Ray decides when it starts
         while self.pending:
@@ -164,9 +175,23 @@ class RayExecutor:
                 spec = self.pending.pop(ref)
                 try:
                     result = ray.get(ref)
-                except Exception as exc:  # noqa: BLE001 - a worker that died
+                except Exception as exc:  # noqa: BLE001 - a worker that died more often than Ray retries
                     result = {"state": "failed", "error": f"ray task failed: {type(exc).__name__}"}
                 yield spec, result
+                if self.storage and result.get("state") == "done":  # the caller has written it to the store
+                    remove_checkpoint(self._job_storage(spec))
+
+    def _job_storage(self, spec: dict[str, Any]) -> str:
+        return f"{self.storage}/{spec['id']}"
+
+    def _remote_spec(self, spec: dict[str, Any]) -> dict[str, Any]:
+        """What a task gets: the spec, the contents of the files it reads, its folder in the storage."""
+        from coin_sumo.bench.remote import pack_inputs
+
+        out = pack_inputs(spec)
+        if self.storage:
+            out["storage"] = self._job_storage(spec)
+        return out
 
     def stop(self) -> None:
         for ref in list(self.pending):

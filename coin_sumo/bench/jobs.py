@@ -10,6 +10,7 @@ import dataclasses
 import os
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -71,17 +72,24 @@ def build_method(spec: dict[str, Any]):
     return make_method(cls, device=spec.get("device", "auto"), seed=spec["train_seed"], **overrides), overrides
 
 
-def run_job(spec: dict[str, Any]) -> dict[str, Any]:
-    """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write."""
+def run_job(spec: dict[str, Any], out: Path | None = None, on_checkpoint: Callable[[Path], None] | None = None,
+            record: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Train (resuming from the job folder's checkpoint), evaluate on the test seeds and the sweep, write.
+
+    :param out: the folder written (default ``spec["job_dir"]``; a Ray job writes its node's scratch folder).
+    :param on_checkpoint: passed to ``train``: called after each checkpoint.
+    :param record: the spec ``config.json`` records (default ``spec``): a Ray job runs a copy whose scenario and
+        plugin paths name its own copies of those files, and records the run's.
+    """
     set_threads(int(os.environ.get("COIN_BENCH_THREADS", "1")))
     if spec.get("scenario_file"):  # a scenario file: known by its name here and in the processes it spawns
         from coin_sumo.scenarios import register_scenario_file
 
         register_scenario_file(spec["scenario_file"], spec["scenario"])
-    out = Path(spec["job_dir"])
+    out = Path(out if out is not None else spec["job_dir"])
     out.mkdir(parents=True, exist_ok=True)
     with JobLock(out):
-        return _run_job(spec, out)
+        return _run_job(spec, out, on_checkpoint, record if record is not None else spec)
 
 
 class JobLock:
@@ -108,7 +116,8 @@ class JobLock:
             self.fh.close()
 
 
-def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+def _run_job(spec: dict[str, Any], out: Path, on_checkpoint: Callable[[Path], None] | None,
+             record: dict[str, Any]) -> dict[str, Any]:
     import json
 
     from coin_sumo.evaluate import episode_rows, evaluate, write_episodes, write_evaluation
@@ -116,14 +125,15 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
 
     t0 = time.time()
     method, used_config = build_method(spec)
-    atomic_write_json(out / "config.json", {**spec, "method_config_used": used_config,
+    atomic_write_json(out / "config.json", {**record, "method_config_used": used_config,
                                             "method_config_full": dataclasses.asdict(method.config)})
 
     def progress(row: dict[str, Any]) -> None:
         atomic_write_json(out / "progress.json", {"env_steps": row["env_steps"], "total": spec["train_env_steps"]})
 
     trained = train(method, spec["scenario"], spec["train_env_steps"], spec["train_seed"], out,
-                    env_overrides=spec["train_env"], checkpoint_every=spec["checkpoint_every"], progress=progress)
+                    env_overrides=spec["train_env"], checkpoint_every=spec["checkpoint_every"], progress=progress,
+                    on_checkpoint=on_checkpoint)
     progress({"env_steps": trained["env_steps"]})
 
     k = spec["train_seed"]
@@ -158,10 +168,11 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     return summary
 
 
-def run_job_captured(spec: dict[str, Any]) -> dict[str, Any]:
-    """run_job that never raises: failures come back as {"state": "failed", "error": one line}."""
+def run_job_captured(spec: dict[str, Any], out: Path | None = None, **kwargs: Any) -> dict[str, Any]:
+    """run_job that never raises: failures come back as {"state": "failed", "error": one line}; the traceback
+    goes to ``error.txt`` in the folder the job writes."""
     try:
-        return run_job(spec)
+        return run_job(spec, out, **kwargs)
     except BaseException as exc:  # noqa: BLE001 - everything a job can throw is reported the same way
         if isinstance(exc, KeyboardInterrupt):
             raise
@@ -170,12 +181,12 @@ def run_job_captured(spec: dict[str, Any]) -> dict[str, Any]:
         else:
             line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
         try:  # the traceback for whoever debugs it; on a full disk this may fail too, and that is fine
-            out = Path(spec["job_dir"])
-            out.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(out / "error.txt", traceback.format_exc())
+            where = Path(out if out is not None else spec["job_dir"])
+            where.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(where / "error.txt", traceback.format_exc())
         except OSError:
             pass
-        out = {"state": "failed", "error": line}
+        failed = {"state": "failed", "error": line}
         if isinstance(exc, OSError) and exc.errno is not None:
-            out["errno"] = exc.errno  # the caller's retry rule: a full disk is not cured by retrying
-        return out
+            failed["errno"] = exc.errno  # the caller's retry rule: a full disk is not cured by retrying
+        return failed

@@ -242,13 +242,18 @@ class Progress:
 
 
 def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", workers: int = 1,
-            ray_address: str | None = None, quiet: bool = False) -> dict[str, Any]:
-    """Run (or resume) the jobs of `resolved` in the store at `root`; return the final manifest."""
+            ray_address: str | None = None, quiet: bool = False, storage: str | None = None) -> dict[str, Any]:
+    """Run (or resume) the jobs of `resolved` in the store at `root`; return the final manifest.
+
+    ``storage`` (Ray only): the checkpoint storage, a path or fsspec URL every node reaches (see
+    ``coin_sumo.bench.remote``)."""
     from coin_sumo.bench.executors import LocalExecutor, RayExecutor
 
     root = Path(root).resolve()
+    run_storage = _checkpoint_storage(storage, executor_name, ray_address, resolved, root, quiet)
     # the executor first: a missing Ray cluster is reported before anything is written
-    executor = RayExecutor(workers, ray_address) if executor_name == "ray" else LocalExecutor(workers)
+    executor = (RayExecutor(workers, ray_address, run_storage) if executor_name == "ray"
+                else LocalExecutor(workers))
     device = str(resolved.get("device", "auto"))
     if executor_name == "ray" and device.startswith("cuda") and getattr(executor, "gpus", 0) < 1:
         raise RunError(f"--device {device}: the Ray cluster at {ray_address or 'local'} has no GPU; "
@@ -265,6 +270,27 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
                          "there is space") from None
     finally:
         store.close()
+
+
+def _checkpoint_storage(storage: str | None, executor_name: str, ray_address: str | None,
+                        resolved: dict[str, Any], root: Path, quiet: bool) -> str | None:
+    """The run's folder in the checkpoint storage, checked writable; None without --storage (a Ray cluster's
+    retried job then trains from zero, which is said once)."""
+    from coin_sumo.bench.remote import StorageError, check_storage, run_storage
+
+    if storage is None:
+        if executor_name == "ray" and ray_address and not quiet:
+            print("coin-bench: warning: no --storage: each job's checkpoints stay on its node, so a job whose node "
+                  "is lost starts again from zero", file=sys.stderr)
+        return None
+    if executor_name != "ray":
+        raise RunError("--storage is for --executor ray (the local executor keeps checkpoints in the store)")
+    url = run_storage(storage, resolved, root)
+    try:
+        check_storage(url)
+    except StorageError as exc:
+        raise RunError(str(exc)) from None
+    return url
 
 
 def _free_bytes(root: Path) -> int:
@@ -305,6 +331,16 @@ def _stop_on_full_disk(entry: dict[str, Any], result: dict[str, Any], running: d
     left = sum(1 for e in states.values() if e["state"] in ("pending", "interrupted"))
     return (f"the disk is full ({_free_text(root)} free at {root}): stopped with {left} jobs not run; "
             "finished jobs are kept, and the same command resumes once there is space")
+
+
+def _take_files(store: ResultsStore, spec: dict[str, Any], result: dict[str, Any]) -> None:
+    """Write the files a job sent back (a Ray job) into the store; a job that says done but whose
+    result.json is not in the store counts as failed."""
+    files = result.pop("files", None)
+    if files is not None:
+        store.write_job_files(spec["id"], files)
+    if result.get("state") == "done" and not store.job_done(spec["id"]):
+        result.update(state="failed", error="the job reported done but its result.json is not in the store")
 
 
 def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
@@ -348,6 +384,7 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
             for spec, result in events:
                 entry = states[spec["id"]]
                 running.pop(spec["id"], None)
+                _take_files(store, spec, result)
                 if result.get("state") == "done":
                     entry.update(state="done", error=None, wall_s=result.get("wall_s"),
                                  finished=time.strftime("%Y-%m-%dT%H:%M:%S"))

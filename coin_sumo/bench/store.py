@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from coin_sumo.atomic import _jsonable, atomic_write_json, atomic_write_text
+from coin_sumo.atomic import _jsonable, atomic_write_bytes, atomic_write_json, atomic_write_text
 from coin_sumo.bench.config import diff, dump_toml
 
 MANIFEST = "manifest.json"
@@ -215,6 +215,18 @@ class ResultsStore:
 
     def job_dir(self, jid: str) -> Path:
         return self.root / "jobs" / jid
+
+    def write_job_files(self, jid: str, files: dict[str, bytes]) -> None:
+        """Write the files a job sent back (a Ray job on another node writes only its own scratch folder)
+        into its job folder, each atomically and ``result.json`` last, so the folder reads as finished only
+        once everything else is in; a name that would leave the folder is refused."""
+        out = self.job_dir(jid).resolve()
+        for name in sorted(files, key=lambda n: n == "result.json"):
+            path = (out / name).resolve()
+            if out not in path.parents:
+                raise StoreError(f"job {jid} sent back a file outside its folder: {name!r}")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(path, files[name])
 
     def job_done(self, jid: str) -> bool:
         """A job is finished when its result file exists and parses (written last, atomically)."""
