@@ -13,11 +13,15 @@ import pytest
 import torch
 
 from method_harness import COLLISION_HEADER, TEST_EPISODE_HEADER, csv_header, csv_rows
+from netns import in_loopback_netns, netns_available
+from store_compare import store_differences
 
 from coin_sumo.bench.jobs import paired_env_seed
 
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason="Ray not installed (it comes with the [test] extra: pip install -e '.[test]')")
+needs_netns = pytest.mark.skipif(not netns_available(), reason="Ray runs its nodes in a loopback-only network "
+                                 "namespace (unshare -n), which this user may not create")
 
 #: TINY: short training episodes (agents live <= 20 steps, none spawn after step 10), so the 150 training
 #: steps hold several episodes and checkpoints are written mid-run, at episode ends
@@ -42,8 +46,10 @@ class BrokenNaN(ITD3):
 '''
 
 
-def cli(*args, timeout=900, env=None):
-    return subprocess.run([sys.executable, "-m", "coin_sumo.cli", *args], capture_output=True, text=True,
+def cli(*args, timeout=900, env=None, netns=False):
+    """The CLI in a subprocess; ``netns``: in a network namespace with only loopback (the Ray tests)."""
+    cmd = [sys.executable, "-m", "coin_sumo.cli", *args]
+    return subprocess.run(in_loopback_netns(cmd) if netns else cmd, capture_output=True, text=True,
                           timeout=timeout, env=env)
 
 
@@ -234,11 +240,10 @@ def test_dry_run_prints_the_plan():
 
 
 @needs_ray
+@needs_netns
 def test_ray_executor_matches_local(reference_run, tmp_path):
     out = tmp_path / "ray"
     res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out),
-              "--executor", "ray", "--workers", "2")
+              "--executor", "ray", "--workers", "2", netns=True)
     assert res.returncode == 0, res.stderr
-    for jid in ("itd3__bottleneck__seed0", "traco__bottleneck__seed0"):
-        assert csv_rows(out / "jobs" / jid / "test_episodes.csv") == \
-            csv_rows(reference_run / "jobs" / jid / "test_episodes.csv"), jid
+    assert store_differences(reference_run, out) == []  # every file the local executor writes, wall times aside

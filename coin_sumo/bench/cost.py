@@ -200,6 +200,116 @@ def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str
             "test_env_steps": sum(_test_steps(j) for j in jobs)}
 
 
+#: resident memory of a job process beside its networks and replay: Python, torch, libsumo and one simulation
+#: (max RSS of a short itd3 job with a 2,000-transition replay on the bottleneck, this project's machine)
+PROCESS_BYTES = 530 * 2**20
+#: trajectories.json bytes per agent per test episode step (measured on the bottleneck)
+TRAJECTORY_BYTES_PER_AGENT_STEP = 66
+#: train_log.csv bytes per row (one row per training episode)
+LOG_ROW_BYTES = 160
+#: a method is built with at most this replay capacity to weigh it (the bytes per transition do not change)
+_PROBE_CAPACITY = 1000
+
+
+def _nbytes(x: Any) -> int:
+    """Bytes of the tensors and arrays in a (nested) state dict."""
+    import numpy as np
+    import torch
+
+    if isinstance(x, torch.Tensor):
+        return x.numel() * x.element_size()
+    if isinstance(x, np.ndarray):
+        return int(x.nbytes)
+    if isinstance(x, dict):
+        return sum(_nbytes(v) for v in x.values())
+    if isinstance(x, (list, tuple)):
+        return sum(_nbytes(v) for v in x)
+    return 0
+
+
+def method_footprint(method_cls: type, method_config: dict[str, Any]) -> dict[str, Any]:
+    """Bytes of one job's method at the run's config: ``state`` (networks, target networks, optimiser moments:
+    a checkpoint without its replay), ``replay`` (the full replay: a long job fills it) and whether the
+    checkpoints hold the replay. The method is built on the CPU with a small replay and weighed."""
+    from coin_sumo.methods.registry import make_method
+
+    fields = {f.name for f in dataclasses.fields(method_cls.Config)}
+    over = {k: v for k, v in method_config.items() if k in fields}
+    capacity = int(over.get("buffer_size", getattr(method_cls.Config(), "buffer_size", 0) or 0))
+    if "buffer_size" in fields:
+        over["buffer_size"] = max(1, min(capacity, _PROBE_CAPACITY))
+    keeps_replay = bool(over.pop("checkpoint_replay", getattr(method_cls.Config(), "checkpoint_replay", False)))
+    m = make_method(method_cls, device="cpu", seed=0, **over)
+    per_row = m.replay_bytes_per_agent_transition() if hasattr(m, "replay_bytes_per_agent_transition") else 0.0
+    return {"state": _nbytes(m.state_dict()), "replay": int(per_row * capacity), "checkpoint_replay": keeps_replay}
+
+
+def job_footprint(job: dict[str, Any], method: dict[str, Any]) -> dict[str, float]:
+    """Memory and disk of one job, from its method's footprint: memory = process + state + replay; disk =
+    checkpoint (state, and the replay where the checkpoints keep it) + log + trajectories of its test episodes."""
+    checkpoint = method["state"] + (method["replay"] if method["checkpoint_replay"] else 0)
+    horizon = int(job.get("train_env", {}).get("horizon", 1000))
+    log = LOG_ROW_BYTES * max(1, job["train_env_steps"] // max(horizon, 1))
+    test_steps = len(job["test_seeds"]) * int(job.get("test_env", {}).get("horizon", 1000))
+    trajectories = TRAJECTORY_BYTES_PER_AGENT_STEP * _agents(job) * test_steps
+    return {"memory": PROCESS_BYTES + method["state"] + method["replay"], "checkpoint": checkpoint,
+            "disk": checkpoint + log + trajectories, "trajectories": trajectories}
+
+
+def footprint(jobs: list[dict[str, Any]], classes: dict[str, type], workers: int) -> dict[str, Any]:
+    """The largest job's memory and disk, the store's disk, and the checkpoint storage's peak (the running
+    jobs' checkpoints: a finished job's is deleted) and the memory of ``workers`` jobs at once."""
+    methods: dict[str, dict[str, Any]] = {}
+    per_job = []
+    for j in jobs:
+        if j["method"] not in methods:
+            methods[j["method"]] = method_footprint(classes[j["method"]], j["method_config"])
+        per_job.append(job_footprint(j, methods[j["method"]]))
+    at_once = min(max(workers, 1), len(per_job))
+    largest = max(per_job, key=lambda f: f["memory"], default=None)
+    return {"largest": largest, "store": sum(f["disk"] for f in per_job),
+            "storage_peak": sum(sorted((f["checkpoint"] for f in per_job), reverse=True)[:at_once]),
+            "memory_at_once": sum(sorted((f["memory"] for f in per_job), reverse=True)[:at_once]),
+            "at_once": at_once, "keeps_replay": sorted(m for m, f in methods.items() if f["checkpoint_replay"])}
+
+
+def human_bytes(n: float) -> str:
+    """Bytes in the unit a person sizes a disk or a node in."""
+    for unit, size in (("TB", 2**40), ("GB", 2**30), ("MB", 2**20)):
+        if n >= size:
+            return f"{n / size:,.1f} {unit}"
+    return f"{n / 2**10:,.0f} kB"
+
+
+def format_footprint(fp: dict[str, Any], executor: str, workers: int) -> list[str]:
+    """The dry run's memory and disk lines."""
+    big = fp["largest"]
+    if big is None:
+        return []
+    lines = [f"    per job (the largest): memory about {human_bytes(big['memory'])} (a {human_bytes(PROCESS_BYTES)} "
+             f"process with its networks and full replay), disk about {human_bytes(big['disk'])} (checkpoint "
+             f"{human_bytes(big['checkpoint'])}, test trajectories {human_bytes(big['trajectories'])})",
+             f"    store: about {human_bytes(fp['store'])} on the driver's disk; {fp['at_once']} jobs at once need about "
+             f"{human_bytes(fp['memory_at_once'])} of memory"
+             + (" on the nodes" if executor == "ray" else "")]
+    if executor == "ray":
+        lines.append(f"    checkpoint storage (--storage): about {human_bytes(fp['storage_peak'])} at most (the running "
+                     "jobs' checkpoints; a finished job's is deleted)"
+                     + (f"; {', '.join(fp['keeps_replay'])} keep the replay in theirs" if fp["keeps_replay"] else ""))
+    return lines
+
+
+def gpu_line(cal: dict[str, Any], device: str) -> str:
+    """What a GPU per worker changes, where the calibration measured one; else that none was measured."""
+    measured = str(cal.get("device", "cpu"))
+    if measured.startswith("cuda"):
+        return (f"    GPU: rates measured on {cal.get('gpu', measured)}; the estimate above assumes a GPU per worker "
+                "(the env stays on the CPU)")
+    return ("    GPU: no GPU measured (the rates are CPU rates); --device cuda moves the TD3 family's updates and "
+            "replay sampling to the card, the env stays on the CPU" + (", so the estimate for this run's CUDA jobs "
+            "is a CPU one" if _job_device(device).startswith("cuda") else ""))
+
+
 def _agents(job: dict[str, Any]) -> int:
     """The agents of a job's training frames: the scenario's initial agent count (a built-in or a user's scenario)."""
     from coin_sumo.scenarios import get_scenario
@@ -218,11 +328,13 @@ def dry_run_cost(jobs: list[dict[str, Any]], methods: list[str], calibration: st
     if calibration is None and not USER_CALIBRATION.is_file() and not DEFAULT_CALIBRATION.is_file():
         return "  estimated cost: no calibration file; `coin-bench perf --only methods` writes one"
     cal, path = load_calibration(calibration)
-    est = estimate(jobs, {m: get_method(m) for m in methods}, cal, executor, workers, device)
-    text = format_estimate(est, cal, path)
+    classes = {m: get_method(m) for m in methods}
+    est = estimate(jobs, classes, cal, executor, workers, device)
+    lines = [format_estimate(est, cal, path), *format_footprint(footprint(jobs, classes, est["slots"]), executor,
+                                                                 workers), gpu_line(cal, device)]
     if _job_device(device).startswith("cuda") and str(cal.get("device", "cpu")) == "cpu":
-        text += "\n    note: the jobs will run on CUDA but the calibration was measured on a CPU"
-    return text
+        lines.append("    note: the jobs will run on CUDA but the calibration was measured on a CPU")
+    return "\n".join(lines)
 
 
 def human_hours(hours: float) -> str:
@@ -358,12 +470,18 @@ __all__ = [
     "calibration_from_perf",
     "cpu_model",
     "estimate",
+    "footprint",
     "format_estimate",
+    "format_footprint",
+    "gpu_line",
+    "human_bytes",
     "human_hours",
+    "job_footprint",
     "job_setting",
     "load_calibration",
     "makespan",
     "measure_update_costs",
+    "method_footprint",
     "write_calibration",
 ]
 

@@ -147,7 +147,8 @@ class RayExecutor:
                 if address:
                     ray.init(address=address, log_to_driver=False, include_dashboard=False)
                 else:
-                    ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
+                    # "local": a new instance of our own, even where another one's address file is in /tmp/ray
+                    ray.init(address="local", num_cpus=workers, log_to_driver=False, include_dashboard=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise RuntimeError(f"cannot reach the Ray cluster at {address or 'local'}: "
                                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
