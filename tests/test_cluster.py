@@ -53,7 +53,8 @@ ARGS = ["--methods", "itd3", "--scenarios", "bottleneck", "--profile", "smoke",
 #: a lost node noticed within about a second, not Ray's default of many; a worker process given minutes to
 #: start on a loaded core
 SYSTEM_CONFIG = {"health_check_failure_threshold": 2, "health_check_period_ms": 500,
-                 "health_check_initial_delay_ms": 0, "worker_register_timeout_seconds": 300}
+                 "health_check_initial_delay_ms": 0, "worker_register_timeout_seconds": 300,
+                 "agent_register_timeout_ms": 300_000}
 #: how long a starting node may take to register (Ray waits 30 s, too little for a shared, loaded core)
 NODE_START_S = 300
 TIMEOUT = 1500
@@ -100,6 +101,8 @@ class LocalCluster:
         from ray.cluster_utils import Cluster
 
         ray._private.services.get_node = _patient(ray._private.services.get_node)
+        # a raylet waits this long for its node's agents (Python processes, slow to start on a loaded core)
+        os.environ.setdefault("RAY_agent_register_timeout_ms", str(SYSTEM_CONFIG["agent_register_timeout_ms"]))
 
         self.base = base
         self.cluster = Cluster(initialize_head=True, head_node_args={

@@ -166,3 +166,45 @@ def test_the_paper_profile_follows_algorithm_1_and_quick_keeps_the_cheap_schedul
                                         (24 * 800, "2.2 years")])
 def test_durations_are_printed_in_the_unit_a_person_plans_in(hours, text):
     assert cost.human_hours(hours) == text
+
+
+def test_a_full_replay_checkpoint_weighs_what_the_dry_run_says(tmp_path):
+    """An itd3 of 3,000 transitions keeping its replay in its checkpoints: its replay filled past capacity with
+    synthetic frames and a real checkpoint written; the file's size is the footprint's state + replay (within
+    3 %: torch's file headers), and the replay's part is the buffer's own arrays at full capacity."""
+    from coin_sumo.bench.perf.frames import BENCH_FRAMES, synthetic_frames
+    from coin_sumo.methods.registry import get_method, make_method
+    from coin_sumo.train import save_checkpoint
+
+    conf = {"buffer_size": 3000, "checkpoint_replay": True}
+    fp = cost.method_footprint(get_method("itd3"), conf)
+    m = make_method("itd3", device="cpu", seed=0, **conf)
+    for f in synthetic_frames(400, 20, 0, **BENCH_FRAMES):
+        m.observe(f)
+    assert m.replay.high == m.replay.capacity  # full: every row is in the checkpoint
+    save_checkpoint(tmp_path / "c.pt", m, "bottleneck", 400, 1)
+    assert fp["checkpoint_replay"] and fp["replay"] == m.replay.nbytes()
+    assert abs(os.path.getsize(tmp_path / "c.pt") - (fp["state"] + fp["replay"])) < 0.03 * os.path.getsize(tmp_path / "c.pt")
+    assert not cost.method_footprint(get_method("itd3"), {"buffer_size": 3000})["checkpoint_replay"]
+
+
+def test_dry_run_for_a_cluster_sizes_memory_disk_and_storage(tmp_path, capsys):
+    """The per-job memory and disk, the store, and on Ray the checkpoint storage's peak: the running jobs'
+    checkpoints (4 workers of 6 jobs: the 4 largest); a CPU calibration says no GPU was measured."""
+    cal = write_cal(tmp_path / "cal.json")
+    extra = ["--set", "method_config.buffer_size=3000", "--set", "method_config.checkpoint_replay=true"]
+    code, out, err = dry_run(capsys, cal, *extra, "--executor", "ray", "--workers", "4")
+    assert code == 0, err
+    assert re.search(r"per job \(the largest\): memory about [\d.]+ MB .*disk about [\d.]+ MB", out)
+    assert re.search(r"store: about [\d.]+ MB on the driver's disk; 4 jobs at once need about [\d.]+ (MB|GB) of "
+                     r"memory on the nodes", out)
+    line = method_line(out, "checkpoint")
+    assert "checkpoint storage (--storage)" in line and "coin, itd3 keep the replay in theirs" in line
+    assert "GPU: no GPU measured" in out
+    code, out, err = dry_run(capsys, cal, *extra, "--workers", "2")
+    assert code == 0 and "checkpoint storage" not in out and "store: about" in out
+
+
+def test_sizes_in_human_units():
+    assert [cost.human_bytes(n) for n in (512, 3 * 2**10, 3 * 2**20, 1.5 * 2**30, 2.3 * 2**40)] == \
+        ["512 B", "3 kB", "3.0 MB", "1.5 GB", "2.3 TB"]

@@ -278,7 +278,7 @@ def human_bytes(n: float) -> str:
     for unit, size in (("TB", 2**40), ("GB", 2**30), ("MB", 2**20)):
         if n >= size:
             return f"{n / size:,.1f} {unit}"
-    return f"{n / 2**10:,.0f} kB"
+    return f"{n / 2**10:,.0f} kB" if n >= 2**10 else f"{int(n)} B"
 
 
 def format_footprint(fp: dict[str, Any], executor: str, workers: int) -> list[str]:
