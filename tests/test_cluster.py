@@ -31,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-from netns import LOOPBACK, in_loopback_netns, netns_available
+from netns import LOOPBACK, RAY_PATIENT_ENV, in_loopback_netns, netns_available
 from store_compare import store_differences
 
 from coin_sumo.bench.remote import SCRATCH_ENV
@@ -53,8 +53,7 @@ ARGS = ["--methods", "itd3", "--scenarios", "bottleneck", "--profile", "smoke",
 #: a lost node noticed within about a second, not Ray's default of many; a worker process given minutes to
 #: start on a loaded core
 SYSTEM_CONFIG = {"health_check_failure_threshold": 2, "health_check_period_ms": 500,
-                 "health_check_initial_delay_ms": 0, "worker_register_timeout_seconds": 300,
-                 "agent_register_timeout_ms": 300_000}
+                 "health_check_initial_delay_ms": 0, "worker_register_timeout_seconds": 300}
 #: how long a starting node may take to register (Ray waits 30 s, too little for a shared, loaded core)
 NODE_START_S = 300
 TIMEOUT = 1500
@@ -67,7 +66,7 @@ def test_cluster_checks_run_in_a_loopback_only_network_namespace():
     if not netns_available():
         pytest.skip("needs a network namespace (unshare -n: root or user namespaces)")
     ray_tmp = tempfile.mkdtemp(prefix="cbray", dir="/tmp")  # short: Ray's socket paths live under it
-    env = {**os.environ, INNER_ENV: "1", "RAY_TMPDIR": ray_tmp}
+    env = {**os.environ, **RAY_PATIENT_ENV, INNER_ENV: "1", "RAY_TMPDIR": ray_tmp}
     res = subprocess.run(in_loopback_netns([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
                                             "-m", "cluster", __file__]),
                          capture_output=True, text=True, timeout=TIMEOUT + 600, env=env)
@@ -101,8 +100,8 @@ class LocalCluster:
         from ray.cluster_utils import Cluster
 
         ray._private.services.get_node = _patient(ray._private.services.get_node)
-        # a raylet waits this long for its node's agents (Python processes, slow to start on a loaded core)
-        os.environ.setdefault("RAY_agent_register_timeout_ms", str(SYSTEM_CONFIG["agent_register_timeout_ms"]))
+        for k, v in RAY_PATIENT_ENV.items():  # inherited by every node's raylet
+            os.environ.setdefault(k, v)
 
         self.base = base
         self.cluster = Cluster(initialize_head=True, head_node_args={

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from method_harness import COLLISION_HEADER, TEST_EPISODE_HEADER, csv_header, csv_rows
-from netns import in_loopback_netns, netns_available
+from netns import RAY_PATIENT_ENV, in_loopback_netns, netns_available
 from store_compare import store_differences
 
 from coin_sumo.bench.jobs import paired_env_seed
@@ -244,6 +244,6 @@ def test_dry_run_prints_the_plan():
 def test_ray_executor_matches_local(reference_run, tmp_path):
     out = tmp_path / "ray"
     res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out),
-              "--executor", "ray", "--workers", "2", netns=True)
+              "--executor", "ray", "--workers", "2", netns=True, env={**os.environ, **RAY_PATIENT_ENV})
     assert res.returncode == 0, res.stderr
     assert store_differences(reference_run, out) == []  # every file the local executor writes, wall times aside
