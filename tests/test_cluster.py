@@ -9,8 +9,8 @@ Checkpoints go to ``--storage`` (a folder every node reaches, as a bucket would 
 store with the local executor's, file by file (``store_compare``):
 
 * a run across the nodes writes the same store;
-* a worker node killed in the middle of a job: Ray runs the task again on a fresh node, it resumes from the
-  stored checkpoint (not from zero), and the store is still the same;
+* a worker node killed in the middle of a job: Ray runs the task again on the other node, it resumes from
+  the stored checkpoint (not from zero), and the store is still the same;
 * a driver SIGKILLed in the middle of the run and started again resumes the same store.
 
 Minutes of CPU (a Ray cluster and six short jobs), so the group is marked ``cluster`` and left out of the
@@ -209,15 +209,16 @@ def test_a_run_across_nodes_writes_the_local_executors_store(cluster, reference,
 
 @inner
 def test_a_node_lost_mid_job_is_survived_and_the_job_resumes(cluster, reference, tmp_path):
-    """A worker node is SIGKILLed once its job stored a checkpoint; Ray runs the task again on a new node, it
-    resumes from that checkpoint (its result says from which env step), and the store is the same."""
+    """A worker node is SIGKILLed once its job stored a checkpoint; Ray runs the task again on the other node,
+    it resumes from that checkpoint (its result says from which env step), and the store is the same. (No
+    node is added in its place: a node started on a loaded core can miss Ray's fixed 15 s wait for its
+    agents, and the test would then check the machine's load, not the executor.)"""
     real, seen, storage = tmp_path / "real", tmp_path / "seen", tmp_path / "storage"
     proc = driver(cluster, real, seen, storage)
     jid = first_checkpoint(proc, storage).parent.name
     victim = cluster.node_running(jid)
     assert victim is not None, f"job {jid} stored a checkpoint but runs on no node"
-    cluster.kill(victim)
-    cluster.add(f"{victim}2")
+    cluster.kill(victim)  # the other node takes the task once its own job is done
     finish(proc)
     check_store(reference, real, seen, cluster, storage)
     assert resumed(real / "store")[jid] > 0
