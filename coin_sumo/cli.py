@@ -211,8 +211,9 @@ def _add_run(sub: Any) -> None:
                         "on a local Ray instance or the cluster at --ray-address")
     p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
     p.add_argument("--storage", metavar="URI",
-                   help="ray executor: where jobs keep their checkpoints, a path or an fsspec URL (s3://..., gs://...) "
-                        "every node can reach; a job retried after a lost node resumes from there (see docs/cluster.md)")
+                   help="ray executor: where jobs keep their checkpoints, a path or an fsspec URL (s3://..., "
+                        "gs://...) every node can reach; a job retried after a lost node resumes from there "
+                        "(see docs/cluster.md)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="where the methods' networks and updates run (the env is always on the CPU); auto = CUDA "
                         "where torch sees a GPU, else the CPU")

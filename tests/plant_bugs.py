@@ -80,7 +80,8 @@ PLANTS = (
           '"replay": int(per_row * over.get("buffer_size", 0))', ("tests/test_dry_run.py", "-k", "weighs")),
     Plant("driver-skips-a-returned-file", "coin_sumo/bench/store.py",
           "            path = (out / name).resolve()\n",
-          "            if name == \"sweep.csv\":\n                continue\n            path = (out / name).resolve()\n",
+          "            if name == \"sweep.csv\":\n                continue\n"
+          "            path = (out / name).resolve()\n",
           ("tests/test_run.py", "-k", "ray_executor_matches_local")),
     Plant("retried-task-does-not-resume", "coin_sumo/bench/remote.py",
           "            if storage:\n                fetch_checkpoint(storage, out)",

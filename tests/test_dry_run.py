@@ -184,7 +184,8 @@ def test_a_full_replay_checkpoint_weighs_what_the_dry_run_says(tmp_path):
     assert m.replay.high == m.replay.capacity  # full: every row is in the checkpoint
     save_checkpoint(tmp_path / "c.pt", m, "bottleneck", 400, 1)
     assert fp["checkpoint_replay"] and fp["replay"] == m.replay.nbytes()
-    assert abs(os.path.getsize(tmp_path / "c.pt") - (fp["state"] + fp["replay"])) < 0.03 * os.path.getsize(tmp_path / "c.pt")
+    size = os.path.getsize(tmp_path / "c.pt")
+    assert abs(size - (fp["state"] + fp["replay"])) < 0.03 * size
     assert not cost.method_footprint(get_method("itd3"), {"buffer_size": 3000})["checkpoint_replay"]
 
 

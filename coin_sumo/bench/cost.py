@@ -289,12 +289,12 @@ def format_footprint(fp: dict[str, Any], executor: str, workers: int) -> list[st
     lines = [f"    per job (the largest): memory about {human_bytes(big['memory'])} (a {human_bytes(PROCESS_BYTES)} "
              f"process with its networks and full replay), disk about {human_bytes(big['disk'])} (checkpoint "
              f"{human_bytes(big['checkpoint'])}, test trajectories {human_bytes(big['trajectories'])})",
-             f"    store: about {human_bytes(fp['store'])} on the driver's disk; {fp['at_once']} jobs at once need about "
-             f"{human_bytes(fp['memory_at_once'])} of memory"
+             f"    store: about {human_bytes(fp['store'])} on the driver's disk; {fp['at_once']} jobs at once need "
+             f"about {human_bytes(fp['memory_at_once'])} of memory"
              + (" on the nodes" if executor == "ray" else "")]
     if executor == "ray":
-        lines.append(f"    checkpoint storage (--storage): about {human_bytes(fp['storage_peak'])} at most (the running "
-                     "jobs' checkpoints; a finished job's is deleted)"
+        lines.append(f"    checkpoint storage (--storage): about {human_bytes(fp['storage_peak'])} at most (the "
+                     "running jobs' checkpoints; a finished job's is deleted)"
                      + (f"; {', '.join(fp['keeps_replay'])} keep the replay in theirs" if fp["keeps_replay"] else ""))
     return lines
 
