@@ -163,6 +163,7 @@ def _run_job(spec: dict[str, Any], out: Path, on_checkpoint: Callable[[Path], No
     summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
                "resumed_from_env_steps": trained["resumed_from_env_steps"],
                "test_episodes": len(result["episodes"]), "sweep_episodes": len(sweep_rows),
+               "device": str(method.device),  # where the networks ran: "auto" resolved on the job's node
                "wall_s": round(time.time() - t0, 2)}
     atomic_write_text(out / "result.json", json.dumps(summary, indent=1))
     return summary
