@@ -55,7 +55,7 @@ ARGS = ["--methods", "itd3", "--scenarios", "bottleneck", "--profile", "smoke",
 SYSTEM_CONFIG = {"health_check_failure_threshold": 2, "health_check_period_ms": 500,
                  "health_check_initial_delay_ms": 0, "worker_register_timeout_seconds": 300}
 #: how long a starting node may take to register (Ray waits 30 s, too little for a shared, loaded core)
-NODE_START_S = 300
+NODE_START_S = 90
 TIMEOUT = 1500
 
 
@@ -92,6 +92,19 @@ def _patient(get_node):
     return lookup
 
 
+def _started(start, tries: int = 3):
+    """``start()``, tried again when the node it starts gives up on its own agents: a raylet waits a fixed 15 s
+    or so for its metrics agent (a Python process) to write its port file, which a loaded core can miss; the
+    raylet then exits, taking its agents with it, and a new try starts afresh."""
+    for i in range(tries):
+        try:
+            return start()
+        except Exception as exc:  # noqa: BLE001 - Ray raises a bare Exception for a node that did not start
+            if "timed out during startup" not in str(exc) or i == tries - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
 class LocalCluster:
     """A head and worker nodes; ``add`` starts a worker node with its own scratch root."""
 
@@ -104,8 +117,8 @@ class LocalCluster:
             os.environ.setdefault(k, v)
 
         self.base = base
-        self.cluster = Cluster(initialize_head=True, head_node_args={
-            "num_cpus": 0, "node_ip_address": LOOPBACK, "include_dashboard": False, "_system_config": SYSTEM_CONFIG})
+        self.cluster = _started(lambda: Cluster(initialize_head=True, head_node_args={
+            "num_cpus": 0, "node_ip_address": LOOPBACK, "include_dashboard": False, "_system_config": SYSTEM_CONFIG}))
         self.nodes: dict[str, tuple[object, Path]] = {}
 
     @property
@@ -117,7 +130,7 @@ class LocalCluster:
         scratch.mkdir()
         os.environ[SCRATCH_ENV] = str(scratch)  # the node's processes (and the jobs' workers) inherit it
         try:
-            node = self.cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK)
+            node = _started(lambda: self.cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK))
         finally:
             os.environ.pop(SCRATCH_ENV)
         self.nodes[name] = (node, scratch)
