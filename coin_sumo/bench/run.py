@@ -250,10 +250,13 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
     from coin_sumo.bench.executors import LocalExecutor, RayExecutor
 
     root = Path(root).resolve()
-    run_storage = _checkpoint_storage(storage, executor_name, ray_address, resolved, root, quiet)
+    run_storage = _checkpoint_storage(storage, executor_name, resolved, root)
     # the executor first: a missing Ray cluster is reported before anything is written
     executor = (RayExecutor(workers, ray_address, run_storage) if executor_name == "ray"
                 else LocalExecutor(workers))
+    if executor_name == "ray" and ray_address and run_storage is None and not quiet:  # said once it is reached
+        print("coin-bench: warning: no --storage: each job's checkpoints stay on its node, so a job whose node "
+              "is lost starts again from zero", file=sys.stderr)
     device = str(resolved.get("device", "auto"))
     if executor_name == "ray" and device.startswith("cuda") and getattr(executor, "gpus", 0) < 1:
         raise RunError(f"--device {device}: the Ray cluster at {ray_address or 'local'} has no GPU; "
@@ -272,16 +275,12 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
         store.close()
 
 
-def _checkpoint_storage(storage: str | None, executor_name: str, ray_address: str | None,
-                        resolved: dict[str, Any], root: Path, quiet: bool) -> str | None:
+def _checkpoint_storage(storage: str | None, executor_name: str, resolved: dict[str, Any], root: Path) -> str | None:
     """The run's folder in the checkpoint storage, checked writable; None without --storage (a Ray cluster's
-    retried job then trains from zero, which is said once)."""
+    retried job then trains from zero, which execute says once the cluster is reached)."""
     from coin_sumo.bench.remote import StorageError, check_storage, run_storage
 
     if storage is None:
-        if executor_name == "ray" and ray_address and not quiet:
-            print("coin-bench: warning: no --storage: each job's checkpoints stay on its node, so a job whose node "
-                  "is lost starts again from zero", file=sys.stderr)
         return None
     if executor_name != "ray":
         raise RunError("--storage is for --executor ray (the local executor keeps checkpoints in the store)")
