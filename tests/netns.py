@@ -10,9 +10,10 @@ import functools
 import subprocess
 
 LOOPBACK = "127.0.0.1"
-#: Ray's start-up waits, lengthened for a shared, loaded core: a raylet waits this long for its agents' port
-#: files (default 15 s) and their registration (Python processes, slow to import when the core is busy)
-RAY_PATIENT_ENV = {"RAY_raylet_start_wait_time_s": "300", "RAY_agent_register_timeout_ms": "300000"}
+#: Ray's wait for a node's agents (Python processes, slow to start when the core is busy), lengthened where
+#: this Ray reads it; the wait for the metrics agent's port file is fixed in some versions (the cluster tests
+#: then start the node again)
+RAY_PATIENT_ENV = {"RAY_agent_register_timeout_ms": "300000"}
 
 
 def in_loopback_netns(cmd: list[str]) -> list[str]:

@@ -147,14 +147,25 @@ class RayExecutor:
                 if address:
                     ray.init(address=address, log_to_driver=False, include_dashboard=False)
                 else:
-                    # "local": a new instance of our own, even where another one's address file is in /tmp/ray
-                    ray.init(address="local", num_cpus=workers, log_to_driver=False, include_dashboard=False)
+                    self._start_local(workers)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise RuntimeError(f"cannot reach the Ray cluster at {address or 'local'}: "
                                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         self.gpus = float(ray.cluster_resources().get("GPU", 0))
         self.storage = storage
         self.pending: dict[Any, dict[str, Any]] = {}
+
+    def _start_local(self, workers: int, tries: int = 2) -> None:
+        """A new local Ray instance of our own ("local": even where another one's address file is in /tmp/ray),
+        tried again once when its node gives up waiting for its own agents, as it can on a busy machine."""
+        for i in range(tries):
+            try:
+                self.ray.init(address="local", num_cpus=workers, log_to_driver=False, include_dashboard=False)
+                return
+            except Exception as exc:  # noqa: BLE001 - Ray raises a bare Exception for a node that did not start
+                if "timed out during startup" not in str(exc) or i == tries - 1:
+                    raise RuntimeError(str(exc)) from None
+                self.ray.shutdown()
 
     def run(self, jobs: list[dict[str, Any]], on_start=None, on_tick=None
             ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
