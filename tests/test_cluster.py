@@ -92,6 +92,21 @@ def _patient(get_node):
     return lookup
 
 
+def _agent_ports() -> dict[str, int]:
+    """Free ports for a node's agents: given their ports, a raylet does not wait for the agents (Python
+    processes, slow to start on a loaded core) to write them to files, a wait Ray caps at about 15 s."""
+    import socket
+
+    names = ("metrics_agent_port", "metrics_export_port", "runtime_env_agent_port", "dashboard_agent_listen_port")
+    socks = [socket.socket() for _ in names]
+    for s in socks:
+        s.bind((LOOPBACK, 0))
+    ports = {n: s.getsockname()[1] for n, s in zip(names, socks)}
+    for s in socks:
+        s.close()
+    return ports
+
+
 def _started(start, tries: int = 3):
     """``start()``, tried again when the node it starts gives up on its own agents: a raylet waits a fixed 15 s
     or so for its metrics agent (a Python process) to write its port file, which a loaded core can miss; the
@@ -118,7 +133,8 @@ class LocalCluster:
 
         self.base = base
         self.cluster = _started(lambda: Cluster(initialize_head=True, head_node_args={
-            "num_cpus": 0, "node_ip_address": LOOPBACK, "include_dashboard": False, "_system_config": SYSTEM_CONFIG}))
+            "num_cpus": 0, "node_ip_address": LOOPBACK, "include_dashboard": False, "_system_config": SYSTEM_CONFIG,
+            **_agent_ports()}))
         self.nodes: dict[str, tuple[object, Path]] = {}
 
     @property
@@ -130,7 +146,7 @@ class LocalCluster:
         scratch.mkdir()
         os.environ[SCRATCH_ENV] = str(scratch)  # the node's processes (and the jobs' workers) inherit it
         try:
-            node = _started(lambda: self.cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK))
+            node = _started(lambda: self.cluster.add_node(num_cpus=1, node_ip_address=LOOPBACK, **_agent_ports()))
         finally:
             os.environ.pop(SCRATCH_ENV)
         self.nodes[name] = (node, scratch)
