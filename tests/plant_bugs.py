@@ -66,6 +66,26 @@ PLANTS = (
           ("tests/test_stats.py", "-k", "cohen_dz")),
     Plant("resume-without-the-global-rngs", "coin_sumo/train.py", '        _set_rng_state(ckpt["rng"])\n', "",
           ("tests/test_train_loop.py", "-k", "global_random_streams")),
+    Plant("scenario-paths-not-rewritten", "coin_sumo/bench/remote.py",
+          "files[src.name] = _rewrite_paths(text, names, str(src)).encode()", "files[src.name] = text.encode()",
+          ("tests/test_remote.py", "-k", "travel")),
+    Plant("storage-without-the-log", "coin_sumo/bench/remote.py", "RESUME_FILES = (LOG_NAME, CHECKPOINT_NAME)",
+          "RESUME_FILES = (CHECKPOINT_NAME,)", ("tests/test_remote.py", "-k", "round_trip")),
+    Plant("job-files-outside-their-folder", "coin_sumo/bench/store.py", "if out not in path.parents:", "if False:",
+          ("tests/test_remote.py", "-k", "sends_back")),
+    Plant("storage-folder-ignores-the-config", "coin_sumo/bench/remote.py",
+          "json.dumps(resolved, sort_keys=True, default=str)", "json.dumps({}, sort_keys=True, default=str)",
+          ("tests/test_remote.py", "-k", "own")),
+    Plant("footprint-replay-at-the-probe-capacity", "coin_sumo/bench/cost.py", '"replay": int(per_row * capacity)',
+          '"replay": int(per_row * over.get("buffer_size", 0))', ("tests/test_dry_run.py", "-k", "weighs")),
+    Plant("driver-skips-a-returned-file", "coin_sumo/bench/store.py",
+          "            path = (out / name).resolve()\n",
+          "            if name == \"sweep.csv\":\n                continue\n"
+          "            path = (out / name).resolve()\n",
+          ("tests/test_run.py", "-k", "ray_executor_matches_local")),
+    Plant("retried-task-does-not-resume", "coin_sumo/bench/remote.py",
+          "            if storage:\n                fetch_checkpoint(storage, out)",
+          "            if False:\n                fetch_checkpoint(storage, out)", ("tests/test_cluster.py",)),
 )
 
 
