@@ -215,8 +215,8 @@ def _add_run(sub: Any) -> None:
                         "where torch sees a GPU, else the CPU")
     p.add_argument("--plugin", action="append", help="load a method from this .py file")
     p.add_argument("--dry-run", action="store_true", help="print the job plan, its size and estimated cost, run nothing")
-    p.add_argument("--calibration", help="training rates for --dry-run's estimate (default results/calibration.json "
-                   "if present, else the built-in one)")
+    p.add_argument("--calibration", help="training rates for --dry-run's estimate and the run's ETA (default "
+                   "results/calibration.json if present, else the built-in one)")
     p.set_defaults(func=_cmd_run)
 
 
@@ -237,7 +237,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(dry_run_cost(jobs, resolved["methods"], args.calibration, args.executor, args.workers, args.device))
         return 0
     t0 = time.time()
-    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address)
+    manifest = execute(resolved, out, args.executor, args.workers, args.ray_address, calibration=args.calibration)
     stopped = manifest.pop("stopped", None)
     failed = {jid: e for jid, e in manifest["jobs"].items() if e["state"] == "failed"}
     done = sum(1 for e in manifest["jobs"].values() if e["state"] == "done")
@@ -290,7 +290,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore")  # numeric warnings of degenerate data; what matters is reported
             rep = build_report(args.store, args.out, args.reference, args.reference_label, args.method, args.against,
                                args.alpha, args.seed, args.bootstrap_resamples, not args.no_figures, args.tsne_pairs,
-                               say=lambda s: print(s, file=sys.stderr))
+                               say=lambda s: print(s, file=sys.stderr),
+                               stage=lambda s: print(s, file=sys.stderr, flush=True))
     except ReportError as exc:
         print(f"coin-bench report: error: {exc}", file=sys.stderr)
         return 2

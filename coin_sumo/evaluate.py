@@ -86,8 +86,11 @@ def _py(v: Any) -> Any:
 
 def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agents: int | None = None,
              env_overrides: dict[str, Any] | None = None, record_trajectories: bool = True,
-             env_fn: Callable[[], Any] | None = None) -> dict[str, Any]:
+             env_fn: Callable[[], Any] | None = None,
+             progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Run ``method`` deterministically on each env seed in ``test_seeds``; one episode per seed.
+
+    ``progress`` is called with the number of episodes done after each one (the run's status line).
 
     :return: ``{"episodes": [row, ...], "trajectories": {seed: {agent: [(step, x, y), ...]}},
         "collisions": [{"seed", "agent", "step", "x", "y"}, ...], "off_roads": [the same, where cars left the
@@ -115,6 +118,8 @@ def evaluate(method: Method, scenario: str, test_seeds: Iterable[int], num_agent
                 trajectories[int(seed)] = ep["trajectories"]
             collisions += [{"seed": int(seed), **c} for c in ep["collisions"]]
             off_roads += [{"seed": int(seed), **c} for c in ep["off_roads"]]
+            if progress is not None:
+                progress(len(rows))
     finally:
         env.close()
     return {"method": method.name, "scenario": scenario, "num_agents": num_agents, "episodes": rows,

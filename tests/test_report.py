@@ -239,6 +239,21 @@ def test_report_writes_every_output(report):
     assert "red crosses cars that left the road" in html
 
 
+def test_report_says_each_stage_on_stderr(report, store):
+    _, res = report
+    stages = [re.sub(r" \(\d+\.\d s\)$", "", x) for x in res.stderr.splitlines() if x.startswith("report: ")]
+    out = store / "report"
+    assert stages == [
+        f"report: read the store {store}: 2 jobs, 2 finished; 4 test episodes",
+        "report: summary: 12 rows (means, IQM and 500 bootstrap resamples) -> summary.csv",
+        "report: statistics: 3 paired t-tests of coin against itd3, "
+        f"{pd.read_csv(out / 'stats.csv')['p'].notna().sum()} with a p-value -> stats.csv, stats.tex",
+        "report: LaTeX tables: table1.tex",
+        f"report: figures: {len(list((out / 'figures').glob('*.png')))} (PNG and PDF) -> {out / 'figures'}",
+        f"report: page: {out / 'index.html'}"]
+    assert all(re.search(r" \(\d+\.\d s\)$", x) for x in res.stderr.splitlines() if x.startswith("report: "))
+
+
 @needs_pdflatex
 def test_every_written_tex_file_compiles(report, tmp_path):
     out, _ = report
@@ -298,6 +313,8 @@ def test_unfinished_and_failed_jobs_are_reported_and_marked(store, tmp_path):
     res = cli("report", str(copy), "--against", "itd3", "--no-figures", "--bootstrap-resamples", "200")
     assert res.returncode == 0, res.stderr
     assert "warning: job itd3__bottleneck__seed0 is failed: FloatingPointError: loss is NaN" in res.stderr
+    assert f"report: read the store {copy}: 2 jobs, 1 finished, 1 not (left out); 2 test episodes (" in res.stderr
+    assert "report: figures" not in res.stderr  # --no-figures: that stage is not done, and not said
     assert "Traceback" not in res.stderr
     tex = (copy / "report" / "table1.tex").read_text()
     assert "ITD3* &" in tex and "ITD3 in bottleneck: 0 of 1 jobs" in tex

@@ -4,6 +4,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -52,6 +53,7 @@ def reference_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "store"
     res = cli("run", "--methods", "itd3,traco", "--scenarios", "bottleneck", *TINY, "--out", str(out), "--workers", "2")
     assert res.returncode == 0, res.stderr
+    (out.parent / "run.stderr").write_text(res.stderr)  # what a log (CI, nohup) got: test_a_log_gets_a_line_per_job_event
     return out
 
 
@@ -75,6 +77,27 @@ def test_run_writes_a_complete_store(reference_run):
         sweep = csv_rows(d / "sweep.csv")
         assert [r["initial_agents"] for r in sweep] == ["8"]
     assert not list(out.rglob("*.tmp"))
+
+
+#: the lines `coin-bench run` writes to a log: its start, the plan's estimate, then job events and heartbeats
+LOG_LINE = re.compile(r"starting .*: \d+ jobs to run.*|plan estimate: .*"
+                      r"|\[\d+:\d\d:\d\d\] (started |done    |failed  |running: ).*")
+
+
+def test_a_log_gets_a_line_per_job_event(reference_run):
+    lines = (reference_run.parent / "run.stderr").read_text().splitlines()
+    assert "\r" not in "".join(lines)
+    assert [x for x in lines if not LOG_LINE.fullmatch(x)] == []  # no redrawn status line, no other chatter
+    assert lines[1].startswith("plan estimate: ") and "on 2 workers (training only, from " in lines[1]
+    events = [x.split("] ", 1)[1] for x in lines if x.startswith("[") and "] running: " not in x]
+    jobs = ("itd3__bottleneck__seed0", "traco__bottleneck__seed0")
+    started = sorted(e.split()[1].rstrip(";") for e in events if e.startswith("started "))
+    done = [e for e in events if e.startswith("done ")]
+    assert started == sorted(jobs) and sorted(e.split()[1] for e in done) == sorted(jobs)  # one line each
+    assert re.fullmatch(r"done    \S+ in \d+:\d\d:\d\d; 1/2 done, 0 failed; ETA \d+:\d\d:\d\d", done[0])
+    assert re.fullmatch(r"done    \S+ in \d+:\d\d:\d\d; 2/2 done, 0 failed; ETA 0:00:00", done[1])
+    assert len(events) == 4  # two starts, two ends
+    assert len(set(lines)) == len(lines)  # no line repeated
 
 
 def test_test_episodes_pair_across_methods(reference_run):
@@ -163,6 +186,11 @@ def test_failing_job_is_retried_then_reported(tmp_path):
               "--out", str(out))
     assert res.returncode == 1
     assert "broken-nan__bottleneck__seed0: FloatingPointError: loss is NaN" in res.stderr
+    failed = [x.split("] ", 1)[1] for x in res.stderr.splitlines() if re.match(r"\[[\d:]+\] failed ", x)]
+    assert [re.sub(r"after [\d:]+", "after T", x) for x in failed] == [  # its log: each failure, why, and what next
+        "failed  broken-nan__bottleneck__seed0 after T, retrying (attempt 1 of 2): FloatingPointError: loss is NaN",
+        "failed  broken-nan__bottleneck__seed0 after T, not retried (attempt 2 of 2): FloatingPointError: loss is NaN"]
+    assert "started broken-nan__bottleneck__seed0 (attempt 2)" in res.stderr
     manifest = json.loads((out / "manifest.json").read_text())["jobs"]
     assert manifest["broken-nan__bottleneck__seed0"]["state"] == "failed"
     assert manifest["broken-nan__bottleneck__seed0"]["attempts"] == 2  # retried once

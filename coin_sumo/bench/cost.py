@@ -159,6 +159,20 @@ def _rate(cal: dict[str, Any], method: str, scenario: str, precision: str, width
     return None
 
 
+def job_cost(job: dict[str, Any], method_cls: type, cal: dict[str, Any], device: str = "auto") -> dict[str, Any]:
+    """One job's training estimate: its precision and widths, the calibrated rate (None if none), the critic
+    steps beyond one per env step, their CPU ms (None if needed and not calibrated) and ``cpu_s`` (None when
+    either is missing): ``train_env_steps * (1 / rate + extra * update_ms / 1000)``."""
+    precision, widths = job_setting(method_cls, job["method_config"], device)
+    rate = _rate(cal, job["method"], job["scenario"], precision, widths)
+    extra = extra_updates_per_env_step(method_cls, job["method_config"], _agents(job))
+    update_ms = _update_ms(cal, job["method"], precision, widths) if extra > 0 else 0.0
+    cpu_s = (job["train_env_steps"] * (1.0 / rate + extra * update_ms / 1000.0)
+             if rate is not None and update_ms is not None else None)
+    return {"precision": precision, "widths": widths, "rate": rate, "extra": extra, "update_ms": update_ms,
+            "cpu_s": cpu_s}
+
+
 def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str, Any], executor: str = "local",
              workers: int = 1, device: str = "auto") -> dict[str, Any]:
     """Per method and in total: jobs, training env steps, CPU hours; the wall time on ``workers`` workers.
@@ -173,23 +187,21 @@ def estimate(jobs: list[dict[str, Any]], classes: dict[str, type], cal: dict[str
     for j in jobs:
         m = per.setdefault(j["method"], {"jobs": 0, "env_steps": 0, "cpu_s": 0.0, "missing": [],
                                          "updates_per_env_step": 1.0})
-        precision, widths = job_setting(classes[j["method"]], j["method_config"], device)
+        c = job_cost(j, classes[j["method"]], cal, device)
+        precision, widths, rate, extra = c["precision"], c["widths"], c["rate"], c["extra"]
         m["precision"], m["widths"] = precision, widths
-        rate = _rate(cal, j["method"], j["scenario"], precision, widths)
-        extra = extra_updates_per_env_step(classes[j["method"]], j["method_config"], _agents(j))
-        update_ms = _update_ms(cal, j["method"], precision, widths) if extra > 0 else 0.0
         m["jobs"] += 1
         m["env_steps"] += j["train_env_steps"]
         if extra > 0:
             m["updates_per_env_step"] = max(m["updates_per_env_step"], 1.0 + extra)
-        if rate is None or update_ms is None:
+        if c["cpu_s"] is None:
             what = (f"{j['method']} on {j['scenario']} ({precision}" + (f", {widths} widths" if widths else "")
                     + (", no update cost calibrated" if rate is not None else "") + ")")
             if what not in m["missing"]:
                 m["missing"].append(what)
                 missing.append(what)
             continue
-        seconds = j["train_env_steps"] * (1.0 / rate + extra * update_ms / 1000.0)
+        seconds = c["cpu_s"]
         m["cpu_s"] += seconds
         durations.append(seconds)
     cores = os.cpu_count() or 1
@@ -360,6 +372,7 @@ __all__ = [
     "estimate",
     "format_estimate",
     "human_hours",
+    "job_cost",
     "job_setting",
     "load_calibration",
     "makespan",

@@ -81,7 +81,11 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     out = Path(spec["job_dir"])
     out.mkdir(parents=True, exist_ok=True)
     with JobLock(out):
-        return _run_job(spec, out)
+        from coin_sumo.bench.progress import JobReporter
+
+        status = JobReporter(out, spec["train_env_steps"])
+        with status.watch_compiles():  # numba compiling a kernel on first use shows as "compiling"
+            return _run_job(spec, out, status)
 
 
 class JobLock:
@@ -108,7 +112,8 @@ class JobLock:
             self.fh.close()
 
 
-def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
+def _run_job(spec: dict[str, Any], out: Path, status: Any) -> dict[str, Any]:
+    """The job's work; ``status`` (a progress.JobReporter) tells the run's status line what it is doing."""
     import json
 
     from coin_sumo.evaluate import episode_rows, evaluate, write_episodes, write_evaluation
@@ -120,7 +125,7 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
                                             "method_config_full": dataclasses.asdict(method.config)})
 
     def progress(row: dict[str, Any]) -> None:
-        atomic_write_json(out / "progress.json", {"env_steps": row["env_steps"], "total": spec["train_env_steps"]})
+        status.training(row["env_steps"])
 
     trained = train(method, spec["scenario"], spec["train_env_steps"], spec["train_seed"], out,
                     env_overrides=spec["train_env"], checkpoint_every=spec["checkpoint_every"], progress=progress)
@@ -128,13 +133,18 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
 
     k = spec["train_seed"]
     seeds = [paired_env_seed(k, j) for j in spec["test_seeds"]]
-    result = evaluate(method, spec["scenario"], seeds, env_overrides=spec["test_env"], record_trajectories=True)
+    n_test = len(seeds) + len(spec["sweep_counts"]) * len(spec["sweep_test_seeds"])
+    status.testing(0, n_test)
+    result = evaluate(method, spec["scenario"], seeds, env_overrides=spec["test_env"], record_trajectories=True,
+                      progress=lambda n: status.testing(n, n_test))
     write_evaluation(result, out, k, spec["test_seeds"])
 
     sweep_rows = []
     for count in spec["sweep_counts"]:
+        before = len(seeds) + len(sweep_rows)
         sw = evaluate(method, spec["scenario"], [paired_env_seed(k, j) for j in spec["sweep_test_seeds"]],
-                      num_agents=count, env_overrides=spec["test_env"], record_trajectories=False)
+                      num_agents=count, env_overrides=spec["test_env"], record_trajectories=False,
+                      progress=lambda n, b=before: status.testing(b + n, n_test))
         sweep_rows += episode_rows(sw, k, spec["sweep_test_seeds"])
     if sweep_rows:
         write_episodes(out / "sweep.csv", sweep_rows)
@@ -144,6 +154,7 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     if type(method).latents is not Method.latents:  # COIN-style z_ij for the report's t-SNE (one extra episode)
         from coin_sumo.bench.latents import LATENTS_NAME, collect_latents
 
+        status.latents()
         try:
             collect_latents(method, spec["scenario"], seeds[0], out / LATENTS_NAME, env_overrides=spec["test_env"],
                             meta={"method": spec["method"], "train_seed": k, "test_seed": spec["test_seeds"][0]})
@@ -153,7 +164,7 @@ def _run_job(spec: dict[str, Any], out: Path) -> dict[str, Any]:
     summary = {"state": "done", "env_steps": trained["env_steps"], "episodes_trained": trained["episodes"],
                "resumed_from_env_steps": trained["resumed_from_env_steps"],
                "test_episodes": len(result["episodes"]), "sweep_episodes": len(sweep_rows),
-               "wall_s": round(time.time() - t0, 2)}
+               "wall_s": round(time.time() - t0, 2), "train_wall_s": round(trained["wall_s"], 2)}
     atomic_write_text(out / "result.json", json.dumps(summary, indent=1))
     return summary
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import json
 import shutil
 import sys
 import time
@@ -204,46 +203,13 @@ def describe(resolved: dict[str, Any], jobs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-class Progress:
-    """One status line: jobs done / running / failed, and each running job's env steps."""
-
-    def __init__(self, total: int, stream=sys.stderr):
-        self.total = total
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.last = 0.0
-
-    def show(self, done: int, failed: int, running: dict[str, dict[str, Any]], force: bool = False) -> None:
-        now = time.time()
-        if not force and now - self.last < (0.5 if self.tty else 15.0):
-            return
-        self.last = now
-        parts = []
-        for jid, spec in running.items():
-            prog = Path(spec["job_dir"], "progress.json")
-            try:
-                p = json.loads(prog.read_text())
-                parts.append(f"{jid} {p['env_steps']}/{spec['train_env_steps']}")
-            except (OSError, ValueError, KeyError):
-                parts.append(f"{jid} starting")
-        width = 30
-        filled = int(width * done / max(self.total, 1))
-        line = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total} done, {failed} failed"
-                + (" | " + "; ".join(parts) if parts else ""))
-        if self.tty:
-            self.stream.write("\r" + line[:200].ljust(200))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def end(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-
-
 def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", workers: int = 1,
-            ray_address: str | None = None, quiet: bool = False) -> dict[str, Any]:
-    """Run (or resume) the jobs of `resolved` in the store at `root`; return the final manifest."""
+            ray_address: str | None = None, quiet: bool = False,
+            calibration: str | Path | None = None) -> dict[str, Any]:
+    """Run (or resume) the jobs of `resolved` in the store at `root`; return the final manifest.
+
+    Progress goes to stderr (bench/progress.py); its ETA starts from ``calibration``'s estimates (default: the
+    dry run's calibration)."""
     from coin_sumo.bench.executors import LocalExecutor, RayExecutor
 
     root = Path(root).resolve()
@@ -258,7 +224,13 @@ def execute(resolved: dict[str, Any], root: Path, executor_name: str = "local", 
     resumed = store.open(resolved, jobs)
     try:
         atomic_write_json(root / "methods.json", method_table(list(resolved.get("plugins", []))))
-        return _execute(store, jobs, executor, resumed, root, quiet)
+        progress = None
+        if not quiet:
+            from coin_sumo.bench.progress import RunProgress, plan_estimates
+
+            estimates, note = plan_estimates(jobs, calibration, device)
+            progress = RunProgress(jobs, estimates, note, slots=workers, queued=executor_name == "ray")
+        return _execute(store, jobs, executor, resumed, root, progress)
     except OSError as exc:  # the parent's own writes (manifest) on a full disk: one line, resumable
         executor.stop()
         raise StoreError(oserror_line(exc) + "; the store is resumable: run the same command again once "
@@ -308,9 +280,9 @@ def _stop_on_full_disk(entry: dict[str, Any], result: dict[str, Any], running: d
 
 
 def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, resumed: bool, root: Path,
-             quiet: bool) -> dict[str, Any]:
-    """The job loop of execute: manifest states, retries, progress. A job that failed on a full disk stops
-    the run (manifest["stopped"] says why; it is not written to the store)."""
+             progress: Any = None) -> dict[str, Any]:
+    """The job loop of execute: manifest states, retries, progress (None: quiet). A job that failed on a full
+    disk stops the run (manifest["stopped"] says why; it is not written to the store)."""
     manifest = store.read_manifest()
     manifest.pop("stopped", None)
     states = manifest.setdefault("jobs", {})
@@ -325,13 +297,11 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
             entry["attempts"] = 0  # a new command gives every unfinished job its two attempts
             todo.append(spec)
     store.write_manifest(manifest)
-    if not quiet:
+    if progress is not None:
         skipped = len(jobs) - len(todo)
         print(f"{'resuming' if resumed else 'starting'} {root}: {len(todo)} jobs to run"
               + (f", {skipped} finished jobs skipped" if skipped else ""), file=sys.stderr)
-    progress = Progress(len(jobs))
-    done = sum(1 for e in states.values() if e["state"] == "done")
-    failed = 0
+        progress.plan([spec["id"] for spec in todo], done=len(jobs) - len(todo))
     running: dict[str, dict[str, Any]] = {}
     queue = list(todo)
     try:
@@ -341,33 +311,36 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
                                           started=time.strftime("%Y-%m-%dT%H:%M:%S"))
                 running[spec["id"]] = spec
                 store.write_manifest(manifest)
+                if progress is not None:
+                    progress.started(spec, states[spec["id"]]["attempts"])
 
             retry = []
-            events = executor.run(queue, on_start=started,
-                                  on_tick=None if quiet else lambda: progress.show(done, failed, running))
+            events = executor.run(queue, on_start=started, on_tick=None if progress is None else progress.tick)
             for spec, result in events:
                 entry = states[spec["id"]]
                 running.pop(spec["id"], None)
                 if result.get("state") == "done":
                     entry.update(state="done", error=None, wall_s=result.get("wall_s"),
                                  finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
-                    done += 1
+                    if progress is not None:
+                        progress.ended(spec, result, retry=False)
                 elif result.get("errno") in FULL_DISK and not _room_for(spec, root):
-                    failed += 1
                     manifest["stopped"] = _stop_on_full_disk(entry, result, running, executor, store, manifest, root)
+                    if progress is not None:
+                        progress.ended(spec, result, False, entry["attempts"], MAX_ATTEMPTS, "the disk is still full")
+                        progress.interrupted()
                     break
                 elif entry["attempts"] < MAX_ATTEMPTS:
                     entry.update(state="pending", error=result.get("error"))
                     retry.append(spec)
+                    if progress is not None:
+                        progress.ended(spec, result, True, entry["attempts"], MAX_ATTEMPTS)
                 else:
                     entry.update(state="failed", error=result.get("error"))
-                    failed += 1
+                    if progress is not None:
+                        progress.ended(spec, result, False, entry["attempts"], MAX_ATTEMPTS)
                 store.write_manifest(manifest)
-                if not quiet:
-                    progress.show(done, failed, running, force=True)
             queue = [] if "stopped" in manifest else retry
-            if not quiet:
-                progress.show(done, failed, running, force=True)
     except (KeyboardInterrupt, OSError) as exc:  # Ctrl-C, or the parent's own write failed (a full disk)
         executor.stop()
         for jid in running:
@@ -377,9 +350,10 @@ def _execute(store: ResultsStore, jobs: list[dict[str, Any]], executor: Any, res
         except OSError:
             if not isinstance(exc, OSError):
                 raise
-        if not quiet:
+        if progress is not None:
+            progress.interrupted()
             progress.end()
         raise
-    if not quiet:
+    if progress is not None:
         progress.end()
     return manifest

@@ -7,6 +7,7 @@ beside the run's rows and never enter the statistics.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,16 +65,22 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
                  reference_label: str = "paper", method: str = "coin", against: str = "copo,traco",
                  alpha: float = stats.DEFAULT_ALPHA, seed: int = 0, n_resamples: int = 10_000,
                  with_figures: bool = True, tsne_pairs: int = 1500,
-                 say: Callable[[str], None] = print) -> Report:
-    """Write the report of ``store`` into ``out`` (default STORE/report); warnings go to ``say``.
+                 say: Callable[[str], None] = print, stage: Callable[[str], None] | None = None) -> Report:
+    """Write the report of ``store`` into ``out`` (default STORE/report); warnings go to ``say``, and a line
+    per stage done (what it read or wrote, and its seconds) to ``stage`` when given.
 
     Raises ReportError (one line) for input it cannot use: not a store, a bad reference CSV, an
     unwritable output folder. Outputs of an earlier report that this one does not rewrite are removed,
     so the folder never mixes two reports. One function per output, in this order: summary.csv,
     stats.csv/.tex, table1.tex and the comparison tables, figures, index.html.
     """
+    clock = Stages(stage)
     data = load_store(store)
     rep = Report(prepare_out(Path(out) if out else data.root / "report"))
+    finished = len(data.done())
+    clock(f"read the store {data.root}: {len(data.jobs)} jobs, {finished} finished"
+          + (f", {len(data.jobs) - finished} not (left out)" if finished < len(data.jobs) else "")
+          + f"; {len(data.episodes)} test episodes")
     ref = None
     if reference_csv is not None:  # plugins of the run and methods known at run time count too
         ref = read_reference(reference_csv, known_methods=set(data.methods) | set(data.table.info))
@@ -82,17 +89,38 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
             rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
     note_missing_jobs(rep, data)
     typeset = write_summary(rep, data, ref, reference_label, n_resamples, seed)
+    clock(f"summary: {len(rep.summary)} rows (means, IQM and {n_resamples:,} bootstrap resamples) -> summary.csv")
     baselines = write_stats(rep, data, method, against, alpha)
+    made = int(rep.stats["p"].notna().sum()) if rep.stats is not None and "p" in rep.stats else 0
+    clock(f"statistics: {len(rep.stats)} paired t-tests of {method} against {', '.join(baselines) or 'no baseline'}, "
+          f"{made} with a p-value -> stats.csv, stats.tex")
     main_methods = write_tables(rep, data, typeset, ref, reference_label, reference_csv)
     write_ssm_table(rep, data, typeset, main_methods)
+    clock("LaTeX tables: " + ", ".join(f.name for f in rep.files if f.suffix == ".tex" and f.name != "stats.tex"))
     if with_figures and not data.episodes.empty:
         write_figures(rep, data, main_methods, method, seed, tsne_pairs)
+        clock(f"figures: {len(rep.figures)} (PNG and PDF) -> {rep.out / 'figures'}")
     from coin_sumo.report.html import write_index
 
     rep.files.append(write_index(rep, data, method, baselines, alpha, ref is not None, reference_label))
+    clock(f"page: {rep.out / 'index.html'}")
     for w in rep.warnings:
         say(f"warning: {w}")
     return rep
+
+
+class Stages:
+    """The report's account of itself: each call says one stage done, with the seconds since the last one."""
+
+    def __init__(self, say: Callable[[str], None] | None):
+        self.say = say
+        self.t = time.perf_counter()
+
+    def __call__(self, text: str) -> None:
+        now = time.perf_counter()
+        if self.say is not None:
+            self.say(f"report: {text} ({now - self.t:.1f} s)")
+        self.t = now
 
 
 def prepare_out(out: Path) -> Path:
