@@ -66,6 +66,21 @@ PLANTS = (
           ("tests/test_stats.py", "-k", "cohen_dz")),
     Plant("resume-without-the-global-rngs", "coin_sumo/train.py", '        _set_rng_state(ckpt["rng"])\n', "",
           ("tests/test_train_loop.py", "-k", "global_random_streams")),
+    Plant("eta-without-the-overhead", "coin_sumo/bench/progress.py",
+          "    overhead = sum(total - train for _, total, train in rows) / len(rows) if rows else 0.0",
+          "    overhead = 0.0", ("tests/test_progress.py", "-k", "overhead or heartbeat")),
+    Plant("status-line-not-fitted", "coin_sumo/bench/progress.py",
+          "    for c in candidates:\n        if len(c) <= width:\n            return c",
+          "    return candidates[0]", ("tests/test_progress.py", "-k", "narrow or shorter_lines")),
+    Plant("status-line-to-the-last-column", "coin_sumo/bench/progress.py",
+          "        width = terminal_width(self.stream) - 1  # the last", "        width = terminal_width(self.stream)  # the last",
+          ("tests/test_progress.py", "-k", "narrow")),
+    Plant("heartbeat-every-tick", "coin_sumo/bench/progress.py",
+          "        elif force or now - self.last_line >= HEARTBEAT_S:", "        elif True:",
+          ("tests/test_progress.py", "-k", "heartbeat")),
+    Plant("numba-compiles-not-watched", "coin_sumo/bench/progress.py",
+          '        event.register("numba:compile", listener)\n', "",
+          ("tests/test_progress.py", "-k", "numba_compile")),
 )
 
 

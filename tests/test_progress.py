@@ -13,6 +13,7 @@ import re
 import select
 import struct
 import termios
+import threading
 
 import numpy as np
 import pytest
@@ -63,14 +64,27 @@ def _jobs(tmp_path, n):
     return jobs
 
 
-def _read_all(fd: int) -> str:
-    out = b""
-    while select.select([fd], [], [], 0.2)[0]:
-        chunk = os.read(fd, 65536)
-        if not chunk:
-            break
-        out += chunk
-    return out.decode()
+class _Drain(threading.Thread):
+    """Reads the terminal's other end while the test writes (a full pty buffer would block the writer)."""
+
+    def __init__(self, fd: int):
+        super().__init__(daemon=True)
+        self.fd, self.out, self.stop = fd, b"", False
+
+    def run(self) -> None:
+        while True:
+            if select.select([self.fd], [], [], 0.2)[0]:
+                try:
+                    self.out += os.read(self.fd, 65536)
+                except OSError:
+                    return
+            elif self.stop:  # asked to stop and nothing more came for 0.2 s
+                return
+
+    def text(self) -> str:
+        self.stop = True
+        self.join()
+        return self.out.decode()
 
 
 @pytest.mark.parametrize("how", ["COLUMNS", "terminal size"])
@@ -82,6 +96,8 @@ def test_status_line_fits_a_narrow_terminal_and_never_wraps(tmp_path, monkeypatc
         monkeypatch.delenv("COLUMNS", raising=False)
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 60, 0, 0))
     stream = os.fdopen(slave, "w")
+    drain = _Drain(master)
+    drain.start()
     now = [1000.0]
     jobs = _jobs(tmp_path, 4)
     prog = RunProgress(jobs, {j["id"]: 600.0 for j in jobs}, "a calibration", slots=3, stream=stream,
@@ -100,7 +116,7 @@ def test_status_line_fits_a_narrow_terminal_and_never_wraps(tmp_path, monkeypatc
     now[0] += 1
     prog.tick()
     prog.end()
-    text = _read_all(master)
+    text = drain.text()
     stream.close()
     os.close(master)
     pieces = [p for p in re.split(r"[\r\n]", text) if p]
@@ -150,6 +166,25 @@ def test_a_log_gets_event_lines_and_a_heartbeat_only_after_a_quiet_spell(tmp_pat
     # measured 299 s, 250 s of it training: ratio 2.5, overhead 49 s -> the second job: 2.5 * 100 + 49 = 299 s
     assert log.getvalue().splitlines()[-1] == ("[0:05:00] done    coin-sparse-graph__intersection__seed0 in "
                                                 "0:04:59; 1/2 done, 0 failed; ETA 0:04:59")
+
+
+def test_jobs_without_a_calibrated_rate_give_a_lower_bound_until_one_finishes(tmp_path):
+    log = io.StringIO()
+    now = [0.0]
+    jobs = _jobs(tmp_path, 3)
+    estimates = {jobs[0]["id"]: 100.0, jobs[1]["id"]: None, jobs[2]["id"]: 50.0}  # a plugin with no rate
+    prog = RunProgress(jobs, estimates, "cal", slots=2, stream=log, clock=lambda: now[0])
+    prog.plan([j["id"] for j in jobs])
+    # at least: 100 and 0 on the two workers, 50 after the 0 -> 100
+    assert log.getvalue().startswith("plan estimate: at least 0:01:40 on 2 workers (training only, from cal; "
+                                     "1 of 3 jobs have no calibrated rate)")
+    assert "ETA >=0:01:40 (plan)" in prog.status(200)
+    prog.started(jobs[0])
+    prog.started(jobs[1])
+    now[0] = 40.0
+    prog.ended(jobs[1], {"state": "done"}, retry=False)  # measured 40 s, no estimate: no ratio, no overhead
+    # the first has 100 - 40 = 60 left, the third (50 s) starts now on the free worker: ETA 60
+    assert log.getvalue().splitlines()[-1].endswith("1/3 done, 0 failed; ETA 0:01:00")
 
 
 # ---- what a job reports -----------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ import torch
 from method_harness import COLLISION_HEADER, TEST_EPISODE_HEADER, csv_header, csv_rows
 
 from coin_sumo.bench.jobs import paired_env_seed
+from coin_sumo.bench.progress import HEARTBEAT_S
 
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason="Ray not installed (it comes with the [test] extra: pip install -e '.[test]')")
@@ -98,6 +99,9 @@ def test_a_log_gets_a_line_per_job_event(reference_run):
     assert re.fullmatch(r"done    \S+ in \d+:\d\d:\d\d; 2/2 done, 0 failed; ETA 0:00:00", done[1])
     assert len(events) == 4  # two starts, two ends
     assert len(set(lines)) == len(lines)  # no line repeated
+    h, m, sec = map(int, lines[-1][1:].split("]")[0].split(":"))  # the run's length, as its own last stamp says
+    heartbeats = [x for x in lines if "] running: " in x]
+    assert len(heartbeats) <= (3600 * h + 60 * m + sec) / HEARTBEAT_S + 1  # sparse: not a status line per tick
 
 
 def test_test_episodes_pair_across_methods(reference_run):

@@ -203,13 +203,13 @@ def plan_estimates(jobs: list[dict[str, Any]], calibration: str | Path | None = 
     try:
         cal, path = cost.load_calibration(calibration)
         classes = {m: get_method(m) for m in {j["method"] for j in jobs}}
-    except (cost.CalibrationError, KeyError, ValueError, ImportError):
+    except Exception:  # noqa: BLE001 - an unreadable calibration costs the ETA, never the run
         return {j["id"]: None for j in jobs}, ""
     out: dict[str, float | None] = {}
     for j in jobs:
         try:
             s = cost.job_cost(j, classes[j["method"]], cal, device)["cpu_s"]
-        except (KeyError, ValueError, TypeError):
+        except Exception:  # noqa: BLE001 - a method the cost model cannot read: no estimate for its jobs
             s = None
         p = read_phase(j["job_dir"])
         total = max(int(j["train_env_steps"]), 1)
@@ -329,16 +329,16 @@ class RunProgress:
             return
         note = self.note
         known = [self.estimates.get(j) for j in todo]
-        eta = eta_seconds(known, [], [], self.slots)
         missing = sum(e is None for e in known)
-        if eta is not None:
-            text = (f"plan estimate: {hms(eta)} on {self.slots} workers (training only, from {note}); the ETA "
-                    "is corrected as jobs finish")
-        elif note:
-            text = (f"plan estimate: none for {missing} of {len(todo)} jobs (no calibrated rate); "
-                    "the ETA follows once a job finishes")
-        else:
+        if not note:
             text = "plan estimate: no calibration; the ETA follows once a job finishes"
+        elif missing == len(todo):
+            text = "plan estimate: no calibrated rate for these jobs; the ETA follows once a job finishes"
+        else:
+            eta = eta_seconds([e or 0.0 for e in known], [], [], self.slots)
+            text = (f"plan estimate: {'at least ' if missing else ''}{hms(eta)} on {self.slots} workers (training "
+                    f"only, from {note}" + (f"; {missing} of {len(todo)} jobs have no calibrated rate" if missing
+                                            else "") + "); the ETA is corrected as jobs finish")
         self._event(text, stamp=False)
 
     def started(self, spec: dict[str, Any], attempt: int = 1) -> None:
@@ -401,13 +401,19 @@ class RunProgress:
             self.stream.flush()
 
     # -- what is shown -----------------------------------------------------------------------------------------
-    def eta(self) -> float | None:
+    def eta(self, floor: bool = False) -> float | None:
+        """Seconds to go (:func:`eta_seconds`); ``floor``: the jobs without an estimate count as 0 s, for a
+        lower bound while none has finished."""
         now = self.clock()
-        running = [(self.estimates.get(j), now - t) for j, t in self.running.items()]
-        return eta_seconds([self.estimates.get(j) for j in self.pending], running, self.finished, self.slots)
+        est = (lambda j: self.estimates.get(j) or 0.0) if floor else self.estimates.get
+        running = [(est(j), now - t) for j, t in self.running.items()]
+        return eta_seconds([est(j) for j in self.pending], running, self.finished, self.slots)
 
     def _eta_text(self) -> str:
-        text = hms(self.eta())
+        eta = self.eta()
+        if eta is None and any(self.estimates.get(j) for j in [*self.pending, *self.running]):
+            return f">={hms(self.eta(floor=True))} (plan)"  # some jobs not calibrated: at least this
+        text = hms(eta)
         return text + (" (plan)" if not self.finished and text != "?" else "")
 
     def status(self, width: int) -> str:
