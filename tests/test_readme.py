@@ -48,7 +48,7 @@ RULES = {
 #: shell tools the README uses, run as they are
 TOOLS = {"mkdir", "cp", "netgenerate"}
 #: a placeholder in the README that a reader replaces
-PLACEHOLDERS = {"HOST:PORT": "127.0.0.1:6379"}
+PLACEHOLDERS = {"HOST:PORT": "127.0.0.1:6379", "STORAGE_URI": "checkpoint-storage"}
 
 
 def blocks(md: str) -> list[tuple[str, str]]:
@@ -100,7 +100,10 @@ def plan(md: str) -> tuple[list[dict], list[tuple[str, str]]]:
                     args = [PLACEHOLDERS.get(a, a) for a in argv[1:]]
                     if "--dry-run" in args and argv[1] == "run":
                         args = [a for a in args if a != "--dry-run"]
-                    steps.append({"kind": "cli", "argv": args + RULES[argv[1]], "text": text})
+                    rule = RULES[argv[1]]
+                    if argv[1] == "train" and "--preset" in argv:  # a preset's scenario has its own agent count
+                        rule = [a for a in rule if a not in ("--num-agents", "4")]
+                    steps.append({"kind": "cli", "argv": args + rule, "text": text})
                 else:
                     raise ValueError(f"no rule in tests/test_readme.py for the README command: {text}")
     return steps, skipped
