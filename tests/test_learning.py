@@ -27,7 +27,7 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
     # with the observations normalised every seed measured learned (docs/learning-tests.md): ITD3 18 of 18
     # seeds, TraCo 12 of 12, COIN 9 of 9, the PPO family all at >= 80% (IPPO's seed 1 at 83%; the policy form
     # its settings were tuned with), at one and two threads; fresh train seed 20 on twelve fresh test
-    # episodes: COIN, TraCo, IPPO, CPPO and CoPO at 100%. Every method: 2 of 3 seeds must reach 80% and all 3 must reach
+    # episodes: COIN, TraCo (and its seed 21), IPPO, CPPO and CoPO at 100%. Every method: 2 of 3 seeds must reach 80% and all 3 must reach
     # 50%, a margin for another CPU's rounding that still fails a method that learns on one seed only or
     # leaves a seed untrained
     **{name: (2, 50.0) for name in ("itd3", "traco", "coin", "ippo", "cppo", "mfpo", "copo")},
