@@ -27,19 +27,18 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
     # with the observations normalised every seed measured learned (docs/learning-tests.md): ITD3 18 of 18
     # seeds, TraCo 12 of 12, COIN 9 of 9, the PPO family all at >= 80% (IPPO's seed 1 at 83%; the policy form
     # its settings were tuned with), at one and two threads; fresh train seed 20 on twelve fresh test
-    # episodes: COIN, TraCo (and its seed 21), IPPO, CPPO and CoPO at 100%. Every method: 2 of 3 seeds must reach 80% and all 3 must reach
-    # 50%, a margin for another CPU's rounding that still fails a method that learns on one seed only or
-    # leaves a seed untrained
+    # episodes: COIN, TraCo (and its seed 21) and every PPO method at 100%. Every method: 2 of 3 seeds must
+    # reach 80% and all 3 must reach 50%, a margin for another CPU's rounding that still fails a method that
+    # learns on one seed only or leaves a seed untrained
     **{name: (2, 50.0) for name in ("itd3", "traco", "coin", "ippo", "cppo", "mfpo", "copo")},
 }
 
 
 #: process CPU seconds of one seed, one torch thread, on a core of the 2-core AMD EPYC shared with 10-15 other
 #: runnable processes (docs/learning-tests.md, "What the pool costs"; a quiet core takes about 2.7x less): COIN,
-#: TraCo, IPPO, CPPO and CoPO measured whole, ITD3 from its update and env-step costs, MFPO put between
-#: IPPO and CoPO. The pool starts the longest jobs first so the two workers finish together; only the order
-#: depends on these
-SECONDS_PER_SEED = {"coin": 315, "traco": 210, "itd3": 115, "copo": 68, "cppo": 59, "mfpo": 55, "ippo": 41}
+#: TraCo and the PPO family measured whole, ITD3 from its update and env-step costs. The pool starts the longest
+#: jobs first so the two workers finish together; only the order depends on these
+SECONDS_PER_SEED = {"coin": 315, "traco": 210, "itd3": 115, "copo": 68, "cppo": 59, "mfpo": 43, "ippo": 41}
 
 
 @pytest.fixture(scope="module")
