@@ -34,7 +34,10 @@ FAST_TD3 = dict(hidden=64, batch_size=32, buffer_size=20_000, warmup_transitions
 #: package's "straight" preset (coin_sumo/methods/presets.py; why each setting: docs/learning-tests.md)
 LEARN_CASES: dict[str, tuple[dict[str, Any], int, dict[str, Any]]] = {
     name: (dict(p.method_config), p.env_steps, dict(p.env)) for name, p in PRESETS["straight"].items()}
-LEARN_SEEDS = (0, 1, 2)
+#: train seeds the settings were not tuned on (they were tuned on 0-2), and twelve test episodes none of the
+#: tuning used (204-215: six starting in each lane, the start from 3.5 m to 36 m along the road)
+LEARN_SEEDS = (20, 21, 22)
+LEARN_EVAL_SEEDS = tuple(range(204, 216))
 
 
 # ---- a constructed env with respawning agents ---------------------------------------------------

@@ -2,7 +2,7 @@
 
 Two runs of the same config must write the same files with the same contents: the CSV rows (every column
 but ``wall_s``), the JSON files (``config.json`` without its ``job_dir``, ``result.json`` without its
-``wall_s`` and, where a job was resumed, its ``resumed_from_env_steps``), and each checkpoint's tensors.
+``wall_s``, ``train_wall_s`` and, where a job was resumed, its ``resumed_from_env_steps``), and each checkpoint's tensors.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 #: fields that differ between two equal runs: wall times, the folder, and where a resumed job started
-VOLATILE = {"wall_s", "job_dir", "resumed_from_env_steps"}
+VOLATILE = {"wall_s", "train_wall_s", "job_dir", "resumed_from_env_steps"}
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

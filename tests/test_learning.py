@@ -2,8 +2,8 @@
 
 One agent, episodes without respawn; success = reaching the last 5 m on the road within the step limit.
 Each method trains the seeds ``LEARN_SEEDS`` (the seed is both the method's and the train seed) with its
-``LEARN_CASES`` settings (tests/method_harness.py) and is tested deterministically on six episodes (seeds
-100-105, three starting in each lane). Every seed must start at <= 20% success untrained, and
+``LEARN_CASES`` settings (the package's ``straight`` preset) and is tested deterministically on twelve
+episodes (``LEARN_EVAL_SEEDS``, six starting in each lane): seeds and episodes the settings were not tuned on. Every seed must start at <= 20% success untrained, and
 ``LEARN_RULES[name]`` says how many must reach >= 80% after training, and the floor every one must reach:
 one seed would test one CPU's rounding path, not the method.
 
@@ -20,7 +20,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 import numpy as np
 import pytest
 import torch
-from method_harness import LEARN_CASES, LEARN_SEEDS, learn_straight
+from method_harness import LEARN_CASES, LEARN_EVAL_SEEDS, LEARN_SEEDS, learn_straight
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
@@ -55,7 +55,8 @@ def learning_runs(request) -> dict[str, dict[int, Future]]:
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
         runs: dict[str, dict[int, Future]] = {}
         for name, seed in jobs:
-            runs.setdefault(name, {})[seed] = pool.submit(learn_straight, name, seed, *LEARN_CASES[name])
+            runs.setdefault(name, {})[seed] = pool.submit(learn_straight, name, seed, *LEARN_CASES[name],
+                                                          eval_seeds=LEARN_EVAL_SEEDS)
     return runs  # the pool's exit waited for every run
 
 

@@ -77,16 +77,16 @@ def build_report(store: str | Path, out: str | Path | None = None, reference_csv
     clock = Stages(stage)
     data = load_store(store)
     rep = Report(prepare_out(Path(out) if out else data.root / "report"))
-    finished = len(data.done())
-    clock(f"read the store {data.root}: {len(data.jobs)} jobs, {finished} finished"
-          + (f", {len(data.jobs) - finished} not (left out)" if finished < len(data.jobs) else "")
-          + f"; {len(data.episodes)} test episodes")
-    ref = None
+    ref = None  # read before the first stage line, so that a bad reference file is the only line printed
     if reference_csv is not None:  # plugins of the run and methods known at run time count too
         ref = read_reference(reference_csv, known_methods=set(data.methods) | set(data.table.info))
         other = sorted(set(ref["scenario"]) - set(data.scenarios))
         if other:
             rep.warnings.append(f"reference rows for {', '.join(other)} not typeset: scenario(s) not in this run")
+    finished = len(data.done())
+    clock(f"read the store {data.root}: {len(data.jobs)} jobs, {finished} finished"
+          + (f", {len(data.jobs) - finished} not (left out)" if finished < len(data.jobs) else "")
+          + f"; {len(data.episodes)} test episodes")
     note_missing_jobs(rep, data)
     typeset = write_summary(rep, data, ref, reference_label, n_resamples, seed)
     clock(f"summary: {len(rep.summary)} rows (means, IQM and {n_resamples:,} bootstrap resamples) -> summary.csv")
