@@ -188,17 +188,22 @@ def run_job_captured(spec: dict[str, Any], out: Path | None = None, **kwargs: An
     except BaseException as exc:  # noqa: BLE001 - everything a job can throw is reported the same way
         if isinstance(exc, KeyboardInterrupt):
             raise
-        if isinstance(exc, OSError) and exc.strerror:  # a full disk, a lost folder: the path and the reason
-            line = f"{type(exc).__name__}: {oserror_line(exc)}"
-        else:
-            line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
         try:  # the traceback for whoever debugs it; on a full disk this may fail too, and that is fine
             where = Path(out if out is not None else spec["job_dir"])
             where.mkdir(parents=True, exist_ok=True)
             atomic_write_text(where / "error.txt", traceback.format_exc())
         except OSError:
             pass
-        failed = {"state": "failed", "error": line}
-        if isinstance(exc, OSError) and exc.errno is not None:
-            failed["errno"] = exc.errno  # the caller's retry rule: a full disk is not cured by retrying
-        return failed
+        return failed_result(exc)
+
+
+def failed_result(exc: BaseException) -> dict[str, Any]:
+    """A failed job's result: {"state": "failed", "error": one line}, with ``errno`` for an OSError."""
+    if isinstance(exc, OSError) and exc.strerror:  # a full disk, a lost folder: the path and the reason
+        line = f"{type(exc).__name__}: {oserror_line(exc)}"
+    else:
+        line = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+    failed: dict[str, Any] = {"state": "failed", "error": line}
+    if isinstance(exc, OSError) and exc.errno is not None:
+        failed["errno"] = exc.errno  # the caller's retry rule: a full disk is not cured by retrying
+    return failed

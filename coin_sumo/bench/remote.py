@@ -175,7 +175,7 @@ def run_job_remote(spec: dict[str, Any]) -> dict[str, Any]:
     folder as bytes). With ``spec["storage"]`` (the job's folder in the run's checkpoint storage) it resumes
     from the checkpoint stored there and stores each new one. Never raises, like ``run_job_captured``; the
     scratch folder is removed whatever happens."""
-    from coin_sumo.bench.jobs import run_job_captured
+    from coin_sumo.bench.jobs import failed_result, run_job_captured
 
     root = scratch_root()
     root.mkdir(parents=True, exist_ok=True)
@@ -190,8 +190,7 @@ def run_job_remote(spec: dict[str, Any]) -> dict[str, Any]:
             if storage:
                 fetch_checkpoint(storage, out)
         except Exception as exc:  # noqa: BLE001 - a storage or unpacking failure is this job's failure
-            return {"state": "failed", "error": f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
-                    "files": _collect(out)}
+            return {**failed_result(exc), "files": _collect(out)}
         hook = (lambda folder: store_checkpoint(storage, folder)) if storage else None
         result = run_job_captured(local, out, on_checkpoint=hook, record=record)
         return {**result, "files": _collect(out)}
