@@ -34,7 +34,9 @@ LOG_NAME = "train_log.csv"
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
 LOG_COLUMNS = ("episode", "env_steps", "episode_steps", "episode_seed", "agents", "mean_return",
-               *METRIC_KEYS, "complete", "updates", "critic_loss", "actor_loss", "wall_s")
+               *METRIC_KEYS, "complete", "updates", "critic_loss", "actor_loss", "wall_s", "device")
+#: columns a log written before a column was added may lack: filled with "" when a resume rewrites the log
+OPTIONAL_COLUMNS = ("device",)
 
 
 class CheckpointMismatchError(ValueError):
@@ -157,6 +159,9 @@ def _truncate_log(log_path: Path, keep_before_episode: int) -> None:
     w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore")
     w.writeheader()
     for r in rows:  # a row cut short (a kill or a full disk mid-append) is dropped, not kept
+        for c in OPTIONAL_COLUMNS:
+            if c not in r:
+                r[c] = ""
         if None in r or any(r.get(c) is None for c in LOG_COLUMNS):
             continue
         try:
@@ -207,14 +212,15 @@ def _seed_and_resume(method: Method, scenario: str, seed: int, log_path: Path, c
 
 
 def _log_row(ep: Rollout, episode: int, env_steps: int, updates: int, stats: dict[str, float],
-             wall_s: float) -> dict[str, Any]:
-    """The ``train_log.csv`` row of a finished (or budget-cut) training episode."""
+             wall_s: float, device: str) -> dict[str, Any]:
+    """The ``train_log.csv`` row of a finished (or budget-cut) training episode; ``device`` is where the
+    method's networks ran for it (a job resumed on another node may change it mid-log)."""
     metrics = ep.metrics()
     return {"episode": episode, "env_steps": env_steps, "episode_steps": ep.steps, "episode_seed": ep.seed,
             "agents": len(ep.returns), "mean_return": ep.mean_return(),
             **{k: metrics.get(k, float("nan")) for k in METRIC_KEYS}, "complete": int(ep.complete),
             "updates": updates, "critic_loss": stats.get("critic_loss"), "actor_loss": stats.get("actor_loss"),
-            "wall_s": round(wall_s, 3)}
+            "wall_s": round(wall_s, 3), "device": device}
 
 
 def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, out_dir: str | Path,
@@ -277,7 +283,8 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
                 if env_steps >= total_env_steps or stopped_early:
                     break
             method.end_episode()
-            row = _log_row(ep, episode, env_steps, updates, stats, time.perf_counter() - t0)
+            row = _log_row(ep, episode, env_steps, updates, stats, time.perf_counter() - t0,
+                           str(getattr(method, "device", "")))
             episode += 1
             done = env_steps >= total_env_steps or stopped_early
             if (episode % max(log_every, 1) == 0) or done:

@@ -181,6 +181,24 @@ def test_interrupted_log_rows_are_dropped_on_resume(tmp_path):
     assert [int(r["episode"]) for r in rows] == list(range(len(rows))) and int(rows[-1]["env_steps"]) == 100
 
 
+
+def test_every_log_row_names_the_device_and_a_log_without_that_column_keeps_its_rows_on_resume(tmp_path):
+    """Each row says where the networks ran (a job resumed on another node may run on another device);
+    a log written before the column existed is resumed with its rows kept, their device left empty."""
+    train(Recorder(), "straight", 50, seed=0, out_dir=tmp_path, env_overrides=STRAIGHT)
+    rows = read_log(tmp_path)
+    assert rows and {r["device"] for r in rows} == {"cpu"}
+    with open(tmp_path / "train_log.csv", newline="") as fh:  # the same log as an older version wrote it
+        old = [r[:-1] for r in csv.reader(fh)]
+    assert old[0][-1] == "wall_s"
+    with open(tmp_path / "train_log.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows(old)
+    train(Recorder(), "straight", 100, seed=0, out_dir=tmp_path, env_overrides=STRAIGHT)
+    after = read_log(tmp_path)
+    assert [int(r["episode"]) for r in after] == list(range(len(after)))
+    assert [r["device"] for r in after[:len(rows)]] == [""] * len(rows) and after[-1]["device"] == "cpu"
+    assert int(after[-1]["env_steps"]) == 100
+
 # ---- the real environment ----------------------------------------------------------------------
 def test_real_env_frames_pair_each_agent_with_itself(tmp_path):
     """On the intersection with respawns: every row's next state is within one step's travel of its state."""
