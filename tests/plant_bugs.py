@@ -52,6 +52,8 @@ PLANTS = (
           "                    if v < out[row, k]:\n                        out[row, k] = v",
           "                    kk = (n_beams - k) % n_beams\n                    if v < out[row, kk]:\n"
           "                        out[row, kk] = v", (OUT, "-k", "lidar or beam")),
+    Plant("itd3-actor-minimises-q", "baselines/itd3.py", "        loss = -self.critic.q1_only(",
+          "        loss = self.critic.q1_only(", ("tests/test_learning.py", "-k", "itd3")),
     Plant("graph-radius-on-normalised-positions", "coin_sumo/coin/coin.py", "radius_adjacency(node_raw[..., :2]",
           "radius_adjacency(node_s[..., :2]", ("tests/test_coin_equations.py", "-k", "sparse_graph_links")),
     Plant("cvae-reconstructs-the-global-reward", "coin_sumo/coin/coin.py", "batch.rewards[:, None]], dim=-1)",

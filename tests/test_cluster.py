@@ -67,8 +67,9 @@ def test_cluster_checks_run_in_a_loopback_only_network_namespace():
         pytest.skip("needs a network namespace (unshare -n: root or user namespaces)")
     ray_tmp = tempfile.mkdtemp(prefix="cbray", dir="/tmp")  # short: Ray's socket paths live under it
     env = {**os.environ, **RAY_PATIENT_ENV, INNER_ENV: "1", "RAY_TMPDIR": ray_tmp}
+    # -n 0: the three checks share one cluster and run in order, in one process
     res = subprocess.run(in_loopback_netns([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-                                            "-m", "cluster", __file__]),
+                                            "-n", "0", "-m", "cluster", __file__]),
                          capture_output=True, text=True, timeout=TIMEOUT + 600, env=env)
     assert res.returncode == 0, res.stdout[-8000:] + res.stderr[-3000:]
     assert "3 passed" in res.stdout, res.stdout[-3000:]

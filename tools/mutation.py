@@ -144,7 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.fresh:
         shutil.rmtree(WORK / a.module, ignore_errors=True)
     here = prepare(a.module)
-    env = {**os.environ, "PYTHONPATH": "", "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    # numba's workqueue threading layer: each mutant is a fork of a process that already ran COIN's parallel
+    # kernels, and the OpenMP layer, numba's first choice where it is installed, refuses that (its forked child
+    # raises SIGTERM on itself at the first parallel kernel, which mutmut counts as a "suspicious" mutant)
+    env = {**os.environ, "PYTHONPATH": "", "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
+           "NUMBA_THREADING_LAYER": "workqueue"}
     if a.results:
         cmd = [mutmut, "results"]
     elif a.show:
