@@ -24,21 +24,20 @@ from method_harness import LEARN_CASES, LEARN_EVAL_SEEDS, LEARN_SEEDS, learn_str
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # with the observations normalised every seed measured learned (docs/learning-tests.md): ITD3 18 of 18
-    # seeds, TraCo 12 of 12, COIN 9 of 9, the PPO family all at >= 80% (IPPO's seed 1 at 83%; the policy form
-    # its settings were tuned with), at one and two threads; fresh train seed 20 on twelve fresh test
-    # episodes: COIN, TraCo (and its seed 21) and every PPO method at 100%. Every method: 2 of 3 seeds must
-    # reach 80% and all 3 must reach 50%, a margin for another CPU's rounding that still fails a method that
-    # learns on one seed only or leaves a seed untrained
+    # what was measured (docs/learning-tests.md): ITD3 at its 5,000 env steps 18 of 18 train seeds (0-17) at 100%;
+    # COIN and TraCo 6 of 6 fresh train seeds (20-25, twelve fresh test episodes) at 100% in their 2,500 (at 5,000
+    # also 9 of 9 and 12 of 12); the PPO family all at >= 80%. Every method: 2 of 3 seeds must reach 80% and all 3
+    # must reach 50%, a margin for another CPU's rounding that still fails a method that learns on one seed only
+    # or leaves a seed untrained
     **{name: (2, 50.0) for name in ("itd3", "traco", "coin", "ippo", "cppo", "mfpo", "copo")},
 }
 
 
-#: process CPU seconds of one seed, one torch thread, on a core of the 2-core AMD EPYC shared with 10-15 other
-#: runnable processes (docs/learning-tests.md, "What the pool costs"; a quiet core takes about 2.7x less): COIN,
-#: TraCo and the PPO family measured whole, ITD3 from its update and env-step costs. The pool starts the longest
-#: jobs first so the two workers finish together; only the order depends on these
-SECONDS_PER_SEED = {"coin": 315, "traco": 210, "itd3": 115, "copo": 68, "cppo": 59, "mfpo": 43, "ippo": 41}
+#: process CPU seconds of one seed, one torch thread, on a core of the 2-core AMD EPYC (docs/learning-tests.md,
+#: "What the pool costs"): COIN and TraCo at their 2,500 env steps and ITD3 (twice its 2,500-step figure) at load
+#: 4-5, the PPO family at load 14-22. The pool starts the longest jobs first so the two workers finish together;
+#: only the order depends on these
+SECONDS_PER_SEED = {"coin": 100, "itd3": 75, "traco": 68, "copo": 68, "cppo": 59, "mfpo": 43, "ippo": 41}
 
 
 @pytest.fixture(scope="module")

@@ -67,8 +67,10 @@ STRAIGHT_COIN = _frozen(**{
     "gat_mlp_hidden": 32,
     "node_feat_dim": 128,
 })
-#: env steps of the TD3 family's training
+#: env steps of ITD3's training (at 2,500 one fresh seed of six did not learn)
 STRAIGHT_TD3_STEPS = 5000
+#: env steps of COIN's and TraCo's training: half ITD3's, every fresh seed measured learned in it
+STRAIGHT_TD3_HALF_STEPS = 2500
 #: env steps of the PPO family's training: 80 rollouts of 200
 STRAIGHT_PPO_STEPS = 16_000
 #: the PPO family (IPPO, CPPO, MFPO, CoPO)
@@ -95,8 +97,8 @@ STRAIGHT_ENV_15S = _frozen(horizon=1, max_agent_steps=150)
 PRESETS: Mapping[str, Mapping[str, Preset]] = MappingProxyType({
     "straight": MappingProxyType({
         "itd3": Preset(STRAIGHT_TD3_FOUR_STEPS, STRAIGHT_ENV_10S, STRAIGHT_TD3_STEPS),
-        "traco": Preset(STRAIGHT_TD3_FOUR_STEPS, STRAIGHT_ENV_15S, STRAIGHT_TD3_STEPS),
-        "coin": Preset(STRAIGHT_COIN, STRAIGHT_ENV_10S, STRAIGHT_TD3_STEPS),
+        "traco": Preset(STRAIGHT_TD3_FOUR_STEPS, STRAIGHT_ENV_15S, STRAIGHT_TD3_HALF_STEPS),
+        "coin": Preset(STRAIGHT_COIN, STRAIGHT_ENV_10S, STRAIGHT_TD3_HALF_STEPS),
         **{name: Preset(STRAIGHT_PPO, STRAIGHT_ENV_15S, STRAIGHT_PPO_STEPS) for name in ("ippo", "cppo", "mfpo", "copo")},
     }),
 })
