@@ -56,7 +56,8 @@ def load(study: Path) -> tuple[pd.DataFrame, dict[tuple[str, int], pd.DataFrame]
 
 def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
     """The run's process CPU hours when it had logged ``env_steps`` (interpolated between minute samples;
-    a run resumed in a new process adds that process's time to the ones before)."""
+    a run resumed in a new process adds that process's time to the ones before; a checkpoint up to 5% past the
+    last sample is extrapolated at the last ten minutes' rate)."""
     if samples is None or samples.empty:
         return float("nan")
     s = samples.sort_values("unix_time")
@@ -66,8 +67,13 @@ def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
         total = float(parts[-1][1][-1])
     steps = np.concatenate([[0], *[p[0] for p in parts]])  # a run starts at 0 env steps and 0 CPU seconds
     secs = np.concatenate([[0.0], *[p[1] for p in parts]])
-    if env_steps > steps.max():
+    gap = env_steps - steps.max()
+    if gap > 0.05 * env_steps:  # not reached while sampled
         return float("nan")
+    if gap > 0:  # the last minute's sample came just before the run's end: go on at its last ten minutes' rate
+        k = max(0, len(steps) - 11)
+        rate = (secs[-1] - secs[k]) / max(steps[-1] - steps[k], 1)
+        return float(secs[-1] + rate * gap) / 3600
     return float(np.interp(env_steps, steps, secs)) / 3600
 
 
