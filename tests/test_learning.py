@@ -24,7 +24,8 @@ from method_harness import LEARN_CASES, LEARN_EVAL_SEEDS, LEARN_SEEDS, learn_str
 
 #: name -> (seeds of LEARN_SEEDS that must reach >= 80%, the floor every seed must reach), and why
 LEARN_RULES: dict[str, tuple[int, float]] = {
-    # what was measured (docs/learning-tests.md): ITD3 at its 5,000 env steps 18 of 18 train seeds (0-17) at 100%;
+    # what was measured (docs/learning-tests.md): ITD3 at its 5,000 env steps 18 of 18 train seeds 0-17 at 100%
+    # (fresh seed 23 at 0%, 25 at 100%);
     # COIN and TraCo 6 of 6 fresh train seeds (20-25, twelve fresh test episodes) at 100% in their 2,500 (at 5,000
     # also 9 of 9 and 12 of 12); the PPO family all at >= 80%. Every method: 2 of 3 seeds must reach 80% and all 3
     # must reach 50%, a margin for another CPU's rounding that still fails a method that learns on one seed only
@@ -34,10 +35,10 @@ LEARN_RULES: dict[str, tuple[int, float]] = {
 
 
 #: process CPU seconds of one seed, one torch thread, on a core of the 2-core AMD EPYC (docs/learning-tests.md,
-#: "What the pool costs"): COIN and TraCo at their 2,500 env steps and ITD3 (twice its 2,500-step figure) at load
-#: 4-5, the PPO family at load 14-22. The pool starts the longest jobs first so the two workers finish together;
+#: "What the pool costs"): COIN and TraCo at their 2,500 env steps and ITD3 at its 5,000 at load 4-5, the PPO
+#: family at load 14-22. The pool starts the longest jobs first so the two workers finish together;
 #: only the order depends on these
-SECONDS_PER_SEED = {"coin": 100, "itd3": 75, "traco": 68, "copo": 68, "cppo": 59, "mfpo": 43, "ippo": 41}
+SECONDS_PER_SEED = {"coin": 100, "itd3": 95, "traco": 68, "copo": 68, "cppo": 59, "mfpo": 43, "ippo": 41}
 
 
 @pytest.fixture(scope="module")

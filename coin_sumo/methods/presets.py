@@ -67,7 +67,7 @@ STRAIGHT_COIN = _frozen(**{
     "gat_mlp_hidden": 32,
     "node_feat_dim": 128,
 })
-#: env steps of ITD3's training (at 2,500 one fresh seed of six did not learn)
+#: env steps of ITD3's training (18 of 18 seeds learned in it; at 2,500 one fresh seed of six did not, nor at 5,000)
 STRAIGHT_TD3_STEPS = 5000
 #: env steps of COIN's and TraCo's training: half ITD3's, every fresh seed measured learned in it
 STRAIGHT_TD3_HALF_STEPS = 2500
