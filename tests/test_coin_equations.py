@@ -7,6 +7,7 @@ at tiny widths and at the paper's (node MLP 256 -> 128, GAT 256).
 from __future__ import annotations
 
 import copy
+import math
 import sys
 from pathlib import Path
 
@@ -274,8 +275,11 @@ def test_actor_loss_is_eq12(name):
     _set_constant(m.critic.central.q.heads[1].out, -100.0)  # Q^G_2 must not enter
     _set_constant(m.critic.central.v.heads[0].out, 2.5)
     _set_constant(m.critic.local_q.q2[-1], -100.0)  # nor Q^I_2
-    loss, _ = m.actor_loss(batch)
+    loss, stats = m.actor_loss(batch)
     torch.testing.assert_close(loss, torch.tensor(-3.0))
+    # what the train log records: the loss, and the global advantage Q^G_1 - V^b = 4.0 - 2.5
+    assert stats["actor_loss"] == pytest.approx(-3.0, rel=1e-6)
+    assert stats["advantage_global"] == pytest.approx(1.5, rel=1e-6)
 
 
 @pytest.mark.parametrize("others_next_actions", ["stored", "target_policy"])
@@ -315,12 +319,13 @@ def test_clipped_double_q_targets_with_clipped_smoothing_noise(others_next_actio
         assert not torch.equal(qg[0], qg[1])
 
 
-def test_critic_loss_is_eqs_7_9_10_on_hand_set_heads():
-    """Hand-set value heads (constant outputs) on a batch whose individual and global rewards differ:
-    y^I = r^I + gamma (1 - d) min(0.5, 0.7), y^G = r^G + gamma (1 - d) min(-0.4, 0.2), and the loss is
-    sum_k (Q^I_k - y^I)^2 + sum_k (Q^G_k - y^G)^2 + (V^b - y^G)^2 (batch means), computed here by hand.
-    Swapping y^I and y^G, or dropping V^b's term, changes the value by far more than the tolerance."""
-    m = tiny_coin(gamma=0.9, vae_weight=0.0)  # the ELBO is checked on its own above
+def _msq(c: float, ys: list[float]) -> float:
+    return sum((c - y) ** 2 for y in ys) / len(ys)
+
+
+def _hand_set_critic(m: COIN):
+    """A batch whose individual and global rewards differ, and constant value heads: Q^I = (1, 2),
+    Q^G = (3, 4), V^b = 5; targets Q^I = (0.5, 0.7), Q^G = (-0.4, 0.2) (gamma 0.9). -> (batch, y^I, y^G) by hand."""
     batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
     batch.rewards = torch.linspace(-1.0, 2.0, 16)
     batch.global_rewards = torch.linspace(3.0, 0.5, 16)
@@ -341,17 +346,53 @@ def test_critic_loss_is_eqs_7_9_10_on_hand_set_heads():
     r, rg, d = batch.rewards.tolist(), batch.global_rewards.tolist(), batch.terminated.tolist()
     y_i = [r[k] + 0.9 * (1 - d[k]) * 0.5 for k in range(16)]
     y_g = [rg[k] + 0.9 * (1 - d[k]) * -0.4 for k in range(16)]
+    return batch, y_i, y_g
 
-    def msq(c, ys):
-        return sum((c - y) ** 2 for y in ys) / len(ys)
 
+def test_critic_loss_is_eqs_7_9_10_on_hand_set_heads():
+    """Hand-set value heads (constant outputs) on a batch whose individual and global rewards differ:
+    y^I = r^I + gamma (1 - d) min(0.5, 0.7), y^G = r^G + gamma (1 - d) min(-0.4, 0.2), and the loss is
+    sum_k (Q^I_k - y^I)^2 + sum_k (Q^G_k - y^G)^2 + (V^b - y^G)^2 (batch means), computed here by hand.
+    Swapping y^I and y^G, or dropping V^b's term, changes the value by far more than the tolerance."""
+    m = tiny_coin(gamma=0.9, vae_weight=0.0)  # the ELBO is checked on its own above
+    batch, y_i, y_g = _hand_set_critic(m)
+    msq = _msq
     expect = msq(1.0, y_i) + msq(2.0, y_i) + msq(3.0, y_g) + msq(4.0, y_g) + msq(5.0, y_g)
     loss, stats = m.critic_loss(batch)
     assert float(loss.detach()) == pytest.approx(expect, rel=1e-5)
     assert stats["critic_loss"] == pytest.approx(expect, rel=1e-5)  # what the train log records
     assert stats["baseline_loss"] == pytest.approx(msq(5.0, y_g), rel=1e-5)
+    # the other terms the train log records, each by its name: the local and global twin losses, and the
+    # batch means of Q^I_1, Q^G_1 (head 1's 3.0, not head 2's 4.0) and V^b
+    assert stats["critic_loss_local"] == pytest.approx(msq(1.0, y_i) + msq(2.0, y_i), rel=1e-5)
+    assert stats["critic_loss_global"] == pytest.approx(msq(3.0, y_g) + msq(4.0, y_g), rel=1e-5)
+    assert (stats["q_local"], stats["q_global"], stats["v_baseline"]) == pytest.approx((1.0, 3.0, 5.0), rel=1e-6)
     swapped = msq(1.0, y_g) + msq(2.0, y_g) + msq(3.0, y_i) + msq(4.0, y_i) + msq(5.0, y_i)
     assert abs(swapped - expect) > 1.0 and msq(5.0, y_g) > 1.0  # the checks above can fail
+
+
+def test_the_negative_elbo_enters_the_critic_loss_with_its_two_weights():
+    """critic loss = the value terms + vae_weight (recon + kl_weight KL), here with vae_weight 2 and
+    kl_weight 0.5, all by hand: the value heads as above; the decoder's output layer set to 0, so
+    recon = 0.5 ||y_i||^2 (egos' mean, y_i = [o_i', s_i' normalised, r_i]); the encoder's output layer set
+    to mu = 0.5, log sigma^2 = ln 2 in every latent dimension of every pair, so each pair's
+    KL(N(mu, sigma^2) || N(0, I)) = 0.5 sum_d (sigma^2 + mu^2 - 1 - ln sigma^2) = 2 (1.25 - ln 2)."""
+    m = tiny_coin(gamma=0.9, vae_weight=2.0, kl_weight=0.5)
+    batch, y_i, y_g = _hand_set_critic(m)
+    value_terms = _msq(1.0, y_i) + _msq(2.0, y_i) + _msq(3.0, y_g) + _msq(4.0, y_g) + _msq(5.0, y_g)
+    cvae = m.critic.central.cvae
+    _set_constant(cvae.dec_out, 0.0)
+    with torch.no_grad():
+        cvae.enc_out.weight.zero_()
+        cvae.enc_out.bias.copy_(torch.tensor([0.5] * 4 + [math.log(2.0)] * 4))
+    ns = batch.next_states / torch.tensor([100.0, 100.0, 1.0, 1.0, 22.2, 22.2, 50.0, 50.0, 50.0, 50.0])
+    recon = float(0.5 * ((batch.next_obs ** 2).sum(-1) + (ns ** 2).sum(-1) + batch.rewards ** 2).mean())
+    kl = 2 * (1.25 - math.log(2.0))
+    loss, stats = m.critic_loss(batch)
+    assert stats["vae_recon"] == pytest.approx(recon, rel=1e-5)
+    assert stats["vae_kl"] == pytest.approx(kl, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(value_terms + 2.0 * (recon + 0.5 * kl), rel=1e-5)
+    assert stats["critic_loss"] == pytest.approx(value_terms + 2.0 * (recon + 0.5 * kl), rel=1e-5)
 
 
 def test_actor_gradient_is_the_same_with_and_without_the_baseline():
@@ -456,6 +497,74 @@ def test_sparse_graph_links_agents_30_m_apart_and_not_50_m_apart():
     expect = torch.tensor([[1, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]], dtype=torch.bool)
     assert torch.equal(mask[0], torch.tensor([True, True, True, False]))
     assert torch.equal(adj[0], expect)
+    # any radius > 0 makes a graph, one under 1 m too; the distance is on (x, y) alone, not the heading's cos
+    # that follows them in the state: ego at the origin heading east (cos 1), one agent 0.6 m east heading
+    # west (cos -1: 2.09 m away if the cos counted), one 1.2 m north; radius 0.9 m
+    m.config.graph_radius = 0.9
+    states = torch.zeros(1, ST)
+    states[0, 2] = 1.0
+    o_states = torch.zeros(1, 2, ST)
+    o_states[0, 0, :3] = torch.tensor([0.6, 0.0, -1.0])
+    o_states[0, 1, :3] = torch.tensor([0.0, 1.2, 1.0])
+    _, _, _, adj = m.graph_inputs(torch.rand(1, OBS), states, torch.zeros(1, ACT), o_states,
+                                  torch.zeros(1, 2, ACT), torch.ones(1, 2, dtype=torch.bool))
+    expect = torch.tensor([[1, 1, 0], [1, 1, 0], [0, 0, 1]], dtype=torch.bool)
+    assert adj is not None and torch.equal(adj[0], expect)
+    # and the fully connected graph (radius 0, COIN's) is no adjacency at all: every present agent attends to every other
+    m.config.graph_radius = 0.0
+    assert m.graph_inputs(torch.rand(1, OBS), states, torch.zeros(1, ACT), o_states, torch.zeros(1, 2, ACT),
+                          torch.ones(1, 2, dtype=torch.bool))[3] is None
+
+
+@pytest.mark.parametrize("name", ["coin", "coin-sparse-graph"])
+def test_the_radius_graph_reaches_the_targets_the_critic_loss_and_the_actor_terms(name):
+    """Every row: the ego at the origin, one other 10 m east (inside coin-sparse-graph's 40 m), one 500 m
+    north (outside it, and far from both), the rest padding. Changing the far agent's speeds, action and
+    next observation (not its position) changes y^G, the critic's global and baseline losses, Q^G_1 and
+    V^b of the actor step with COIN's fully connected graph; with the 40 m graph it changes none of them
+    (nothing reaches the ego from an agent with no edge), while the same change to the near agent does."""
+    import dataclasses
+
+    m = tiny_coin(VARIANTS[name], vae_weight=0.0)
+    batch = m.replay.sample(16, "cpu", others=True, others_next_obs=True)
+    mask = torch.zeros_like(batch.others_mask)
+    mask[:, :2] = True
+    batch.others_mask = mask
+    batch.others_terminated = torch.zeros_like(batch.others_terminated)
+    for st in (batch.states, batch.next_states):
+        st[:, :2] = 0.0
+    for st in (batch.others_states, batch.others_next_states):
+        st[:, 0, :2] = torch.tensor([10.0, 0.0])
+        st[:, 1, :2] = torch.tensor([0.0, 500.0])
+    gen_state = m.gen.get_state()
+
+    def terms(b):
+        with torch.no_grad():
+            m.gen.set_state(gen_state)
+            _, y_g = m.targets(b)
+            m.gen.set_state(gen_state)
+            _, stats = m.critic_loss(b)
+            t = m.actor_terms(b)
+        return {"y_g": y_g, "loss_g": torch.tensor(stats["critic_loss_global"]),
+                "loss_v": torch.tensor(stats["baseline_loss"]), "q_g1": t["q_g1"], "v_b": t["v_b"]}
+
+    def changed(j):
+        b = dataclasses.replace(batch, others_states=batch.others_states.clone(),
+                                others_next_states=batch.others_next_states.clone(),
+                                others_actions=batch.others_actions.clone(), others_next_obs=batch.others_next_obs.clone())
+        b.others_states[:, j, 4:] += 1.0
+        b.others_next_states[:, j, 4:] += 1.0
+        b.others_actions[:, j] = -b.others_actions[:, j].sign() * 0.9
+        b.others_next_obs[:, j] = 1.0 - b.others_next_obs[:, j]
+        return {k: (v - base[k]).abs().max().item() for k, v in terms(b).items()}
+
+    base = terms(batch)
+    far, near = changed(1), changed(0)
+    assert all(d > 1e-5 for d in near.values()), near
+    if name == "coin":
+        assert all(d > 1e-5 for d in far.values()), far
+    else:
+        assert all(d <= 1e-6 for d in far.values()), far
 
 
 def test_cvae_reconstructs_the_agents_own_reward_not_the_global_one():
