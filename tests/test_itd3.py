@@ -125,3 +125,93 @@ def test_warmup_acts_uniformly_then_from_the_actor():
     assert not np.allclose(a_warm, a_warm[0])  # independent uniform draws
     m.transitions_seen = 10
     np.testing.assert_array_equal(m.act(obs, list("abcd")), m.act(obs, list("abcd"), deterministic=True))
+
+
+def test_td_target_keeps_float64_and_upcasts_only_bf16():
+    """y = r + gamma (1 - d) min(Q1', Q2') in the inputs' precision: float64 values stay float64 (a rounding to
+    float32 would lose the 1e-10 here), bf16 critic outputs are upcast to float32."""
+    from coin_sumo.methods.td3 import td_target
+
+    r = torch.tensor([1.0, 2.0], dtype=torch.float64)
+    d = torch.tensor([0.0, 1.0], dtype=torch.float64)
+    q1 = torch.tensor([1.0 + 1e-10, 5.0], dtype=torch.float64)
+    q2 = torch.tensor([3.0, 0.5], dtype=torch.float64)
+    y = td_target(r, d, q1, q2, 0.5)
+    assert y.dtype == torch.float64 and y.tolist() == [1.0 + 0.5 * (1.0 + 1e-10), 2.0]
+    yb = td_target(r.float(), d.float(), q1.bfloat16(), q2.bfloat16(), 0.5)
+    assert yb.dtype == torch.float32 and yb.tolist() == [1.5, 2.0]
+
+
+def test_actor_preactivation_penalty_is_added_with_its_weight():
+    """``actor_preact_l2`` = c adds c mean(u^2) of the actor's tanh pre-activations u to its loss. Hand-set:
+    mu(o) = tanh(u), u = 0.5 o - 0.2; Q1(o, a) = o + 2a + 5, so the ITD3 loss is -mean(o + 2 tanh(u) + 5);
+    o = 0, 1, 2, 3 gives u = -0.2, 0.3, 0.8, 1.3 and mean(u^2) = 0.615. With c = 0 nothing is added or logged."""
+    obs = torch.tensor([[0.0], [1.0], [2.0], [3.0]])
+    batch = hand_batch([0.0] * 4, [0.0] * 4, [0.0] * 4, [0.0] * 4)
+    batch.obs = obs
+    u = 0.5 * obs[:, 0] - 0.2
+    plain = float(-(obs[:, 0] + 2 * torch.tanh(u) + 5).mean())
+    for c in (0.0, 0.5):
+        m = tiny_itd3(actor_preact_l2=c)
+        set_chain(m.actor.net, [1.0], 0.0, 0.5, -0.2)
+        set_chain(m.critic.q1, [1.0, 2.0], 5.0, 1.0, 0.0)
+        loss, stats = m.regularised_actor_loss(batch)
+        assert float(loss.detach()) == pytest.approx(plain + c * 0.615, rel=1e-6)
+        if c == 0:
+            assert "actor_preact_sq" not in stats
+        else:
+            assert stats["actor_preact_sq"] == pytest.approx(0.615, rel=1e-6)
+            assert stats["actor_loss"] == pytest.approx(plain, rel=1e-6)
+    # a loss that runs the tanh without a gradient gives the penalty nothing to act on: one clear error
+    with torch.no_grad(), pytest.raises(RuntimeError) as err:
+        m.regularised_actor_loss(batch)
+    assert str(err.value) == ("ITD3.actor_loss did not run the actor's tanh with a gradient: "
+                              "actor_preact_l2 has nothing to act on")
+
+
+def test_act_is_the_clipped_actor_plus_gaussian_noise_drawn_from_the_methods_seed():
+    """After warm-up: a = clip(mu(o) + eps, -1, 1), eps ~ N(0, 0.9) from the method's own numpy stream
+    (seed + 1), replayed here; mu(o) = tanh(0.5 o - 0.2) over o in [0, 8], so both clip bounds are hit.
+    Deterministic: mu(o) alone. During warm-up: uniform in [-1, 1] from the same stream. One agent gets one
+    row, none gets an empty float32 array."""
+    o = np.linspace(0.0, 8.0, 300, dtype=np.float32)[:, None]
+    ids = [f"a{k}" for k in range(300)]
+    mu = np.tanh(0.5 * o.astype(np.float64) - 0.2)
+    m = tiny_itd3(exploration_noise=0.9, warmup_transitions=5)
+    set_chain(m.actor.net, [1.0], 0.0, 0.5, -0.2)
+    rng = np.random.default_rng(m.seed + 1)
+    warm = m.act(o, ids)
+    assert warm.dtype == np.float32
+    np.testing.assert_array_equal(warm, rng.uniform(-1.0, 1.0, (300, 1)).astype(np.float32))
+    m.transitions_seen = 5
+    a = m.act(o, ids)
+    expect = np.clip(mu + rng.normal(0.0, 0.9, (300, 1)), -1.0, 1.0)
+    assert a.dtype == np.float32
+    np.testing.assert_allclose(a, expect, rtol=0, atol=1e-6)
+    assert (a == -1.0).sum() > 3 and (a == 1.0).sum() > 3  # both bounds were exercised
+    np.testing.assert_allclose(m.act(o, ids, deterministic=True), mu, rtol=0, atol=1e-6)
+    assert m.act(o[:1], ids[:1]).shape == (1, 1)
+    empty = m.act(o[:0], [])
+    assert empty.shape == (0, 1) and empty.dtype == np.float32
+
+
+def test_exploration_noise_is_ar1_per_agent_with_its_std_kept():
+    """rho = 0.6: an agent's first noise is eps, then n_t = 0.6 n_(t-1) + 0.8 eps_t (sqrt(1 - 0.36) = 0.8);
+    a newcomer starts from its own eps, an agent no longer listed is forgotten, and end_episode forgets all.
+    Through ``act`` with mu(o) = 0 (o = 0.4) and a small std, so no clip: the actions are the noise itself."""
+    m = tiny_itd3(exploration_noise=0.05, exploration_noise_rho=0.6, warmup_transitions=0)
+    set_chain(m.actor.net, [1.0], 0.0, 0.5, -0.2)
+    rng = np.random.default_rng(m.seed + 1)
+    obs = np.full((2, 1), 0.4, np.float32)
+    n1 = rng.normal(0.0, 0.05, (2, 1))
+    np.testing.assert_allclose(m.act(obs, ["a", "b"]), n1, rtol=0, atol=1e-6)
+    n2 = 0.6 * n1 + 0.8 * rng.normal(0.0, 0.05, (2, 1))
+    np.testing.assert_allclose(m.act(obs, ["a", "b"]), n2, rtol=0, atol=1e-6)
+    e3 = rng.normal(0.0, 0.05, (2, 1))
+    n3 = np.array([0.6 * n2[1] + 0.8 * e3[0], e3[1]])  # "b" goes on, "c" is new
+    np.testing.assert_allclose(m.act(obs, ["b", "c"]), n3, rtol=0, atol=1e-6)
+    assert set(m.noise_state) == {"b", "c"}
+    np.testing.assert_allclose(m.noise_state["b"], n3[0], rtol=0, atol=1e-12)
+    m.end_episode()
+    assert m.noise_state == {}
+    np.testing.assert_allclose(m.act(obs, ["b", "c"]), rng.normal(0.0, 0.05, (2, 1)), rtol=0, atol=1e-6)

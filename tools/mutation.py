@@ -49,8 +49,11 @@ MODULES: dict[str, Module] = {
                       ("graph_inputs", "_others_next_actions", "targets", "critic_loss", "actor_terms",
                        "actor_loss")))),
     "coin-networks": Module(("coin_sumo/coin/networks.py",), ("tests/test_coin_equations.py",)),
-    # the three scenario runs are smoke tests (SUMO, tens of seconds each): left out of the mutants' subset
-    "td3": Module(("coin_sumo/methods/td3.py",), ("tests/test_itd3.py", "-k", "not each_scenario")),
+    # the three scenario runs are smoke tests (SUMO, tens of seconds each): left out of the mutants' subset; the
+    # core's options (update schedule, observation normalisation, bf16) have their tests in files of their own
+    "td3": Module(("coin_sumo/methods/td3.py",), ("tests/test_itd3.py", "tests/test_update_schedule.py",
+                                                  "tests/test_obs_norm.py", "tests/test_precision.py",
+                                                  "-k", "not each_scenario")),
     "ppo": Module(("baselines/ppo_common.py",), ("tests/test_ppo_common.py",)),
     "copo": Module(("baselines/copo.py",), ("tests/test_copo.py",)),
 }
