@@ -215,3 +215,37 @@ def test_exploration_noise_is_ar1_per_agent_with_its_std_kept():
     m.end_episode()
     assert m.noise_state == {}
     np.testing.assert_allclose(m.act(obs, ["b", "c"]), rng.normal(0.0, 0.05, (2, 1)), rtol=0, atol=1e-6)
+
+
+def test_a_checkpoint_restores_every_counter_the_noise_state_and_the_replay():
+    """state_dict -> a fresh method: the update and transition counters, the per-agent schedule's last frame
+    size, each agent's AR(1) noise, the config and (``checkpoint_replay``) the replay's rows come back; a
+    checkpoint written before the frame size and the noise state were kept loads with 0 and no noise."""
+    import dataclasses
+
+    from method_harness import feed_random_frames
+
+    cfg = dict(checkpoint_replay=True, exploration_noise_rho=0.5, update_schedule="per_agent")
+    m = make(**cfg)
+    feed_random_frames(m, 40, n_agents=5)
+    m.act(np.full((3, 91), 0.5, np.float32), ["x", "y", "z"])
+    stats = m.update()
+    assert stats["n_updates"] == float(m.n_updates) == float(m.last_frame_agents) == stats["gradient_steps"]
+    assert m.last_frame_agents > 1 and m.transitions_seen > 40
+    sd = m.state_dict()
+    assert sd["config"] == dataclasses.asdict(m.config)
+    back = make(**cfg, seed=1)
+    back.load_state_dict(sd)
+    assert (back.n_updates, back.transitions_seen, back.last_frame_agents) == (m.n_updates, m.transitions_seen,
+                                                                               m.last_frame_agents)
+    assert set(back.noise_state) == {"x", "y", "z"}
+    for k, v in m.noise_state.items():
+        np.testing.assert_array_equal(back.noise_state[k], v)
+    assert len(back.replay) == len(m.replay)
+    for k, v in m.replay.state_dict().items():
+        w = back.replay.state_dict()[k]
+        assert torch.equal(v, w) if isinstance(v, torch.Tensor) else v == w, k
+    old = {k: v for k, v in sd.items() if k not in ("last_frame_agents", "noise_state")}
+    older = make(**cfg, seed=2)
+    older.load_state_dict(old)
+    assert older.last_frame_agents == 0 and older.noise_state == {} and older.n_updates == m.n_updates
