@@ -231,7 +231,7 @@ def test_a_checkpoint_restores_every_counter_the_noise_state_and_the_replay():
     m.act(np.full((3, 91), 0.5, np.float32), ["x", "y", "z"])
     stats = m.update()
     assert stats["n_updates"] == float(m.n_updates) == float(m.last_frame_agents) == stats["gradient_steps"]
-    assert m.last_frame_agents > 1 and m.transitions_seen > 40
+    assert m.last_frame_agents > 1 and m.transitions_seen == m.replay.transitions_added > 40
     sd = m.state_dict()
     assert sd["config"] == dataclasses.asdict(m.config)
     back = make(**cfg, seed=1)
@@ -249,3 +249,53 @@ def test_a_checkpoint_restores_every_counter_the_noise_state_and_the_replay():
     older = make(**cfg, seed=2)
     older.load_state_dict(old)
     assert older.last_frame_agents == 0 and older.noise_state == {} and older.n_updates == m.n_updates
+    fresh = make()  # a method that never observed: its checkpoint loads too
+    assert fresh.transitions_seen == 0
+    fresh.load_state_dict(make().state_dict())
+    assert (fresh.n_updates, fresh.transitions_seen, fresh.last_frame_agents) == (0, 0, 0)
+
+
+def test_construction_defaults_and_the_refused_settings():
+    """No device or seed given: seed 0 on CUDA when there is one, else the CPU. Observations are kept as
+    float32 in the replay (float16 with ``obs_float16``). The actor's output layer keeps PyTorch's init
+    (bound 1/sqrt(64)) unless ``actor_init_scale`` sets it uniform in +-scale. An AR(1) coefficient of 1
+    (noise that never forgets) is refused with one clear message."""
+    from coin_sumo.methods.td3 import last_module
+
+    m = ITD3(config=ITD3Config(**FAST_TD3))
+    assert m.seed == 0 and m.device == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    assert m.replay.obs.dtype == np.float32 and make(obs_float16=True).replay.obs.dtype == np.float16
+    out = last_module(m.actor, torch.nn.Linear)
+    assert out.weight.abs().max() > 0.01
+    small = last_module(make(actor_init_scale=0.003).actor, torch.nn.Linear)
+    for p in (small.weight, small.bias):
+        assert p.abs().max() <= 0.003 and p.abs().max() > 0
+    with pytest.raises(ValueError) as err:
+        ITD3(config=ITD3Config(exploration_noise_rho=1.0), device="cpu")
+    assert str(err.value) == "exploration_noise_rho must be in [0, 1), got 1.0"
+
+
+def test_the_first_adam_steps_move_each_parameter_by_its_learning_rate():
+    """Adam's first step is lr g / (|g| + eps): every parameter with a gradient moves by its optimiser's
+    learning rate (critic 0.0123, actor 0.0045 here, policy delay 1), whatever the gradient's size."""
+    from method_harness import feed_random_frames
+
+    m = make(critic_lr=0.0123, actor_lr=0.0045, policy_delay=1)
+    feed_random_frames(m, 40)
+    before = [[p.detach().clone() for p in net.parameters()] for net in (m.critic, m.actor)]
+    m.update()
+    for net, old, lr in ((m.critic, before[0], 0.0123), (m.actor, before[1], 0.0045)):
+        step = torch.cat([(p.detach() - q).abs().flatten() for p, q in zip(net.parameters(), old, strict=True)])
+        moved = step[step > 0]
+        assert moved.numel() > 0.5 * step.numel()  # (units dead on this batch get no gradient)
+        assert float(moved.median()) == pytest.approx(lr, rel=1e-3) and float(moved.max()) <= lr * 1.001
+
+
+def test_methods_of_different_seeds_sample_different_batches():
+    """The replay's sampling stream is the method's seed: the same frames, seeds 0 and 1, other rows."""
+    from method_harness import feed_random_frames
+
+    a, b = make(seed=0), make(seed=1)
+    for m in (a, b):
+        feed_random_frames(m, 40)
+    assert not np.array_equal(a.replay.sample_rows(64), b.replay.sample_rows(64))
