@@ -269,7 +269,7 @@ def test_construction_defaults_and_the_refused_settings():
     assert out.weight.abs().max() > 0.01
     small = last_module(make(actor_init_scale=0.003).actor, torch.nn.Linear)
     for p in (small.weight, small.bias):
-        assert p.abs().max() <= 0.003 and p.abs().max() > 0
+        assert p.abs().max() <= 0.003 and (p < 0).any() and (p > 0).any()
     with pytest.raises(ValueError) as err:
         ITD3(config=ITD3Config(exploration_noise_rho=1.0), device="cpu")
     assert str(err.value) == "exploration_noise_rho must be in [0, 1), got 1.0"
@@ -299,3 +299,62 @@ def test_methods_of_different_seeds_sample_different_batches():
     for m in (a, b):
         feed_random_frames(m, 40)
     assert not np.array_equal(a.replay.sample_rows(64), b.replay.sample_rows(64))
+
+
+def test_last_module_is_the_last_of_its_kind_or_one_clear_error():
+    from coin_sumo.methods.td3 import last_module
+
+    seq = torch.nn.Sequential(torch.nn.Linear(2, 3), torch.nn.Tanh(), torch.nn.Linear(3, 4), torch.nn.Tanh(),
+                              torch.nn.Linear(4, 5))
+    assert last_module(seq, torch.nn.Linear) is seq[4] and last_module(seq, torch.nn.Tanh) is seq[3]
+    with pytest.raises(ValueError) as err:
+        last_module(torch.nn.Sequential(torch.nn.ReLU()), torch.nn.Linear)
+    assert str(err.value) == "Sequential has no Linear"
+
+
+def test_mse_of_bf16_predictions_is_computed_in_float32():
+    """(1 - 1.001)^2 = 1e-6: float32 keeps it to 1e-6 relative; bf16 arithmetic (8 bits of mantissa) cannot."""
+    from coin_sumo.methods.td3 import mse
+
+    got = mse(torch.ones(4, dtype=torch.bfloat16), torch.full((4,), 1.001))
+    assert got.dtype == torch.float32
+    assert float(got) == pytest.approx(0.001 ** 2, rel=1e-3)
+
+
+def test_observations_reach_the_networks_as_float32_and_every_batch_field_is_normalised():
+    """float64 or list observations become float32 tensors; with ``obs_norm`` the batch's o, o' and o'_-i
+    are all read through the running statistics (a batch without o'_-i keeps None)."""
+    m = make(obs_norm=True)
+    from method_harness import feed_random_frames
+
+    feed_random_frames(m, 20)
+    raw64 = np.full((2, 91), 0.25)
+    for x in (raw64, raw64.tolist()):
+        assert m.norm_obs(x).dtype == torch.float32
+    torch.testing.assert_close(m.norm_obs(raw64), m.obs_normaliser(torch.full((2, 91), 0.25)))
+    batch = m.replay.sample(8, "cpu", others=True, others_next_obs=True)
+    nb = m.normalise_batch(batch)
+    for f in ("obs", "next_obs", "others_next_obs"):
+        torch.testing.assert_close(getattr(nb, f), m.obs_normaliser(getattr(batch, f)))
+        assert not torch.allclose(getattr(nb, f), getattr(batch, f))
+    assert m.normalise_batch(m.replay.sample(8, "cpu", others=False)).others_next_obs is None
+
+
+def test_updates_are_due_once_the_replay_holds_learning_starts_and_a_batch_every_update_every_steps():
+    """One-agent frames, so the replay's length is the frames observed: learning_starts 5, batch 3,
+    update_every 2 -> due at 5 rows on even steps only; learning_starts 2 < batch 3 -> the batch decides;
+    learning_starts 0, batch 1 -> due from the first row."""
+    from coin_sumo.methods.replay import frame_from_arrays
+
+    def fed(n, **cfg):
+        m = ITD3(1, 10, 1, ITD3Config(hidden=1, buffer_size=100, **cfg), device="cpu")
+        for _ in range(n):
+            m.observe(frame_from_arrays(["a"], np.zeros((1, 1)), np.zeros((1, 10)), np.zeros((1, 1)), np.zeros(1),
+                                        np.zeros((1, 1)), np.zeros((1, 10))))
+        return m
+
+    assert not fed(4, learning_starts=5, batch_size=3, update_every=2).update_due(4)
+    m = fed(5, learning_starts=5, batch_size=3, update_every=2)
+    assert m.update_due(4) and not m.update_due(5)
+    assert not fed(2, learning_starts=2, batch_size=3).update_due(1) and fed(3, learning_starts=2, batch_size=3).update_due(1)
+    assert fed(1, learning_starts=0, batch_size=1).update_due(1) and not fed(0, learning_starts=0, batch_size=1).update_due(1)
