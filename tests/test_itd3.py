@@ -331,6 +331,7 @@ def test_observations_reach_the_networks_as_float32_and_every_batch_field_is_nor
     raw64 = np.full((2, 91), 0.25)
     for x in (raw64, raw64.tolist()):
         assert m.norm_obs(x).dtype == torch.float32
+        assert make().norm_obs(x).dtype == torch.float32  # without obs_norm: as they are, in float32
     torch.testing.assert_close(m.norm_obs(raw64), m.obs_normaliser(torch.full((2, 91), 0.25)))
     batch = m.replay.sample(8, "cpu", others=True, others_next_obs=True)
     nb = m.normalise_batch(batch)
