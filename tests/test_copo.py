@@ -265,3 +265,51 @@ def test_meta_gradient_takes_the_old_policy_term_at_theta_old_after_a_real_ppo_e
     wrong = float(sum((u * v).sum() for u, v in zip(g_new, g_at_new, strict=True)))
     assert stats["grad_value"] == pytest.approx(expect, rel=1e-4, abs=1e-7)
     assert abs(wrong - expect) > 0.05 * abs(expect) + 1e-5  # the check above tells theta_old from theta
+
+
+def test_config_accepts_its_bounds_and_names_the_field_out_of_range():
+    """Open at mu = -1 too; a radius under 1 m, a learning rate of 0 and no meta iterations are allowed;
+    each refusal names its field."""
+    with pytest.raises(ValueError, match="initial_lcf_mean"):
+        CoPOConfig(initial_lcf_mean=-1.0).validate()
+    CoPOConfig(radius=0.5, lcf_lr=0.0, lcf_num_iters=0, lcf_minibatch_size=0, initial_lcf_mean=-0.99).validate()
+    for field in ("lcf_lr", "lcf_num_iters", "lcf_minibatch_size"):
+        with pytest.raises(ValueError) as err:
+            CoPOConfig(**{field: -1}).validate()
+        assert str(err.value) == f"CoPOConfig.{field} = -1 is out of range"
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_policy_advantage_mixes_by_lcf_and_keeps_the_batchs_raw_mean_and_population_std(n):
+    """LCF 0 -> A_i, LCF 1 -> A_N (phi = 90 degrees): raw = 0.1, 0.2, 0.3, 0.4 (first n); the meta-gradient's
+    normalisation is their mean and population std (0.25 and sqrt(0.0125) for 4, 0.15 and 0.05 for 2), and
+    mean = the value, std = 1 for one sample (no spread to divide by)."""
+    m = make()
+    ind = torch.tensor([0.1, 9.0, 0.3, 9.0])[:n]
+    nei = torch.tensor([9.0, 0.2, 9.0, 0.4])[:n]
+    lcf = torch.tensor([0.0, 1.0, 0.0, 1.0])[:n]
+    raw = m.policy_advantage({"ind": ind, "nei": nei}, {"lcf": lcf})
+    vals = [0.1, 0.2, 0.3, 0.4][:n]
+    torch.testing.assert_close(raw, torch.tensor(vals), rtol=0, atol=1e-5)
+    mean = sum(vals) / n
+    std = math.sqrt(sum((v - mean) ** 2 for v in vals) / n) if n > 1 else 1.0
+    # (cos 90 degrees is -4e-8 in float32, times the 9.0 of the other head)
+    assert m._raw_adv_mean == pytest.approx(mean, abs=1e-5) and m._raw_adv_std == pytest.approx(std, rel=1e-4)
+
+
+def test_forgetting_an_agent_never_drawn_is_harmless_and_the_update_reports_the_mean_in_degrees():
+    """Deterministic acting draws no LCF, so an agent may end without one: forgetting it is a no-op. The
+    update's stats: lcf_deg = 90 lcf_mean; with no meta iterations, grad_value 0 and the distribution unmoved."""
+    m = make(lcf_num_iters=0)
+    m.lcfs(["a"])
+    m.forget(["never-drawn", "a"])
+    assert m.lcf_map == {}
+    feed_random_frames(m, 40, n_agents=6)
+    p0 = m.lcf_params.detach().clone()
+    stats = m.update()
+    assert torch.equal(m.lcf_params.detach(), p0) and stats["grad_value"] == 0.0
+    assert stats["lcf_deg"] == pytest.approx(90.0 * stats["lcf_mean"], abs=1e-12)
+    moved = make(lcf_lr=1e-2)
+    feed_random_frames(moved, 40, n_agents=6)
+    s = moved.update()
+    assert abs(s["lcf_mean"]) > 1e-3 and s["lcf_deg"] == pytest.approx(90.0 * s["lcf_mean"], rel=1e-9)
