@@ -313,3 +313,17 @@ def test_forgetting_an_agent_never_drawn_is_harmless_and_the_update_reports_the_
     feed_random_frames(moved, 40, n_agents=6)
     s = moved.update()
     assert abs(s["lcf_mean"]) > 1e-3 and s["lcf_deg"] == pytest.approx(90.0 * s["lcf_mean"], rel=1e-9)
+
+
+def test_the_meta_gradient_draws_only_from_the_methods_own_generator():
+    """Two same-seed CoPOs updated after different global torch seeds end with the same (mu, sigma): the
+    meta-gradient's minibatch order and its reparameterised LCF draws come from the method's generator."""
+    out = []
+    for global_seed in (1, 2):
+        m = make(lcf_lr=1e-2)
+        feed_random_frames(m, 40, n_agents=6)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(global_seed)
+            m.update()
+        out.append(m.lcf_params.detach().clone())
+    assert torch.equal(out[0], out[1])
