@@ -327,3 +327,40 @@ def test_the_meta_gradient_draws_only_from_the_methods_own_generator():
             m.update()
         out.append(m.lcf_params.detach().clone())
     assert torch.equal(out[0], out[1])
+
+
+class _MetaRecordingCoPO(CoPO):
+    """CoPO that keeps what its (single) meta-step started from: the generator's state, (p0, p1), the samples."""
+
+    def meta_step(self, batch, idx, old_policy, adv_glob):
+        start = (self.gen.get_state(), self.lcf_params.detach().clone(), idx.clone(), batch)
+        out = super().meta_step(batch, idx, old_policy, adv_glob)
+        self.rec = (*start, out["grad_value"])
+        return out
+
+
+def test_the_meta_step_gradient_on_mu_and_sigma_is_the_reparameterised_chain_rule_by_hand():
+    """One meta-step on the whole rollout: with eps replayed from the generator, LCF = tanh(p0) + exp(p1) eps,
+    phi = LCF pi/2, loss = <g_new, g_old> mean((cos phi A_i + sin phi A_N - m) / s) with the batch's raw mean
+    and population std m, s; its gradient on (p0, p1), by autograd on this formula, is the one the method's
+    Adam step used (left in ``lcf_params.grad``)."""
+    cfg = CoPOConfig(hidden=16, batch_size=64, minibatch_size=32, num_epochs=2, lcf_num_iters=1,
+                     lcf_minibatch_size=100_000, lcf_lr=1e-2, initial_lcf_std=0.5)
+    m = _MetaRecordingCoPO(91, 10, 2, cfg, device="cpu", seed=0)
+    feed_random_frames(m, 40, n_agents=6, seed=3)
+    m.update()
+    state, p_before, idx, batch, grad_value = m.rec
+    g = torch.Generator().manual_seed(0)
+    g.set_state(state)
+    eps = torch.randn(len(idx), generator=g)
+    p = p_before.clone().requires_grad_(True)
+    lcf = torch.tanh(p[0]) + torch.exp(p[1]) * eps
+    phi = lcf * math.pi / 2
+    a_i, a_n = batch.adv["ind"][idx], batch.adv["nei"][idx]
+    raw = torch.cos(batch.extras["lcf"] * math.pi / 2) * batch.adv["ind"] + \
+        torch.sin(batch.extras["lcf"] * math.pi / 2) * batch.adv["nei"]
+    mean, std = float(raw.mean()), float(raw.std(unbiased=False))
+    loss = grad_value * ((torch.cos(phi) * a_i + torch.sin(phi) * a_n - mean) / std).mean()
+    expect, = torch.autograd.grad(loss, p)
+    assert std < 0.9 or std > 1.1  # dividing by s, not multiplying, shows
+    torch.testing.assert_close(m.lcf_params.grad, expect, rtol=1e-4, atol=1e-9)
