@@ -49,6 +49,12 @@ def _isolated_method_registry():
     registry._RUNTIME.update(saved)
 
 
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The learning tests first: their pool of two training processes is the suite's longest part, so with
+    pytest-xdist's one worker per file it should start at once while the other worker takes the other files."""
+    items.sort(key=lambda item: item.path.name != "test_learning.py")  # stable: every other order kept
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """One torch and one numba thread in the test process (the test modules already ask torch for one): with
     numba's default of a thread per core, each of COIN's parallel kernels waits for a thread on the other
