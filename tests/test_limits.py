@@ -354,7 +354,12 @@ def test_ctrl_c_stops_the_workers_keeps_finished_jobs_and_the_same_command_resum
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and err.strip().splitlines()[-1] == "coin-bench: interrupted", err
     assert "Traceback" not in err
-    assert _alive_in_group(proc.pid) == []  # no worker of the group outlived the run
+    # no worker of the group outlived the run: on a loaded machine a process may take a few seconds to finish
+    # exiting (multiprocessing's resource tracker reads its pipe's end), a leaked job worker would train on for minutes
+    deadline = time.monotonic() + 20
+    while _alive_in_group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _alive_in_group(proc.pid) == []
     assert _states(out) == {JOB0: "done", JOB1: "interrupted"}
     assert _files(out / "jobs" / JOB0) == finished
     assert not (out / "jobs" / JOB1 / "result.json").exists()

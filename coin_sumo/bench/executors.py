@@ -98,6 +98,7 @@ class LocalExecutor:
             proc.join(timeout=10)
             if proc.is_alive():
                 proc.kill()
+                proc.join()  # reaped here, so no worker outlives the run that started it
         self.running.clear()
 
 
