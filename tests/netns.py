@@ -12,8 +12,9 @@ import subprocess
 LOOPBACK = "127.0.0.1"
 #: Ray's wait for a node's agents (Python processes, slow to start when the core is busy), lengthened where
 #: this Ray reads it; the wait for the metrics agent's port file is fixed in some versions (the cluster tests
-#: then start the node again)
-RAY_PATIENT_ENV = {"RAY_agent_register_timeout_ms": "300000"}
+#: then start the node again); and Ray's workers at the tests' own priority: Ray runs them at nice 15, so beside
+#: the suite's other processes (nice 0) a Ray job got about 1/28 of a core and a 30 s test took 5-6 minutes
+RAY_PATIENT_ENV = {"RAY_agent_register_timeout_ms": "300000", "RAY_worker_niceness": "0"}
 
 
 def in_loopback_netns(cmd: list[str]) -> list[str]:
