@@ -270,6 +270,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
     stats: dict[str, float] = {}
     stopped_early = False
     act = method_act(method, deterministic=False)
+    device = str(method.device)  # where the networks run, written in every log row
     try:
         while env_steps < total_env_steps and not stopped_early:
             ep = Rollout(env, act, episode_seed(seed, episode), episode=episode)
@@ -283,8 +284,7 @@ def train(method: Method | str, scenario: str, total_env_steps: int, seed: int, 
                 if env_steps >= total_env_steps or stopped_early:
                     break
             method.end_episode()
-            row = _log_row(ep, episode, env_steps, updates, stats, time.perf_counter() - t0,
-                           str(getattr(method, "device", "")))
+            row = _log_row(ep, episode, env_steps, updates, stats, time.perf_counter() - t0, device)
             episode += 1
             done = env_steps >= total_env_steps or stopped_early
             if (episode % max(log_every, 1) == 0) or done:

@@ -181,7 +181,6 @@ def test_interrupted_log_rows_are_dropped_on_resume(tmp_path):
     assert [int(r["episode"]) for r in rows] == list(range(len(rows))) and int(rows[-1]["env_steps"]) == 100
 
 
-
 def test_every_log_row_names_the_device_and_a_log_without_that_column_keeps_its_rows_on_resume(tmp_path):
     """Each row says where the networks ran (a job resumed on another node may run on another device);
     a log written before the column existed is resumed with its rows kept, their device left empty."""
@@ -198,6 +197,7 @@ def test_every_log_row_names_the_device_and_a_log_without_that_column_keeps_its_
     assert [int(r["episode"]) for r in after] == list(range(len(after)))
     assert [r["device"] for r in after[:len(rows)]] == [""] * len(rows) and after[-1]["device"] == "cpu"
     assert int(after[-1]["env_steps"]) == 100
+
 
 # ---- the real environment ----------------------------------------------------------------------
 def test_real_env_frames_pair_each_agent_with_itself(tmp_path):
