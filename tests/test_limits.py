@@ -371,3 +371,27 @@ def test_ctrl_c_stops_the_workers_keeps_finished_jobs_and_the_same_command_resum
     rows = (out / "jobs" / JOB1 / "train_log.csv").read_text().splitlines()[1:]
     episodes = [int(r.split(",")[0]) for r in rows]
     assert episodes == list(range(len(episodes)))  # no episode logged twice across the interruption
+
+
+def _ignore_sigterm_and_sleep(ready) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ready.set()
+    time.sleep(120)
+
+
+def test_stop_kills_a_worker_that_ignores_sigterm_and_reaps_it():
+    """A worker still busy after SIGTERM and its grace is killed and joined: stop() returns with no worker
+    left running or unreaped (a zombie would hold its slot in the process table until the run exits)."""
+    from coin_sumo.bench.executors import LocalExecutor
+
+    ex = LocalExecutor()
+    ex.stop_grace_s = 0.5
+    ready = ex.ctx.Event()
+    proc = ex.ctx.Process(target=_ignore_sigterm_and_sleep, args=(ready,))
+    proc.start()
+    assert ready.wait(120), "the worker did not start"  # its handler is in place before the SIGTERM
+    ex.running["j"] = (proc, {}, None)
+    ex.stop()
+    assert ex.running == {}
+    assert proc.exitcode == -signal.SIGKILL  # set only once the process was reaped
+    assert not Path(f"/proc/{proc.pid}").exists() or Path(f"/proc/{proc.pid}/stat").read_text().split()[2] != "Z"

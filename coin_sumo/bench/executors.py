@@ -42,6 +42,8 @@ class LocalExecutor:
     """A pool of `workers` processes, one fresh process per job (spawned, so nothing is inherited)."""
 
     name = "local"
+    #: seconds a worker gets to end after SIGTERM before it is killed (a job's checkpoint write is short)
+    stop_grace_s: float = 10.0
 
     def __init__(self, workers: int = 1):
         if workers < 1:
@@ -95,7 +97,7 @@ class LocalExecutor:
         for proc, _, _ in self.running.values():
             proc.terminate()
         for proc, _, _ in self.running.values():
-            proc.join(timeout=10)
+            proc.join(timeout=self.stop_grace_s)
             if proc.is_alive():
                 proc.kill()
                 proc.join()  # reaped here, so no worker outlives the run that started it
