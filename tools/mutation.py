@@ -48,7 +48,8 @@ MODULES: dict[str, Module] = {
                     *(f"coin_sumo.coin.coin.xǁCOINǁ{f}__mutmut_*" for f in
                       ("graph_inputs", "_others_next_actions", "targets", "critic_loss", "actor_terms",
                        "actor_loss")))),
-    "coin-networks": Module(("coin_sumo/coin/networks.py",), ("tests/test_coin_equations.py",)),
+    "coin-networks": Module(("coin_sumo/coin/networks.py",), ("tests/test_coin_equations.py",
+                                                              "tests/test_coin_networks.py")),
     # the three scenario runs are smoke tests (SUMO, tens of seconds each): left out of the mutants' subset; the
     # core's options (update schedule, observation normalisation, bf16) have their tests in files of their own
     "td3": Module(("coin_sumo/methods/td3.py",), ("tests/test_itd3.py", "tests/test_update_schedule.py",
