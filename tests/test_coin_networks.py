@@ -142,6 +142,19 @@ def test_ego_readout_under_bf16_autocast_gives_float32_gradients_close_to_float3
         grads[name] = torch.cat([p.grad.flatten() for p in heads.parameters()])
     assert grads["bf16"].dtype == torch.float32 and not torch.equal(grads["bf16"], grads["fp32"])
     assert float((grads["bf16"] - grads["fp32"]).norm() / grads["fp32"].norm()) < 0.05
+    # called on float32 leaves under autocast (h1 in bf16, agg and W float32): both products backward in bf16
+    b, n = 4, 5
+    agg, wf, _, w_att, allowed = readout_inputs(b, n, 16, 12, torch.float32, seed=6, bias=False)
+    g_out = torch.randn(b, 12, generator=torch.Generator().manual_seed(5))
+    ref = _grads(lambda a, w, wa: plain_readout(a, w, None, wa, allowed, 0.2, b, n), (agg, wf, w_att), g_out)[2]
+    leaves = [t.clone().requires_grad_(True) for t in (agg, wf, w_att)]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = EgoReadout.apply(leaves[0], leaves[1], None, leaves[2], allowed, 0.2, b, n)[0]
+    assert out.dtype == torch.bfloat16
+    got = torch.autograd.grad((out.float() * g_out).sum(), leaves)  # backward outside autocast, as in training
+    for g, r in zip(got, ref, strict=True):
+        assert g.dtype == torch.float32
+        assert float((g - r).norm() / r.norm()) < 0.05
 
 
 def _backward_nodes(t: torch.Tensor) -> set[str]:
