@@ -671,13 +671,14 @@ def test_the_step_after_the_epochs_gets_the_policy_as_it_was_before_them():
     assert n.handed is None
 
 
-def test_an_anneal_over_one_update_runs_it_at_lr_and_the_next_at_0():
+def test_an_anneal_over_one_update_runs_it_at_lr_and_the_next_at_0_and_the_counters_add_up():
     m = tiny_ippo(lr_anneal_updates=1)
     m.update()
     assert m.opt.param_groups[0]["lr"] == 0.01
     m.observe(tiny_frame(["a"], [0], [1.0], [True], [False]))
     m.update()
     assert m.opt.param_groups[0]["lr"] == 0.0
+    assert (m.n_updates, m.sgd_steps) == (2, 3)  # 2 minibatches of the 5 samples, then 1 of the 1: the counts add up
 
 
 def test_observe_names_the_array_of_a_wrong_shape_word_for_word():
