@@ -17,9 +17,10 @@ cpu_time.csv, the process CPU time sampled once a minute beside each run). Write
 - ``curves.png``: test success (mean over test seeds, one line per train seed, the mean of the seeds bold)
   against env steps, and against the training process's CPU hours;
 - ``table.md``: test success / collision / off-road (%) per method, train seed and kept policy;
-- the paired comparison at the last checkpoint both methods have on every train seed they share: the
-  benchmark's paired t-test (``coin_sumo.stats.paired_ttest``) on episodes paired by (train seed, test
-  seed), i.e. the same scenario instance, with the number of pairs it rests on.
+- the paired comparison (the benchmark's paired t-test, ``coin_sumo.stats.paired_ttest``, on episodes paired
+  by (train seed, test seed), i.e. the same scenario instance, with the number of pairs it rests on): test
+  success at every checkpoint both methods have on some shared train seed, and every metric at the last
+  checkpoint both have on every shared train seed.
 """
 from __future__ import annotations
 
@@ -93,35 +94,59 @@ def table(tests: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def _pairs_at(have: dict[str, pd.DataFrame], at: int, seeds: list[int]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """COIN's and ITD3's test episodes of the policies kept at `at` env steps on the train seeds `seeds`."""
+    pick = [have[m][(have[m]["checkpoint_env_steps"] == at) & have[m]["train_seed"].isin(seeds)] for m in ("coin", "itd3")]
+    return pick[0], pick[1]
+
+
+def seeds_at(have: dict[str, pd.DataFrame]) -> dict[int, list[int]]:
+    """Each checkpoint tested for both methods on some train seed -> the train seeds that have it for both."""
+    out: dict[int, list[int]] = {}
+    for s in sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"])):
+        both = set.intersection(*(set(have[m][have[m]["train_seed"] == s]["checkpoint_env_steps"]) for m in METHODS))
+        for at in both:
+            out.setdefault(int(at), []).append(int(s))
+    return dict(sorted(out.items()))
+
+
 def paired(tests: pd.DataFrame) -> str:
-    """The paired t-test of COIN against ITD3 at the last checkpoint present for both on the shared seeds."""
+    """The paired t-test of COIN against ITD3: success at every checkpoint both have on some shared train seed,
+    and every metric at the last checkpoint both have on every shared train seed."""
     from coin_sumo.stats import paired_ttest
 
     have = {m: tests[tests["method"] == m] for m in METHODS}
     if any(d.empty for d in have.values()):
         return "No paired comparison yet: " + ", ".join(m for m, d in have.items() if d.empty) + " has no tests."
-    seeds = sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"]))
-    common = None
-    for m in METHODS:
-        for s in seeds:
-            steps = set(have[m][have[m]["train_seed"] == s]["checkpoint_env_steps"])
-            common = steps if common is None else common & steps
-    if not common:
+    by_step = seeds_at(have)
+    if not by_step:
         return "No checkpoint is tested for both methods on a shared train seed yet."
-    at = max(common)
-    lines = [f"At {at:,} env steps, train seeds {seeds}, test seeds paired by scenario instance "
-             "(train seed, test seed): COIN minus ITD3, scipy's ttest_rel, two-sided.", "",
-             "| metric | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |", "|---|---|---|---|---|---|---|---|---|"]
-    for metric in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency"):
-        ref = have["coin"][(have["coin"]["checkpoint_env_steps"] == at) & have["coin"]["train_seed"].isin(seeds)]
-        base = have["itd3"][(have["itd3"]["checkpoint_env_steps"] == at) & have["itd3"]["train_seed"].isin(seeds)]
-        r = paired_ttest(ref, base, metric, reference="coin", baseline="itd3")
+    shared = sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"]))
+
+    def row(label: str, r) -> str:
         if np.isnan(r.p):
-            lines.append(f"| {metric} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | "
-                         f"{r.mean_diff:.2f} | - | - | - | - ({r.note}) |")
-            continue
-        lines.append(f"| {metric} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:+.2f} | "
-                     f"[{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f} |")
+            return (f"| {label} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | "
+                    f"{r.mean_diff:.2f} | - | - | - | - ({r.note}) |")
+        return (f"| {label} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:+.2f} | "
+                f"[{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f} |")
+
+    head = ["| {} | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["Test success (%) at each checkpoint, COIN minus ITD3 on the train seeds that have it for both, test "
+             "episodes paired by scenario instance (train seed, test seed): the benchmark's paired t-test "
+             "(scipy's ttest_rel, two-sided), no correction across checkpoints.", "",
+             head[0].format("env steps (train seeds)"), head[1]]
+    for at, seeds in by_step.items():
+        ref, base = _pairs_at(have, at, seeds)
+        lines.append(row(f"{at // 1000}k ({', '.join(map(str, seeds))})",
+                         paired_ttest(ref, base, "success_rate", reference="coin", baseline="itd3")))
+    full = [at for at, seeds in by_step.items() if seeds == shared]
+    if full:
+        at = max(full)
+        lines += ["", f"Every metric at {at:,} env steps, the last checkpoint tested for both on every shared train seed "
+                  f"{shared}:", "", head[0].format("metric"), head[1]]
+        for metric in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency"):
+            ref, base = _pairs_at(have, at, shared)
+            lines.append(row(metric, paired_ttest(ref, base, metric, reference="coin", baseline="itd3")))
     return "\n".join(lines)
 
 

@@ -97,3 +97,47 @@ def test_study_then_plot(tmp_path):
     mean_100 = tests[tests["checkpoint_env_steps"] == 100][["success_rate", "collision_rate"]].mean()
     assert rows["IPPO"][2] == f"{mean_100['success_rate']:.1f} / {mean_100['collision_rate']:.1f}"
     assert rows["IPPO"][3] == "-" and rows["scripted driver (no learning)"][1:] == ["-"] * 4
+
+
+def _coin_vs_itd3():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("coin_vs_itd3", ROOT / "examples/coin_vs_itd3.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_coin_vs_itd3_pairs_each_checkpoint_on_the_seeds_both_methods_have(tmp_path):
+    """Constructed test episodes: seed 0 has both methods at 0k and 25k, seed 1 both at 0k and COIN alone at 25k,
+    seed 2 ITD3 alone. The success rows pair 0k on seeds 0-1 (10 pairs) and 25k on seed 0 (5); the full table is
+    at 0k, the last checkpoint both have on every shared seed; the t statistic is scipy's on the same pairs."""
+    from scipy import stats
+
+    mod = _coin_vs_itd3()
+    rows = []
+    for method, seed, steps in [("coin", 0, 0), ("itd3", 0, 0), ("coin", 0, 25000), ("itd3", 0, 25000),
+                                ("coin", 1, 0), ("itd3", 1, 0), ("coin", 1, 25000), ("itd3", 2, 0)]:
+        for j in range(5):
+            success = (10.0 * j + (3.0 if method == "coin" else 0.0) + j * j * (steps > 0) + seed)
+            rows.append({"method": method, "train_seed": seed, "test_seed": j, "env_seed": 1000 * seed + j,
+                         "checkpoint_env_steps": steps, "success_rate": success, "collision_rate": 50.0 - j,
+                         "off_road_rate": float(j), "safety": -float(j), "efficiency": -2.0 * j})
+    tests = pd.DataFrame(rows)
+    have = {m: tests[tests["method"] == m] for m in mod.METHODS}
+    assert mod.seeds_at(have) == {0: [0, 1], 25000: [0]}
+    text = mod.paired(tests)
+    lines = text.splitlines()
+    zero = next(ln for ln in lines if ln.startswith("| 0k (0, 1) |"))
+    assert zero.split("|")[2].strip() == "10" and "all paired differences are" not in zero
+    assert next(ln for ln in lines if ln.startswith("| 25k (0) |")).split("|")[2].strip() == "5"
+    assert "Every metric at 0 env steps" in text and "[0, 1]" in text
+    # give COIN's success a spread across test seeds: the 25k row's t is scipy's on the same five pairs
+    tests.loc[tests["method"] == "coin", "success_rate"] += tests.loc[tests["method"] == "coin", "test_seed"] * 0.5
+    text = mod.paired(tests)
+    t_row = next(ln for ln in text.splitlines() if ln.startswith("| 25k (0) |"))
+    ref = tests[(tests.method == "coin") & (tests.train_seed == 0) & (tests.checkpoint_env_steps == 25000)]
+    base = tests[(tests.method == "itd3") & (tests.train_seed == 0) & (tests.checkpoint_env_steps == 25000)]
+    t = stats.ttest_rel(ref.sort_values("test_seed")["success_rate"].to_numpy(),
+                        base.sort_values("test_seed")["success_rate"].to_numpy()).statistic
+    assert float(t_row.split("|")[7]) == round(t, 2)
