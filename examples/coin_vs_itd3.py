@@ -163,16 +163,19 @@ def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
             axes[0].plot(gs["checkpoint_env_steps"] / 1000, gs["success_rate"], "o-", color=colour, alpha=0.45, lw=1)
             hours = [cpu_hours_at(cpu.get((method, seed)), int(s)) for s in gs["checkpoint_env_steps"]]
             axes[1].plot(hours, gs["success_rate"], "o-", color=colour, alpha=0.45, lw=1)
-        mean = g.groupby("checkpoint_env_steps")["success_rate"].mean()
+        n_seeds = g["train_seed"].nunique()
+        by_step = g.groupby("checkpoint_env_steps")["success_rate"]
+        mean = by_step.mean()[by_step.count() == n_seeds]  # only where every train seed has been tested
         axes[0].plot(mean.index / 1000, mean.values, "-", color=colour, lw=2.5,
-                     label=f"{'COIN' if method == 'coin' else method.upper()} (mean of {g['train_seed'].nunique()} train seed(s))")
+                     label=f"{'COIN' if method == 'coin' else method.upper()} (bold: mean of its {n_seeds} train seeds "
+                           "where all are tested)")
     axes[0].set_xlabel("training env steps (thousands)")
     axes[1].set_xlabel("training process CPU hours (one core)")
     for ax in axes:
         ax.set_ylabel("test success (%), 5 test seeds")
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=9)
-    axes[0].legend(fontsize=9)
+    axes[0].legend(fontsize=8, loc="upper left")
     fig.suptitle("Bottleneck, 20 agents, one update per env step: thin lines = train seeds", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "curves.png")
