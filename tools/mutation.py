@@ -36,7 +36,13 @@ class Module:
     files: tuple[str, ...]  #: files mutated (glob patterns relative to the repository root)
     tests: tuple[str, ...]  #: pytest node ids or files: the tests that cover these files
     names: tuple[str, ...] = ()  #: mutmut mutant-name globs to restrict to (empty: every function)
+    #: numba files: run in pure-Python mode (``NUMBA_DISABLE_JIT=1``) on a copy of the package in which these
+    #: files' ``@njit(cache=True)`` decorators are moved to the end of the file (mutmut skips decorated functions)
+    unjit: tuple[str, ...] = ()
 
+
+#: the kernels' subset (constructed situations on the real env, and the kernels called directly)
+KERNEL_TESTS = ("tests/test_kernels.py", "tests/test_outcomes.py", "tests/test_observation.py", "tests/test_reward.py")
 
 MODULES: dict[str, Module] = {
     "stats": Module(("coin_sumo/stats.py",), ("tests/test_stats.py",)),
@@ -57,6 +63,8 @@ MODULES: dict[str, Module] = {
                                                   "-k", "not each_scenario")),
     "ppo": Module(("baselines/ppo_common.py",), ("tests/test_ppo_common.py",)),
     "copo": Module(("baselines/copo.py",), ("tests/test_copo.py",)),
+    # the env's numba kernels, run as plain Python (no mutant is compiled); constructed situations only
+    "kernels": Module(("coin_sumo/env/kernels.py",), KERNEL_TESTS, unjit=("coin_sumo/env/kernels.py",)),
 }
 
 
@@ -64,14 +72,71 @@ def _toml_list(xs: tuple[str, ...] | list[str]) -> str:
     return "[" + ", ".join(f'"{x}"' for x in xs) + "]"
 
 
+JIT_LINE = "@njit(cache=True)"
+
+
+def unjit(src: str) -> str:
+    """The same module with each ``@njit(cache=True)`` moved from its function to the file's end, as
+    ``name = njit(cache=True)(name)``: the same program, whose functions mutmut mutates (it skips decorated ones)."""
+    import re
+
+    lines = src.splitlines(keepends=True)
+    out, names = [], []
+    for i, line in enumerate(lines):
+        if line.strip() == JIT_LINE:
+            m = re.match(r"def (\w+)\(", lines[i + 1]) if i + 1 < len(lines) else None
+            if line != JIT_LINE + "\n" or m is None:
+                raise SystemExit(f"tools/mutation.py: line {i + 1}: {JIT_LINE} not on a top-level function")
+            names.append(m.group(1))
+            continue
+        out.append(line)
+    if not names:
+        raise SystemExit(f"tools/mutation.py: no {JIT_LINE} to move")
+    text = "".join(out)
+    if not text.endswith("\n"):
+        text += "\n"
+    return text + "\n\n# the decorators, applied after mutmut's rewrite (tools/mutation.py)\n" + "".join(
+        f"{n} = njit(cache=True)({n})\n" for n in names)
+
+
+def _sync_copy(src: Path, dst: Path, transformed: dict[Path, str]) -> None:
+    """``dst`` made a copy of the package ``src`` (mtimes kept, so mutmut re-mutates only what changed), with the
+    files of ``transformed`` given the text there (rewritten only when it changes); files gone from ``src`` removed."""
+    if dst.is_symlink():
+        dst.unlink()
+    want = set()
+    for f in src.rglob("*"):
+        rel = f.relative_to(src)
+        if "__pycache__" in rel.parts or not f.is_file():
+            continue
+        want.add(rel)
+        g = dst / rel
+        g.parent.mkdir(parents=True, exist_ok=True)
+        if f in transformed:
+            if not g.exists() or g.read_text() != transformed[f]:  # written only when it changes
+                g.write_text(transformed[f])
+        elif not g.exists() or g.stat().st_mtime != f.stat().st_mtime or g.stat().st_size != f.stat().st_size:
+            shutil.copy2(f, g)
+    for g in sorted(dst.rglob("*"), reverse=True):
+        rel = g.relative_to(dst)
+        if "__pycache__" in rel.parts:
+            continue
+        if g.is_file() and rel not in want:
+            g.unlink()
+
+
 def prepare(name: str) -> Path:
     """The module's directory with its links and mutmut settings (the state in it is left alone)."""
     mod = MODULES[name]
     here = WORK / name
     here.mkdir(parents=True, exist_ok=True)
+    copied = {Path(f).parts[0] for f in mod.unjit}
     for link in LINKS:
         p = here / link
-        if not p.is_symlink():
+        if link in copied:
+            files = [ROOT / f for f in mod.unjit]
+            _sync_copy(ROOT / link, p, {f: unjit(f.read_text()) for f in files})
+        elif not p.is_symlink():
             p.symlink_to(ROOT / link)
     (here / "pyproject.toml").write_text(f"""\
 [tool.mutmut]
@@ -153,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     # raises SIGTERM on itself at the first parallel kernel, which mutmut counts as a "suspicious" mutant)
     env = {**os.environ, "PYTHONPATH": "", "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
            "NUMBA_THREADING_LAYER": "workqueue"}
+    if MODULES[a.module].unjit:  # njit is the identity: mutmut's trampolines work and no mutant is compiled
+        env["NUMBA_DISABLE_JIT"] = "1"
     if a.results:
         cmd = [mutmut, "results"]
     elif a.show:
