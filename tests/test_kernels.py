@@ -562,3 +562,33 @@ def test_assess_on_the_hand_made_road():
     assert list(vidx) == [1, 0, 2, 0, 0, 11, 44, 1]
     assert not hit.any() and not off.any()
     assert list(succ) == [False, False, True, False, False, False, True, True]
+
+
+def test_the_mutation_pass_copy_of_this_file_is_the_same_program():
+    """tools/mutation.py hands mutmut kernels.py with each ``@njit(cache=True)`` moved to the file's end as
+    ``name = njit(cache=True)(name)``: the same functions, statement for statement, none decorated, each wrapped."""
+    import ast
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("mutation_tool", root / "tools" / "mutation.py")
+    tool = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = tool  # its dataclass looks its module up there
+    try:
+        spec.loader.exec_module(tool)
+    finally:
+        del sys.modules[spec.name]
+    src = (root / "coin_sumo" / "env" / "kernels.py").read_text()
+    before, after = ast.parse(src), ast.parse(tool.unjit(src))
+    jitted = [f.name for f in before.body if isinstance(f, ast.FunctionDef) and f.decorator_list]
+    assert len(jitted) == 11 and "lidar" in jitted and "_sat_overlap" in jitted
+    funcs = {f.name: f for f in after.body if isinstance(f, ast.FunctionDef)}
+    for f in before.body:
+        if isinstance(f, ast.FunctionDef):
+            assert not funcs[f.name].decorator_list
+            assert ast.dump(ast.Module(f.body, [])) == ast.dump(ast.Module(funcs[f.name].body, []))
+    tail = [ast.unparse(s) for s in after.body[-len(jitted):]]
+    assert tail == [f"{n} = njit(cache=True)({n})" for n in jitted]
+    assert ast.dump(ast.Module(before.body[:5], [])) == ast.dump(ast.Module(after.body[:5], []))

@@ -4,7 +4,9 @@ mutmut reads its settings from the ``pyproject.toml`` of the directory it runs i
 here is tested by its own small set of tests, so every module gets a directory of its own,
 ``.mutation/<module>/``: links to the sources, tests and networks, a generated ``pyproject.toml``, and
 mutmut's state (``mutants/``, kept between runs, so a rerun continues where the last one stopped and
-only re-runs mutants whose function changed).
+only re-runs mutants whose function changed). mutmut skips decorated functions, so the numba kernels' entry
+(``kernels``) gets a real copy of ``coin_sumo/`` in which ``env/kernels.py`` has its ``@njit(cache=True)`` lines
+moved to the file's end, and runs with ``NUMBA_DISABLE_JIT=1`` (plain Python: no mutant is compiled).
 
     python tools/mutation.py stats              # run (or continue) one module
     python tools/mutation.py stats --results    # list the mutants that survived
