@@ -466,7 +466,8 @@ def assess(idx: np.ndarray, vehicles: Vehicles, geometry: RouteGeometry, success
 def points_ahead(x, y, h, route, s, distances, pts, cum, route_start, route_end):
     """[n, k, 2] route points at arc length s + d (d in distances) in each vehicle's frame.
 
-    Past the route's end the last piece is extended straight on.
+    Past the route's end the last piece is extended straight on. ``distances`` must be increasing: the
+    walk along the route goes forward from one point to the next and never back.
     """
     n = x.shape[0]
     k = distances.shape[0]
