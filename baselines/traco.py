@@ -62,6 +62,11 @@ class TraCoConfig(TD3Config):
     domain_reward: Annotated[str, OneOf("sum", "mean")] = "sum"  #: r^tot over ego + neighbours: "sum" (TraCo Eq. 3) or "mean" (ours, for scale)
     counterfactual_gradient: bool = False  #: also differentiate Q^tot(s, mu(o, z^-)) through the actor (not TraCo)
 
+    def validate(self) -> None:
+        """Refuse settings that are each in range but conflict (checked when a run is planned)."""
+        if self.d_model % self.heads:
+            raise ValueError(f"d_model ({self.d_model}) must be divisible by heads ({self.heads})")
+
 
 def neighbour_mask(ego_states: torch.Tensor, other_states: torch.Tensor, valid: torch.Tensor,
                    radius: float) -> torch.Tensor:

@@ -108,6 +108,28 @@ def test_a_method_setting_out_of_range_is_refused_when_the_run_is_planned(capsys
     assert not out.exists()
 
 
+@pytest.mark.parametrize("method, settings, message", [
+    ("traco", ("method_config.d_model=60", "method_config.heads=8"),
+     "method_config is not valid for traco: d_model (60) must be divisible by heads (8)"),
+    ("ippo", ("method_config.log_std=\"network\"",), None),  # validate() runs and accepts a valid config
+])
+def test_settings_each_in_range_that_conflict_are_refused_when_the_run_is_planned(capsys, tmp_path, method, settings,
+                                                                                 message):
+    """Each field within its range, but not together: refused with the Config's own reason before any job
+    runs (not in every worker), no store written."""
+    out = tmp_path / "s"
+    args = ["run", "--methods", method, "--scenarios", "bottleneck", "--profile", "smoke", "--dry-run"]
+    for kv in settings:
+        args += ["--set", kv]
+    code, err = run_cli(capsys, *args, "--out", str(out))
+    if message is None:
+        assert code == 0, err
+        return
+    assert code == 2 and message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_a_real_run_with_a_setting_out_of_range_creates_no_store(capsys, tmp_path):
     """Without --dry-run too: refused when planned, so no store, no job folder and no worker exist."""
     out = tmp_path / "s"

@@ -242,8 +242,9 @@ def check_method_config(values: dict[str, Any], classes: dict[str, type], regist
 
 
 def check_config_values(config_cls: type, values: dict[str, Any], owner: str, prefix: str) -> Any:
-    """``config_cls(**values)`` whose every field is in its declared range (coin_sumo/methods/ranges.py);
-    ConfigError naming the field, the value and the range (a default out of range is named as one)."""
+    """``config_cls(**values)`` whose every field is in its declared range (coin_sumo/methods/ranges.py)
+    and whose ``validate()``, where the Config has one, accepts the fields together; ConfigError naming the
+    field, the value and the range (a default out of range is named as one), or validate's reason."""
     from coin_sumo.methods.ranges import RangeError, check_config
 
     try:
@@ -256,6 +257,12 @@ def check_config_values(config_cls: type, values: dict[str, Any], owner: str, pr
         if exc.field in values:
             raise ConfigError(exc.line(prefix, owner)) from None
         raise ConfigError(exc.line(f"{config_cls.__qualname__}.", owner) + " (its default)") from None
+    validate = getattr(cfg, "validate", None)  # settings that conflict with each other (each is in range)
+    if callable(validate):
+        try:
+            validate()
+        except ValueError as exc:
+            raise ConfigError(f"{prefix.rstrip('.')} is not valid for {owner}: {str(exc).strip().splitlines()[0]}") from None
     return cfg
 
 
