@@ -36,6 +36,7 @@ STUDY = ROOT / "results" / "coin-vs-itd3"
 DOC = ROOT / "docs" / "coin-vs-itd3.md"
 METHODS = ("itd3", "coin")
 COLOURS = {"itd3": "#1f77b4", "coin": "#d62728", "traco": "#2ca02c"}
+DISPLAY = {"itd3": "ITD3", "coin": "COIN", "traco": "TraCo"}
 BEGIN, END = "<!-- coin-vs-itd3 table: begin -->", "<!-- coin-vs-itd3 table: end -->"
 
 
@@ -90,7 +91,7 @@ def table(tests: pd.DataFrame) -> str:
         by = rows.set_index("checkpoint_env_steps")
         cells = [f"{by.loc[s, 'success_rate']:.1f} / {by.loc[s, 'collision_rate']:.1f} / {by.loc[s, 'off_road_rate']:.1f}"
                  if s in by.index else "-" for s in steps]
-        lines.append(f"| {method.upper() if method != 'coin' else 'COIN'} | {seed} | " + " | ".join(cells) + " |")
+        lines.append(f"| {DISPLAY.get(method, method)} | {seed} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -167,7 +168,7 @@ def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
         by_step = g.groupby("checkpoint_env_steps")["success_rate"]
         mean = by_step.mean()[by_step.count() == n_seeds]  # only where every train seed has been tested
         axes[0].plot(mean.index / 1000, mean.values, "-", color=colour, lw=2.5,
-                     label=f"{'COIN' if method == 'coin' else method.upper()} (bold: mean of its {n_seeds} train seeds "
+                     label=f"{DISPLAY.get(method, method)} (bold: mean of its {n_seeds} train seeds "
                            "where all are tested)")
     axes[0].set_xlabel("training env steps (thousands)")
     axes[1].set_xlabel("training process CPU hours (one core)")
