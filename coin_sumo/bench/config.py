@@ -247,10 +247,13 @@ def check_config_values(config_cls: type, values: dict[str, Any], owner: str, pr
     field, the value and the range (a default out of range is named as one), or validate's reason."""
     from coin_sumo.methods.ranges import RangeError, check_config
 
+    def not_valid(exc: Exception) -> ConfigError:
+        return ConfigError(f"{prefix.rstrip('.')} is not valid for {owner}: {str(exc).strip().splitlines()[0]}")
+
     try:
         cfg = config_cls(**values)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{prefix.rstrip('.')} is not valid for {owner}: {str(exc).strip().splitlines()[0]}") from None
+        raise not_valid(exc) from None
     try:
         check_config(cfg)
     except RangeError as exc:
@@ -262,7 +265,7 @@ def check_config_values(config_cls: type, values: dict[str, Any], owner: str, pr
         try:
             validate()
         except ValueError as exc:
-            raise ConfigError(f"{prefix.rstrip('.')} is not valid for {owner}: {str(exc).strip().splitlines()[0]}") from None
+            raise not_valid(exc) from None
     return cfg
 
 
