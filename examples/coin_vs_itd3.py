@@ -145,8 +145,8 @@ def paired(tests: pd.DataFrame) -> str:
         at = max(full)
         lines += ["", f"Every metric at {at:,} env steps, the last checkpoint tested for both on every shared train seed "
                   f"{shared}:", "", head[0].format("metric"), head[1]]
+        ref, base = _pairs_at(have, at, shared)
         for metric in ("success_rate", "collision_rate", "off_road_rate", "safety", "efficiency"):
-            ref, base = _pairs_at(have, at, shared)
             lines.append(row(metric, paired_ttest(ref, base, metric, reference="coin", baseline="itd3")))
     return "\n".join(lines)
 
