@@ -108,7 +108,7 @@ def _coin_vs_itd3():
     return mod
 
 
-def test_coin_vs_itd3_pairs_each_checkpoint_on_the_seeds_both_methods_have(tmp_path):
+def test_coin_vs_itd3_pairs_each_checkpoint_on_the_seeds_both_methods_have():
     """Constructed test episodes: seed 0 has both methods at 0k and 25k, seed 1 both at 0k and COIN alone at 25k,
     seed 2 ITD3 alone. The success rows pair 0k on seeds 0-1 (10 pairs) and 25k on seed 0 (5); the full table is
     at 0k, the last checkpoint both have on every shared seed; the t statistic is scipy's on the same pairs."""
