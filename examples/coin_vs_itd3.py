@@ -60,12 +60,18 @@ def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
     """The run's process CPU hours when it had logged ``env_steps`` (interpolated between minute samples;
     a run resumed in a new process adds that process's time to the ones before; a checkpoint up to 5% past the
     last sample is extrapolated at the last ten minutes' rate)."""
+    if env_steps <= 0:  # the untrained policy: kept before the first update
+        return 0.0
     if samples is None or samples.empty:
         return float("nan")
     s = samples.sort_values("unix_time")
     total, parts = 0.0, []
     for _, g in s.groupby("pid", sort=False):  # one process per piece; pieces follow each other
-        parts.append((g["env_steps_logged"].to_numpy(), g["process_cpu_s"].to_numpy() + total))
+        steps_logged = g["env_steps_logged"].to_numpy()
+        # a piece that starts afresh may be sampled once before it rewrites the log of a piece that ended
+        # before its first checkpoint: keep only samples no later sample of the same process goes below
+        keep = steps_logged <= np.minimum.accumulate(steps_logged[::-1])[::-1]
+        parts.append((steps_logged[keep], g["process_cpu_s"].to_numpy()[keep] + total))
         total = float(parts[-1][1][-1])
     steps = np.concatenate([[0], *[p[0] for p in parts]])  # a run starts at 0 env steps and 0 CPU seconds
     secs = np.concatenate([[0.0], *[p[1] for p in parts]])
@@ -151,6 +157,62 @@ def paired(tests: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def cpu_table(tests: pd.DataFrame, cpu: dict) -> str:
+    """Each run's process CPU hours (one core) when it kept each policy."""
+    steps = sorted(tests["checkpoint_env_steps"].unique())
+    lines = ["| method | train seed | " + " | ".join(f"{s // 1000}k" for s in steps) + " |", "|---|---|" + "---|" * len(steps)]
+    for (method, seed), rows in tests.groupby(["method", "train_seed"], sort=False):
+        kept = set(rows["checkpoint_env_steps"])
+        cells = [f"{cpu_hours_at(cpu.get((method, seed)), int(s)):.2f}" if s in kept else "-" for s in steps]
+        lines.append(f"| {DISPLAY.get(method, method)} | {seed} | " + " | ".join(cells).replace("nan", "?") + " |")
+    return "\n".join(lines)
+
+
+def equal_cpu(tests: pd.DataFrame, cpu: dict) -> str:
+    """COIN's kept policies against ITD3's at equal CPU time: on each shared train seed, each COIN policy meets
+    the ITD3 policy of the same seed kept after the most CPU time not above COIN's (so ITD3 never has more),
+    until ITD3's last kept policy is reached on every seed (past it, ITD3 has no more CPU time to give)."""
+    from coin_sumo.stats import paired_ttest
+
+    have = {m: tests[tests["method"] == m] for m in METHODS}
+    if any(d.empty for d in have.values()):
+        return ""
+    shared = sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"]))
+    hours = {(m, s, int(c)): cpu_hours_at(cpu.get((m, s)), int(c))
+             for m in METHODS for s in shared for c in set(have[m][have[m]["train_seed"] == s]["checkpoint_env_steps"])}
+    lines = ["Test success (%) at equal CPU time: each COIN policy against the ITD3 policy of the same train seed kept "
+             "after the most process CPU time not above COIN's, paired by scenario instance (the same t-test):", "",
+             "| COIN kept at (CPU h) | ITD3 kept at (CPU h) | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for at in sorted(set(have["coin"]["checkpoint_env_steps"])):
+        if at == 0:  # both untrained: the equal-env-steps table's first row
+            continue
+        picks = {}
+        for s in shared:
+            h = hours.get(("coin", s, int(at)))
+            if h is None or np.isnan(h):
+                continue
+            fit = [(hh, c) for (m, ss, c), hh in hours.items() if m == "itd3" and ss == s and hh <= h]
+            if fit:
+                picks[s] = max(fit)[1]
+        if not picks:
+            continue
+        ref = have["coin"][(have["coin"]["checkpoint_env_steps"] == at) & have["coin"]["train_seed"].isin(picks)]
+        base = pd.concat([have["itd3"][(have["itd3"]["train_seed"] == s) & (have["itd3"]["checkpoint_env_steps"] == c)]
+                          for s, c in picks.items()])
+        r = paired_ttest(ref, base, "success_rate", reference="coin", baseline="itd3")
+        coin_hours = ", ".join(f"{hours[('coin', s, int(at))]:.2f}" for s in picks)
+        coin_at = f"{at // 1000}k ({coin_hours})"
+        itd3_at = ", ".join(f"{c // 1000}k ({hours[('itd3', s, c)]:.2f})" for s, c in picks.items())
+        stats_cells = (f"{r.mean_diff:+.2f} | [{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f}"
+                       if not np.isnan(r.p) else f"{r.mean_diff:.2f} | - | - | - | - ({r.note})")
+        lines.append(f"| {coin_at} | {itd3_at} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {stats_cells} |")
+        last = {s: max(c for (m, ss, c) in hours if m == "itd3" and ss == s) for s in picks}
+        if len(picks) == len(shared) and all(picks[s] == last[s] for s in picks):
+            break
+    return "\n".join(lines) if len(lines) > 4 else ""
+
+
 def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
     from matplotlib.figure import Figure
 
@@ -195,6 +257,9 @@ def main(argv: list[str] | None = None) -> None:
     text = "\n\n".join([
         "Test success / collision / off-road rate (%), mean of the 5 test episodes of each kept policy:", table(tests),
         paired(tests),
+        equal_cpu(tests, cpu),
+        "Process CPU hours (one core) of each run when it kept each policy (sampled once a minute beside it):",
+        cpu_table(tests, cpu),
         f"CPU: {', '.join(cpus)}. Written by `python examples/coin_vs_itd3.py` from results/coin-vs-itd3/."])
     (study / "table.md").write_text(text + "\n")
     if DOC.exists() and BEGIN in DOC.read_text():

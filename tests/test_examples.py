@@ -8,7 +8,9 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,3 +143,58 @@ def test_coin_vs_itd3_pairs_each_checkpoint_on_the_seeds_both_methods_have():
     t = stats.ttest_rel(ref.sort_values("test_seed")["success_rate"].to_numpy(),
                         base.sort_values("test_seed")["success_rate"].to_numpy()).statistic
     assert float(t_row.split("|")[7]) == round(t, 2)
+
+
+def _cpu_samples(pieces: list[tuple[int, list[tuple[float, int]]]]) -> pd.DataFrame:
+    """Minute samples (process CPU s, env steps logged) of each piece (pid), pieces one after the other."""
+    rows, t = [], 0
+    for pid, samples in pieces:
+        for cpu_s, steps in samples:
+            t += 60
+            rows.append({"unix_time": t, "pid": pid, "process_cpu_s": cpu_s, "env_steps_logged": steps, "load_1min": 1.0})
+    return pd.DataFrame(rows)
+
+
+def test_coin_vs_itd3_cpu_hours_add_pieces_and_skip_a_stale_log_sample():
+    """Two pieces: the first is sampled once while the log still holds a dropped piece's 6,000 env steps, then
+    runs 0 -> 20,000 steps in 3,600 CPU s; the second resumes at 20,000 and runs to 40,000 in 1,800 s more.
+    By hand: 5,000 steps at 900 s = 0.25 h, 10,000 at 1,800 s = 0.5 h; 30,000 at 3,600 + 900 s = 1.25 h; the untrained policy costs 0."""
+    mod = _coin_vs_itd3()
+    cpu = _cpu_samples([(1, [(1.0, 6000), (0.0, 0), (1800.0, 10000), (3600.0, 20000)]),
+                        (2, [(0.0, 20000), (900.0, 30000), (1800.0, 40000)])])
+    assert mod.cpu_hours_at(cpu, 0) == 0.0
+    assert mod.cpu_hours_at(cpu, 5000) == pytest.approx(0.25)  # below the stale sample's steps
+    assert mod.cpu_hours_at(cpu, 10000) == pytest.approx(0.5)
+    assert mod.cpu_hours_at(cpu, 30000) == pytest.approx(1.25)
+    assert np.isnan(mod.cpu_hours_at(cpu, 60000))  # never reached while sampled
+
+
+def test_coin_vs_itd3_equal_cpu_meets_the_itd3_policy_kept_with_no_more_cpu():
+    """COIN keeps policies at 25k, 50k and 75k after 1.0, 2.0 and 3.0 CPU h on train seeds 0-1; ITD3 keeps 25k, 50k,
+    75k after 0.4, 0.8, 1.2 h. At COIN's 25k (1.0 h) the ITD3 policy with the most CPU not above it is its 50k
+    (0.8 h); at COIN's 50k (2.0 h) its 75k, its last on both seeds, which ends the table (no row for COIN's 75k). Each row's t is scipy's on the
+    same ten pairs."""
+    from scipy import stats
+
+    mod = _coin_vs_itd3()
+    rows = []
+    for method, steps in [("coin", 0), ("coin", 25000), ("coin", 50000), ("coin", 75000), ("itd3", 0), ("itd3", 25000),
+                          ("itd3", 50000), ("itd3", 75000)]:
+        for seed in (0, 1):
+            for j in range(5):
+                success = steps / 1000 + (j * j if method == "coin" else 3.0 * j) + seed
+                rows.append({"method": method, "train_seed": seed, "test_seed": j, "checkpoint_env_steps": steps,
+                             "success_rate": float(success)})
+    tests = pd.DataFrame(rows)
+    rate = {"coin": 25000 / 3600.0, "itd3": 25000 / 1440.0}  # env steps per CPU second
+    cpu = {(m, s): _cpu_samples([(10 + s, [(steps / rate[m], steps) for steps in range(0, 75001, 5000)])])
+           for m in ("coin", "itd3") for s in (0, 1)}
+    text = mod.equal_cpu(tests, cpu)
+    body = [ln for ln in text.splitlines() if ln.startswith("| ") and "CPU h" not in ln]
+    assert [ln.split("|")[1].strip() for ln in body] == ["25k (1.00, 1.00)", "50k (2.00, 2.00)"]
+    assert [ln.split("|")[2].strip() for ln in body] == ["50k (0.80), 50k (0.80)", "75k (1.20), 75k (1.20)"]
+    for line, (coin_at, itd3_at) in zip(body, [(25000, 50000), (50000, 75000)]):
+        ref = tests[(tests.method == "coin") & (tests.checkpoint_env_steps == coin_at)].sort_values(["train_seed", "test_seed"])
+        base = tests[(tests.method == "itd3") & (tests.checkpoint_env_steps == itd3_at)].sort_values(["train_seed", "test_seed"])
+        t = stats.ttest_rel(ref["success_rate"].to_numpy(), base["success_rate"].to_numpy()).statistic
+        assert line.split("|")[3].strip() == "10" and float(line.split("|")[8]) == round(t, 2)
