@@ -230,8 +230,8 @@ def figure(tests: pd.DataFrame, cpu: dict, out: Path) -> None:
         by_step = g.groupby("checkpoint_env_steps")["success_rate"]
         mean = by_step.mean()[by_step.count() == n_seeds]  # only where every train seed has been tested
         axes[0].plot(mean.index / 1000, mean.values, "-", color=colour, lw=2.5,
-                     label=f"{DISPLAY.get(method, method)} (bold: mean of its {n_seeds} train seeds "
-                           "where all are tested)")
+                     label=f"{DISPLAY.get(method, method)} (bold: " + (f"mean of its {n_seeds} train seeds where all are "
+                                                                         "tested)" if n_seeds > 1 else "its one train seed)"))
     axes[0].set_xlabel("training env steps (thousands)")
     axes[1].set_xlabel("training process CPU hours (one core)")
     for ax in axes:
