@@ -57,9 +57,11 @@ def load(study: Path) -> tuple[pd.DataFrame, dict[tuple[str, int], pd.DataFrame]
 
 
 def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
-    """The run's process CPU hours when it had logged ``env_steps`` (interpolated between minute samples;
-    a run resumed in a new process adds that process's time to the ones before; a checkpoint up to 5% past the
-    last sample is extrapolated at the last ten minutes' rate)."""
+    """The run's process CPU hours when it kept the policy of ``env_steps``: pieces (one process each) add up in
+    time order, so the work a killed piece did past its last checkpoint, redone by the next, is counted; the
+    policy kept is the one of the last time the log rose past ``env_steps`` (a redone stretch keeps its policy
+    anew), interpolated between minute samples; a checkpoint up to 5% past the last sample is extrapolated at
+    the last ten minutes' rate."""
     if env_steps <= 0:  # the untrained policy: kept before the first update
         return 0.0
     if samples is None or samples.empty:
@@ -75,14 +77,19 @@ def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
         total = float(parts[-1][1][-1])
     steps = np.concatenate([[0], *[p[0] for p in parts]])  # a run starts at 0 env steps and 0 CPU seconds
     secs = np.concatenate([[0.0], *[p[1] for p in parts]])
-    gap = env_steps - steps.max()
+    rises = np.flatnonzero((steps[1:] >= env_steps) & (steps[:-1] < env_steps)) + 1
+    if rises.size:
+        i = rises[-1]
+        x0, x1, y0, y1 = steps[i - 1], steps[i], secs[i - 1], secs[i]
+        return float(y0 + (y1 - y0) * (env_steps - x0) / max(x1 - x0, 1)) / 3600
+    gap = env_steps - steps[-1]
     if gap > 0.05 * env_steps:  # not reached while sampled
         return float("nan")
-    if gap > 0:  # the last minute's sample came just before the run's end: go on at its last ten minutes' rate
-        k = max(0, len(steps) - 11)
-        rate = (secs[-1] - secs[k]) / max(steps[-1] - steps[k], 1)
-        return float(secs[-1] + rate * gap) / 3600
-    return float(np.interp(env_steps, steps, secs)) / 3600
+    # the last minute's sample came just before the run's end: go on at the last piece's last ten minutes' rate
+    last_steps, last_secs = parts[-1]
+    k = max(0, len(last_steps) - 11)
+    rate = (last_secs[-1] - last_secs[k]) / max(last_steps[-1] - last_steps[k], 1)
+    return float(secs[-1] + rate * gap) / 3600
 
 
 def table(tests: pd.DataFrame) -> str:
@@ -165,6 +172,23 @@ def cpu_table(tests: pd.DataFrame, cpu: dict) -> str:
         kept = set(rows["checkpoint_env_steps"])
         cells = [f"{cpu_hours_at(cpu.get((method, seed)), int(s)):.2f}" if s in kept else "-" for s in steps]
         lines.append(f"| {DISPLAY.get(method, method)} | {seed} | " + " | ".join(cells).replace("nan", "?") + " |")
+    return "\n".join(lines)
+
+
+def pieces_table(cpu: dict) -> str:
+    """Each run's pieces (one process each): the env steps it covered, its CPU hours and the 1-min load while
+    it ran, from the minute samples (a piece's first sample may still show the log of the one before; a process
+    sampled once, gone within a minute, is left out)."""
+    lines = ["| method | train seed | piece | env steps | CPU h | load (1-min: median, max) |", "|---|---|---|---|---|---|"]
+    for (method, seed), samples in sorted(cpu.items(), key=lambda kv: (METHODS + ("traco",)).index(kv[0][0])
+                                          if kv[0][0] in METHODS + ("traco",) else 9):
+        s = samples.sort_values("unix_time")
+        runs = [g for _, g in s.groupby("pid", sort=False) if len(g) > 1]  # one sample: a process gone within a minute
+        for k, g in enumerate(runs, 1):
+            steps = g["env_steps_logged"].to_numpy()
+            first = int(steps[1]) if len(steps) > 1 and steps[0] > steps[1:].min() else int(steps[0])
+            lines.append(f"| {DISPLAY.get(method, method)} | {seed} | {k} | {first:,}-{int(steps[-1]):,} | "
+                         f"{g['process_cpu_s'].max() / 3600:.2f} | {g['load_1min'].median():.1f}, {g['load_1min'].max():.1f} |")
     return "\n".join(lines)
 
 
@@ -260,6 +284,8 @@ def main(argv: list[str] | None = None) -> None:
         equal_cpu(tests, cpu),
         "Process CPU hours (one core) of each run when it kept each policy (sampled once a minute beside it):",
         cpu_table(tests, cpu),
+        "The pieces each run went in (one process each, pinned to one core; load is the machine's, both cores):",
+        pieces_table(cpu),
         f"CPU: {', '.join(cpus)}. Written by `python examples/coin_vs_itd3.py` from results/coin-vs-itd3/."])
     (study / "table.md").write_text(text + "\n")
     if DOC.exists() and BEGIN in DOC.read_text():

@@ -155,17 +155,21 @@ def _cpu_samples(pieces: list[tuple[int, list[tuple[float, int]]]]) -> pd.DataFr
     return pd.DataFrame(rows)
 
 
-def test_coin_vs_itd3_cpu_hours_add_pieces_and_skip_a_stale_log_sample():
+def test_coin_vs_itd3_cpu_hours_add_pieces_count_redone_work_and_skip_a_stale_log_sample():
     """Two pieces: the first is sampled once while the log still holds a dropped piece's 6,000 env steps, then
-    runs 0 -> 20,000 steps in 3,600 CPU s; the second resumes at 20,000 and runs to 40,000 in 1,800 s more.
-    By hand: 5,000 steps at 900 s = 0.25 h, 10,000 at 1,800 s = 0.5 h; 30,000 at 3,600 + 900 s = 1.25 h; the untrained policy costs 0."""
+    runs 0 -> 24,000 steps at 0.18 CPU s a step and is killed; the second resumes from the 20,000 checkpoint
+    (at 4,320 s so far) and runs to 40,000 at 0.09 s a step. By hand: 5,000 steps at 900 s = 0.25 h; 10,000 at
+    0.5 h; 22,000, reached by both pieces, is kept by the second: 4,320 + 180 s = 1.25 h; 30,000 at
+    4,320 + 900 s = 1.45 h; the untrained policy costs 0."""
     mod = _coin_vs_itd3()
-    cpu = _cpu_samples([(1, [(1.0, 6000), (0.0, 0), (1800.0, 10000), (3600.0, 20000)]),
+    cpu = _cpu_samples([(1, [(1.0, 6000), (0.0, 0), (1800.0, 10000), (3600.0, 20000), (4320.0, 24000)]),
                         (2, [(0.0, 20000), (900.0, 30000), (1800.0, 40000)])])
     assert mod.cpu_hours_at(cpu, 0) == 0.0
     assert mod.cpu_hours_at(cpu, 5000) == pytest.approx(0.25)  # below the stale sample's steps
     assert mod.cpu_hours_at(cpu, 10000) == pytest.approx(0.5)
-    assert mod.cpu_hours_at(cpu, 30000) == pytest.approx(1.25)
+    assert mod.cpu_hours_at(cpu, 22000) == pytest.approx(1.25)
+    assert mod.cpu_hours_at(cpu, 30000) == pytest.approx(1.45)
+    assert mod.cpu_hours_at(cpu, 41000) == pytest.approx(1.7 + 1000 * 0.09 / 3600)  # 2.5% past: extrapolated
     assert np.isnan(mod.cpu_hours_at(cpu, 60000))  # never reached while sampled
 
 
