@@ -8,11 +8,11 @@ kept and tested every 25,000, each run pinned to one core, in pieces that resume
     taskset -c 0 python examples/study.py --method coin --seed 0 --env-steps 150000 --every 25000 \\
         --set checkpoint_replay=true --set update_schedule='"per_env_step"' --set widths='"narrow"' \\
         --checkpoint-every 10000 --out results/coin-vs-itd3/seed0
-    (the same for --method itd3 without widths, and for --seed 1)
+    (the same for --method itd3 without widths, and for --seed 1; examples/cpu_sampler.py running beside them)
     python examples/coin_vs_itd3.py        # results/coin-vs-itd3/curves.png, table.md, docs/coin-vs-itd3.md's table
 
 Reads results/coin-vs-itd3/seed*/{coin,itd3}/ (test_episodes.csv, train_log.csv, summary.json, and
-cpu_time.csv, the process CPU time sampled once a minute beside each run). Writes:
+cpu_time.csv, the process CPU time that examples/cpu_sampler.py samples once a minute beside each run). Writes:
 
 - ``curves.png``: test success (mean over test seeds, one line per train seed, the mean of the seeds bold)
   against env steps, and against the training process's CPU hours;

@@ -202,3 +202,56 @@ def test_coin_vs_itd3_equal_cpu_meets_the_itd3_policy_kept_with_no_more_cpu():
         base = tests[(tests.method == "itd3") & (tests.checkpoint_env_steps == itd3_at)].sort_values(["train_seed", "test_seed"])
         t = stats.ttest_rel(ref["success_rate"].to_numpy(), base["success_rate"].to_numpy()).statistic
         assert line.split("|")[3].strip() == "10" and float(line.split("|")[8]) == round(t, 2)
+
+
+BURN_THEN_WAIT = """
+import sys, time
+while time.process_time() < 0.3:
+    pass
+print(time.process_time(), flush=True)
+sys.stdin.read()
+"""
+
+
+def test_cpu_sampler_records_each_running_study_with_its_cpu_time_and_logged_steps(tmp_path):
+    """Three stand-in processes whose command lines are study runs (python -c CODE examples/study.py ...): one
+    with --out and --ckpt-dir, one with study.py's defaults, one --test-only (not sampled). Each burns 0.3 CPU s
+    and reports its own process_time; the sampler's CPU seconds must match it (to /proc's clock tick, plus what
+    printing costs), its env steps must be the right train log's last row, and a second sample adds a row."""
+    mod = _sampler()
+    ckpt_log = tmp_path / "ck" / "itd3" / "train_log.csv"
+    default_log = tmp_path / "results" / "study-bottleneck" / "coin" / "ckpt" / "train_log.csv"
+    for log, last in [(ckpt_log, 2043), (default_log, 1990)]:
+        log.parent.mkdir(parents=True)
+        log.write_text(f"episode,env_steps,episode_steps\n0,990,990\n1,{last},1000\n")
+    argvs = [["examples/study.py", "--method", "itd3", "--out", "runs/seed0", "--ckpt-dir", "ck"],
+             ["examples/study.py", "--method=coin"],
+             ["examples/study.py", "--method", "itd3", "--out", "runs/seed0", "--test-only"]]
+    procs = [subprocess.Popen([sys.executable, "-c", BURN_THEN_WAIT, *a], cwd=tmp_path, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True) for a in argvs]
+    try:
+        own_cpu = [float(p.stdout.readline()) for p in procs]
+        itd3_csv, coin_csv = tmp_path / "runs/seed0/itd3/cpu_time.csv", tmp_path / "results/study-bottleneck/coin/cpu_time.csv"
+        assert sorted(mod.sample_once(pids={p.pid for p in procs})) == sorted([itd3_csv, coin_csv])
+        for proc, cpu_s, csv_path, steps in [(procs[0], own_cpu[0], itd3_csv, 2043), (procs[1], own_cpu[1], coin_csv, 1990)]:
+            rows = pd.read_csv(csv_path)
+            assert list(rows.columns) == mod.COLUMNS and len(rows) == 1
+            assert rows["pid"][0] == proc.pid and rows["env_steps_logged"][0] == steps
+            assert cpu_s - 0.02 <= rows["process_cpu_s"][0] <= cpu_s + 0.3
+        with open(ckpt_log, "a") as fh:
+            fh.write("2,3087,1000\n")
+        mod.sample_once(pids={procs[0].pid})
+        assert list(pd.read_csv(itd3_csv)["env_steps_logged"]) == [2043, 3087]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def _sampler():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cpu_sampler", ROOT / "examples/cpu_sampler.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
