@@ -56,6 +56,17 @@ def load(study: Path) -> tuple[pd.DataFrame, dict[tuple[str, int], pd.DataFrame]
     return (pd.concat(tests, ignore_index=True) if tests else pd.DataFrame()), cpu, summaries
 
 
+def pieces(samples: pd.DataFrame) -> list[pd.DataFrame]:
+    """A run's CPU samples split into its pieces (one process each), in the order they ran."""
+    return [g for _, g in samples.sort_values("unix_time").groupby("pid", sort=False)]
+
+
+def fresh(steps_logged: np.ndarray) -> np.ndarray:
+    """Which samples of one piece to trust: a piece that starts afresh may be sampled once before it rewrites
+    the log of a piece that ended before its first checkpoint, so keep only samples no later one goes below."""
+    return steps_logged <= np.minimum.accumulate(steps_logged[::-1])[::-1]
+
+
 def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
     """The run's process CPU hours when it kept the policy of ``env_steps``: pieces (one process each) add up in
     time order, so the work a killed piece did past its last checkpoint, redone by the next, is counted; the
@@ -66,14 +77,10 @@ def cpu_hours_at(samples: pd.DataFrame | None, env_steps: int) -> float:
         return 0.0
     if samples is None or samples.empty:
         return float("nan")
-    s = samples.sort_values("unix_time")
     total, parts = 0.0, []
-    for _, g in s.groupby("pid", sort=False):  # one process per piece; pieces follow each other
-        steps_logged = g["env_steps_logged"].to_numpy()
-        # a piece that starts afresh may be sampled once before it rewrites the log of a piece that ended
-        # before its first checkpoint: keep only samples no later sample of the same process goes below
-        keep = steps_logged <= np.minimum.accumulate(steps_logged[::-1])[::-1]
-        parts.append((steps_logged[keep], g["process_cpu_s"].to_numpy()[keep] + total))
+    for g in pieces(samples):  # pieces follow each other
+        keep = fresh(g["env_steps_logged"].to_numpy())
+        parts.append((g["env_steps_logged"].to_numpy()[keep], g["process_cpu_s"].to_numpy()[keep] + total))
         total = float(parts[-1][1][-1])
     steps = np.concatenate([[0], *[p[0] for p in parts]])  # a run starts at 0 env steps and 0 CPU seconds
     secs = np.concatenate([[0.0], *[p[1] for p in parts]])
@@ -124,6 +131,15 @@ def seeds_at(have: dict[str, pd.DataFrame]) -> dict[int, list[int]]:
     return dict(sorted(out.items()))
 
 
+def test_cells(r) -> str:
+    """A paired test's cells: pairs, the two means, the difference, its CI, t, p and d_z (or why none was made)."""
+    if np.isnan(r.p):
+        return (f"{r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:.2f} | - | - | - | "
+                f"- ({r.note})")
+    return (f"{r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:+.2f} | "
+            f"[{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f}")
+
+
 def paired(tests: pd.DataFrame) -> str:
     """The paired t-test of COIN against ITD3: success at every checkpoint both have on some shared train seed,
     and every metric at the last checkpoint both have on every shared train seed."""
@@ -138,11 +154,7 @@ def paired(tests: pd.DataFrame) -> str:
     shared = sorted(set(have["coin"]["train_seed"]) & set(have["itd3"]["train_seed"]))
 
     def row(label: str, r) -> str:
-        if np.isnan(r.p):
-            return (f"| {label} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | "
-                    f"{r.mean_diff:.2f} | - | - | - | - ({r.note}) |")
-        return (f"| {label} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {r.mean_diff:+.2f} | "
-                f"[{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f} |")
+        return f"| {label} | {test_cells(r)} |"
 
     head = ["| {} | pairs | COIN | ITD3 | difference | 95% CI | t | p | Cohen's d_z |", "|---|---|---|---|---|---|---|---|---|"]
     lines = ["Test success (%) at each checkpoint, COIN minus ITD3 on the train seeds that have it for both, test "
@@ -180,13 +192,13 @@ def pieces_table(cpu: dict) -> str:
     it ran, from the minute samples (a piece's first sample may still show the log of the one before; a process
     sampled once, gone within a minute, is left out)."""
     lines = ["| method | train seed | piece | env steps | CPU h | load (1-min: median, max) |", "|---|---|---|---|---|---|"]
-    for (method, seed), samples in sorted(cpu.items(), key=lambda kv: (METHODS + ("traco",)).index(kv[0][0])
-                                          if kv[0][0] in METHODS + ("traco",) else 9):
-        s = samples.sort_values("unix_time")
-        runs = [g for _, g in s.groupby("pid", sort=False) if len(g) > 1]  # one sample: a process gone within a minute
+    order = list(DISPLAY)
+    for (method, seed), samples in sorted(cpu.items(), key=lambda kv: (order.index(kv[0][0]) if kv[0][0] in order
+                                                                         else len(order), kv[0])):
+        runs = [g for g in pieces(samples) if len(g) > 1]  # one sample: a process gone within a minute
         for k, g in enumerate(runs, 1):
             steps = g["env_steps_logged"].to_numpy()
-            first = int(steps[1]) if len(steps) > 1 and steps[0] > steps[1:].min() else int(steps[0])
+            first = int(steps[fresh(steps)][0])
             lines.append(f"| {DISPLAY.get(method, method)} | {seed} | {k} | {first:,}-{int(steps[-1]):,} | "
                          f"{g['process_cpu_s'].max() / 3600:.2f} | {g['load_1min'].median():.1f}, {g['load_1min'].max():.1f} |")
     return "\n".join(lines)
@@ -228,9 +240,7 @@ def equal_cpu(tests: pd.DataFrame, cpu: dict) -> str:
         coin_hours = ", ".join(f"{hours[('coin', s, int(at))]:.2f}" for s in picks)
         coin_at = f"{at // 1000}k ({coin_hours})"
         itd3_at = ", ".join(f"{c // 1000}k ({hours[('itd3', s, c)]:.2f})" for s, c in picks.items())
-        stats_cells = (f"{r.mean_diff:+.2f} | [{r.ci_low:.2f}, {r.ci_high:.2f}] | {r.t:.2f} | {r.p:.3f} | {r.cohen_dz:.2f}"
-                       if not np.isnan(r.p) else f"{r.mean_diff:.2f} | - | - | - | - ({r.note})")
-        lines.append(f"| {coin_at} | {itd3_at} | {r.n_pairs} | {r.mean_reference:.2f} | {r.mean_baseline:.2f} | {stats_cells} |")
+        lines.append(f"| {coin_at} | {itd3_at} | {test_cells(r)} |")
         last = {s: max(c for (m, ss, c) in hours if m == "itd3" and ss == s) for s in picks}
         if len(picks) == len(shared) and all(picks[s] == last[s] for s in picks):
             break

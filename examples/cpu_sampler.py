@@ -18,7 +18,11 @@ Sampling from outside keeps the training process untouched: no thread, no extra 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import functools
+import importlib.util
+import io
 import os
 import time
 from pathlib import Path
@@ -27,19 +31,18 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 COLUMNS = ["unix_time", "pid", "process_cpu_s", "env_steps_logged", "load_1min"]
 
 
-def _arg(argv: list[str], flag: str) -> str | None:
-    """The value of ``flag`` in a command line (``--flag value`` or ``--flag=value``)."""
-    for i, a in enumerate(argv):
-        if a == flag and i + 1 < len(argv):
-            return argv[i + 1]
-        if a.startswith(flag + "="):
-            return a.split("=", 1)[1]
-    return None
+@functools.cache
+def _study():
+    """examples/study.py as a module: its own parser and run folders say where a run's files are."""
+    spec = importlib.util.spec_from_file_location("study", Path(__file__).with_name("study.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def study_runs(proc: Path = Path("/proc")) -> list[tuple[int, Path, Path]]:
     """(pid, OUT/METHOD, the run's train log) of every running study training process."""
-    runs = []
+    study, runs = _study(), []
     for entry in proc.iterdir():
         if not entry.name.isdigit():
             continue
@@ -48,16 +51,18 @@ def study_runs(proc: Path = Path("/proc")) -> list[tuple[int, Path, Path]]:
             cwd = Path(os.readlink(entry / "cwd"))
         except OSError:  # gone, or not ours to read
             continue
-        if not any(a.endswith("examples/study.py") for a in argv) or "--test-only" in argv:
+        script = next((i for i, a in enumerate(argv) if a.endswith("examples/study.py")), None)
+        if script is None:
             continue
-        method, out = _arg(argv, "--method"), _arg(argv, "--out")
-        if method is None:
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):  # a command line study.py itself would refuse
+                args = study.parse_args(argv[script + 1:])
+        except SystemExit:
             continue
-        # study.py's own defaults: OUT is results/study-bottleneck, the log lives in CKPT/METHOD or OUT/METHOD/ckpt
-        run_dir = cwd / (out or "results/study-bottleneck") / method
-        ckpt = _arg(argv, "--ckpt-dir")
-        log = (cwd / ckpt / method if ckpt else run_dir / "ckpt") / "train_log.csv"
-        runs.append((int(entry.name), run_dir, log))
+        if args.test_only:
+            continue
+        out, ckpt_dir = study.run_dirs(args)
+        runs.append((int(entry.name), cwd / out, cwd / ckpt_dir / study.LOG_NAME))
     return runs
 
 

@@ -250,6 +250,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def run_dirs(args: argparse.Namespace) -> tuple[Path, Path]:
+    """(OUT/METHOD, where its policies and the train log go): the run's small files, and its large ones."""
+    out = Path(args.out) / args.method
+    return out, (Path(args.ckpt_dir) / args.method if args.ckpt_dir else out / "ckpt")
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     from coin_sumo.threads import set_threads
@@ -265,8 +271,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.horizon is not None:
         env_train.update(horizon=args.horizon, max_agent_steps=args.horizon)
         env_test.update(horizon=args.horizon, max_agent_steps=args.horizon)
-    out = Path(args.out) / args.method
-    ckpt_dir = Path(args.ckpt_dir) / args.method if args.ckpt_dir else out / "ckpt"
+    out, ckpt_dir = run_dirs(args)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     tests_csv = out / "test_episodes.csv"
     summary_path = out / "summary.json"

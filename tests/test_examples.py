@@ -101,10 +101,11 @@ def test_study_then_plot(tmp_path):
     assert rows["IPPO"][3] == "-" and rows["scripted driver (no learning)"][1:] == ["-"] * 4
 
 
-def _coin_vs_itd3():
+def _example(name: str):
+    """examples/NAME.py as a module (the examples are scripts, not a package)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("coin_vs_itd3", ROOT / "examples/coin_vs_itd3.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -116,7 +117,7 @@ def test_coin_vs_itd3_pairs_each_checkpoint_on_the_seeds_both_methods_have():
     at 0k, the last checkpoint both have on every shared seed; the t statistic is scipy's on the same pairs."""
     from scipy import stats
 
-    mod = _coin_vs_itd3()
+    mod = _example("coin_vs_itd3")
     rows = []
     for method, seed, steps in [("coin", 0, 0), ("itd3", 0, 0), ("coin", 0, 25000), ("itd3", 0, 25000),
                                 ("coin", 1, 0), ("itd3", 1, 0), ("coin", 1, 25000), ("itd3", 2, 0)]:
@@ -161,7 +162,7 @@ def test_coin_vs_itd3_cpu_hours_add_pieces_count_redone_work_and_skip_a_stale_lo
     (at 4,320 s so far) and runs to 40,000 at 0.09 s a step. By hand: 5,000 steps at 900 s = 0.25 h; 10,000 at
     0.5 h; 22,000, reached by both pieces, is kept by the second: 4,320 + 180 s = 1.25 h; 30,000 at
     4,320 + 900 s = 1.45 h; the untrained policy costs 0."""
-    mod = _coin_vs_itd3()
+    mod = _example("coin_vs_itd3")
     cpu = _cpu_samples([(1, [(1.0, 6000), (0.0, 0), (1800.0, 10000), (3600.0, 20000), (4320.0, 24000)]),
                         (2, [(0.0, 20000), (900.0, 30000), (1800.0, 40000)])])
     assert mod.cpu_hours_at(cpu, 0) == 0.0
@@ -180,7 +181,7 @@ def test_coin_vs_itd3_equal_cpu_meets_the_itd3_policy_kept_with_no_more_cpu():
     same ten pairs."""
     from scipy import stats
 
-    mod = _coin_vs_itd3()
+    mod = _example("coin_vs_itd3")
     rows = []
     for method, steps in [("coin", 0), ("coin", 25000), ("coin", 50000), ("coin", 75000), ("itd3", 0), ("itd3", 25000),
                           ("itd3", 50000), ("itd3", 75000)]:
@@ -218,7 +219,7 @@ def test_cpu_sampler_records_each_running_study_with_its_cpu_time_and_logged_ste
     with --out and --ckpt-dir, one with study.py's defaults, one --test-only (not sampled). Each burns 0.3 CPU s
     and reports its own process_time; the sampler's CPU seconds must match it (to /proc's clock tick, plus what
     printing costs), its env steps must be the right train log's last row, and a second sample adds a row."""
-    mod = _sampler()
+    mod = _example("cpu_sampler")
     ckpt_log = tmp_path / "ck" / "itd3" / "train_log.csv"
     default_log = tmp_path / "results" / "study-bottleneck" / "coin" / "ckpt" / "train_log.csv"
     for log, last in [(ckpt_log, 2043), (default_log, 1990)]:
@@ -247,11 +248,3 @@ def test_cpu_sampler_records_each_running_study_with_its_cpu_time_and_logged_ste
             p.kill()
             p.wait()
 
-
-def _sampler():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("cpu_sampler", ROOT / "examples/cpu_sampler.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
